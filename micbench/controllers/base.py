@@ -1,0 +1,242 @@
+"""The controller interface and the helpers every controller shares.
+
+A controller sees the plant only through a :class:`Measurement` each sample
+and through its models (:class:`~micbench.plant.RobotModel`,
+:class:`~micbench.plant.ObjectModel`), built from the scenario. Its memory
+(e.g. the estimator's sample ring) is an explicit flat state vector:
+
+    u, state, info = controller.step(t, measurement, state)
+
+so the closed loop is a map of (plant state, controller state) and can be
+linearised with no special cases.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import ControllerError, ScenarioError
+from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel
+from ..task import desired_ee_motion, grasp_offsets, make_trajectory
+from .estimators import make_estimator
+
+__all__ = ["Measurement", "Controller", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the sensors give at one sample (read before the new command).
+
+    Attributes
+    ----------
+    t : float
+    q, v : ndarray, shape (n,)
+        Robot coordinates and rates (base pose if it moves, then joints).
+    x, xd : ndarray, shape (3,)
+        Object pose (x_G, y_G, theta) and rate, measured directly.
+    grasp_forces : tuple of ndarray
+        F_e of each arm: the wrist sensor's reading of the force (and, for a
+        rigid grasp, moment) the end-effector applies to the object.
+    true_contact_force : ndarray, shape (3,)
+        The real contact wrench; only the ``exact`` estimator may read it.
+    """
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    grasp_forces: tuple
+    true_contact_force: np.ndarray
+
+
+def grasp_matrix(theta, grasp_points, types):
+    """Planar grasp matrix G (Eq. 7), shape (3, sum of k_i).
+
+    Pivot and RCC grasps pass force only: G_i = [[1, 0], [0, 1], [-r_y, r_x]].
+    Rigid grasps also pass a moment: G_i = [[1, 0, 0], [0, 1, 0], [-r_y, r_x, 1]].
+    r_i = R(theta) r_i^0 is the grasp point relative to the object's CM.
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    cols = []
+    for r0, kind in zip(grasp_points, types):
+        rx, ry = c * r0[0] - s * r0[1], s * r0[0] + c * r0[1]
+        if kind == "rigid":
+            cols.append(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-ry, rx, 1.0]]))
+        else:
+            cols.append(np.array([[1.0, 0.0], [0.0, 1.0], [-ry, rx]]))
+    return np.hstack(cols)
+
+
+def weighted_pseudoinverse(G, W_diag):
+    """G# = W^-1 G^T (G W^-1 G^T)^-1 (Eq. 12), shape (sum k_i, 3)."""
+    Wi = 1.0 / np.asarray(W_diag, float)
+    GW = G * Wi  # G W^-1
+    return (Wi[:, None] * G.T) @ np.linalg.inv(GW @ G.T)
+
+
+def parse_gains(cls, values, *, source, prefix):
+    """Build a frozen gains dataclass from a mapping, strictly.
+
+    Unknown keys and wrong shapes raise ScenarioError naming ``prefix.key``.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = dict(values or {})
+    for key in values:
+        if key not in fields:
+            raise ScenarioError(f"unknown gain; allowed: {', '.join(fields) or '(none)'}", source=source, field=f"{prefix}.{key}")
+    kwargs = {}
+    for key, raw in values.items():
+        try:
+            arr = np.asarray(raw, dtype=float)
+        except (TypeError, ValueError):
+            raise ScenarioError(f"must be a number or a list of numbers, got {raw!r}", source=source, field=f"{prefix}.{key}") from None
+        if arr.ndim > 1 or not np.all(np.isfinite(arr)):
+            raise ScenarioError(f"must be a finite number or a flat list of numbers, got {raw!r}", source=source, field=f"{prefix}.{key}")
+        kwargs[key] = tuple(arr.tolist()) if arr.ndim else float(arr)
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise ScenarioError(str(exc), source=source, field=prefix) from None
+
+
+class Controller:
+    """Base class of micbench controllers.
+
+    Subclasses set ``name``, ``summary`` and ``Gains`` (a frozen dataclass
+    with defaults, checked in ``__post_init__``) and implement :meth:`step`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The task, the target impedance and the estimator come from here.
+    gains : Gains, optional
+        Default: the scenario's ``controllers.<name>`` entry over the
+        dataclass defaults.
+    robot_model, object_model : optional
+        The controller's models; default: built from the scenario (exact).
+    """
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    Gains: ClassVar[type]
+
+    def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
+        self.scenario = scenario
+        if gains is None:
+            gains = parse_gains(self.Gains, scenario.controllers.get(self.name, {}), source=source or scenario.name,
+                                prefix=f"controllers.{self.name}")
+        self.gains = gains
+        self.robot = robot_model or RobotModel(scenario)
+        self.object = object_model or ObjectModel(scenario)
+        self.period = scenario.simulation.control_period
+        self.estimator = make_estimator(scenario.estimator, self.period)
+        self.trajectory = make_trajectory(scenario.trajectory)
+        self.grasps = scenario.grasp_of_arm
+        self.grasp_types = [g.type for g in self.grasps]
+        self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in self.grasps], float)
+        self.F_o = np.asarray(scenario.external_wrench, float)
+        imp = scenario.impedance
+        self.M_d, self.K_d, self.K_p = (np.asarray(v, float) for v in (imp.M_d, imp.K_d, imp.K_p))
+        # rows of each end-effector's controlled coordinates: force-only
+        # grasps control the position, rigid grasps position and angle
+        self.ee_rows = [TASK_ROWS if t == "rigid" else LINEAR_ROWS for t in self.grasp_types]
+        self.offsets = None
+        self.base_hold = None
+
+    # ------------------------------------------------------------------
+    @property
+    def state_size(self):
+        return self.estimator.state_size
+
+    def initial_state(self, measurement):
+        """Controller state before the first sample, shape (state_size,).
+
+        Also fixes the task's grasp offsets (RCC rest offset, rigid-grasp
+        angles) and the base pose to hold, from this first measurement.
+        """
+        m = measurement
+        self.robot.update(m.q, m.v)
+        ee = np.array([self.robot.ee_pose(i) for i in range(self.robot.n_arms)])
+        self.offsets = grasp_offsets(self.scenario, ee, m.x)
+        self.base_hold = m.q[self.robot.layout.base].copy()
+        return self.estimator.initial_state(m.x, m.xd)
+
+    def step(self, t, measurement, state):
+        """One control sample.
+
+        Returns
+        -------
+        u : ndarray, shape (nu,)
+            The command (base wrench if the base is actuated, then joint
+            torques), before actuator limits.
+        state : ndarray, shape (state_size,)
+        info : dict
+            At least ``"contact_force_estimate"`` (shape (3,)).
+        """
+        raise NotImplementedError
+
+    # -- shared pieces --------------------------------------------------
+    def object_errors(self, t, m):
+        """Desired object motion and the errors e = x_des - x, ed (Eq. 8)."""
+        x_des, xd_des, xdd_des = self.trajectory(t)
+        return x_des, xd_des, xdd_des, x_des - m.x, xd_des - m.xd
+
+    def contact_estimate(self, m, state, G):
+        """Fc_hat (Eq. 13-14) and the new estimator state."""
+        Fe = np.concatenate(m.grasp_forces)
+        return self.estimator.estimate(
+            state, x=m.x, xd=m.xd, M=self.object.mass_matrix(m.x), F_omega=self.object.nonlinear_terms(m.x, m.xd),
+            F_o=self.F_o, G_Fe=G @ Fe, true_force=m.true_contact_force)
+
+    def desired_ee(self, x_des, xd_des, xdd_des):
+        """Desired (p, v, a) of every end-effector, each shape (n_arms, 3)."""
+        return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
+
+    def task_jacobian(self, t):
+        """J_C and Jdot_C qdot of the controlled coordinates (Eq. 4).
+
+        Rows: the base pose (when the base is actuated), then each
+        end-effector's controlled coordinates. Requires ``robot.update``.
+
+        Raises
+        ------
+        ControllerError
+            If J_C is not square or is singular.
+        """
+        rob = self.robot
+        blocks, bias = [], []
+        if rob.base_actuated:
+            Jb = np.zeros((3, rob.n))
+            Jb[np.arange(3), rob.layout.base] = 1.0
+            blocks.append(Jb)
+            bias.append(np.zeros(3))
+        elif rob.base_moves:
+            raise ControllerError(
+                f"{self.name}: the base is free_floating (unactuated); J_C needs the generalised Jacobian, "
+                "which this controller does not implement yet. Use base.mode: fixed or free_flying.")
+        for i, rows in enumerate(self.ee_rows):
+            blocks.append(rob.ee_jacobian(i, rows))
+            bias.append(rob.ee_bias_acceleration(i, rows))
+        J = np.vstack(blocks)
+        if J.shape[0] != J.shape[1]:
+            raise ControllerError(
+                f"{self.name}: J_C is {J.shape[0]}x{J.shape[1]}, not square: the grasps control {J.shape[0]} "
+                f"coordinates but the robot has {J.shape[1]} actuated coordinates")
+        # Hadamard: |det J| <= product of row norms, with equality for
+        # orthogonal rows; the ratio is a scale-free distance from singularity.
+        ratio = abs(np.linalg.det(J)) / max(np.prod(np.linalg.norm(J, axis=1)), 1e-300)
+        if ratio < 1e-6:
+            raise ControllerError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
+        return J, np.concatenate(bias)
+
+    def actuated(self, Q):
+        """Select the commanded coordinates from a full robot generalised force."""
+        L = self.robot.layout
+        if self.robot.base_actuated:
+            return Q
+        return Q[len(L.base):]

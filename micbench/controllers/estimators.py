@@ -1,0 +1,139 @@
+"""Contact-force estimators (Eq. 13-14), a pluggable part shared by all controllers.
+
+Every estimator computes
+
+    Fc_hat = M xdd_hat + F_omega - F_o - G F_e        (Eq. 13)
+
+and differs only in where ``xdd_hat`` (or the estimate itself) comes from.
+Its memory is explicit: a flat state vector passed in and returned, so that a
+closed loop containing it can be linearised like any other state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ContactEstimator", "FiniteDifferenceEstimator", "LowPassEstimator", "ExactEstimator", "make_estimator"]
+
+
+class ContactEstimator:
+    """Interface of a contact-force estimator.
+
+    Attributes
+    ----------
+    state_size : int
+        Length of the flat state vector.
+    """
+
+    state_size = 0
+
+    def initial_state(self, x0, xd0):
+        """State before the first sample, shape (state_size,)."""
+        return np.zeros(0)
+
+    def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
+        """Return ``(Fc_hat, new_state)``; ``Fc_hat`` shape (3,).
+
+        Parameters
+        ----------
+        state : ndarray, shape (state_size,)
+        x, xd : ndarray, shape (3,)
+            Measured object pose and rate at this sample.
+        M : ndarray, shape (3, 3)
+        F_omega, F_o, G_Fe : ndarray, shape (3,)
+            Eq. 7's terms; ``G_Fe`` from the measured end-effector forces.
+        true_force : ndarray, shape (3,)
+            The true contact wrench (used only by :class:`ExactEstimator`).
+        """
+        raise NotImplementedError
+
+
+class FiniteDifferenceEstimator(ContactEstimator):
+    """Eq. 13 with xdd_hat from a finite difference (Eq. 14).
+
+    ``second_difference`` (Eq. 14b): xdd_hat = (x_t - 2 x_(t-dt) + x_(t-2dt)) / dt^2.
+    ``velocity_difference`` (Eq. 14a): xdd_hat = (xd_t - xd_(t-dt)) / dt.
+
+    The state is the ring of past samples, newest first: ``2 m`` past poses
+    (14b) or ``m`` past rates (14a), ``m = dt / T`` control periods; before
+    t = 0 the history is the t = 0 sample (assumption A4: at rest before).
+
+    Parameters
+    ----------
+    dt : float
+        Difference spacing (s), a whole number of control periods.
+    period : float
+        Control period T (s).
+    formula : {"second_difference", "velocity_difference"}
+    """
+
+    def __init__(self, dt, period, formula="second_difference"):
+        self.dt = float(dt)
+        self.m = int(round(dt / period))
+        self.formula = formula
+        self.history = 2 * self.m if formula == "second_difference" else self.m
+        self.state_size = 3 * self.history
+
+    def initial_state(self, x0, xd0):
+        sample = x0 if self.formula == "second_difference" else xd0
+        return np.tile(np.asarray(sample, float), self.history)
+
+    def acceleration(self, state, x, xd):
+        """xdd_hat and the updated ring, from the state and this sample."""
+        ring = state.reshape(self.history, 3)
+        m = self.m
+        if self.formula == "second_difference":
+            xdd = (x - 2.0 * ring[m - 1] + ring[2 * m - 1]) / self.dt**2
+            new = np.concatenate([x, state[:-3]])
+        else:
+            xdd = (xd - ring[m - 1]) / self.dt
+            new = np.concatenate([xd, state[:-3]])
+        return xdd, new
+
+    def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
+        xdd, new = self.acceleration(state, x, xd)
+        return M @ xdd + F_omega - F_o - G_Fe, new
+
+
+class LowPassEstimator(ContactEstimator):
+    """A finite-difference estimate followed by a first-order low-pass filter.
+
+    y_k = y_(k-1) + alpha (Fc_hat_k - y_(k-1)), alpha = 1 - exp(-2 pi f_c T):
+    the exact discretisation of 1 / (1 + s / (2 pi f_c)) for a held input.
+    State: the finite-difference ring, then y (3).
+    """
+
+    def __init__(self, dt, period, cutoff, formula="second_difference"):
+        self.inner = FiniteDifferenceEstimator(dt, period, formula)
+        self.cutoff = float(cutoff)
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * period)
+        self.state_size = self.inner.state_size + 3
+
+    def initial_state(self, x0, xd0):
+        return np.concatenate([self.inner.initial_state(x0, xd0), np.zeros(3)])
+
+    def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
+        n = self.inner.state_size
+        raw, ring = self.inner.estimate(state[:n], x=x, xd=xd, M=M, F_omega=F_omega, F_o=F_o, G_Fe=G_Fe, true_force=true_force)
+        y = state[n:] + self.alpha * (raw - state[n:])
+        return y, np.concatenate([ring, y])
+
+
+class ExactEstimator(ContactEstimator):
+    """The true contact wrench, for ideal-case runs (no memory)."""
+
+    def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
+        return np.array(true_force, float), state
+
+
+def make_estimator(spec, period):
+    """Build the estimator of an :class:`~micbench.scenario.EstimatorSpec`."""
+    if spec.type == "finite_difference":
+        return FiniteDifferenceEstimator(spec.dt, period, spec.formula)
+    if spec.type == "low_pass":
+        return LowPassEstimator(spec.dt, period, spec.cutoff, spec.formula)
+    if spec.type == "exact":
+        return ExactEstimator()
+    raise ValueError(f"unknown estimator type {spec.type!r}")

@@ -1,0 +1,108 @@
+"""Multiple Impedance Control (Moosavian & Papadopoulos, Eqs. 8-19)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Controller, grasp_matrix, weighted_pseudoinverse
+from .registry import register
+
+__all__ = ["MICGains", "MultipleImpedanceController"]
+
+
+@dataclass(frozen=True)
+class MICGains:
+    """MIC options beyond the scenario's target impedance.
+
+    Attributes
+    ----------
+    W : tuple of float or None
+        Diagonal of the grasp-matrix weighting W of Eq. 12, one entry per
+        end-effector force component (default: identity).
+    F_int : tuple of float or None
+        Internal force F_int of Eq. 15, same size (default: zero).
+    """
+
+    W: tuple | None = None
+    F_int: tuple | None = None
+
+    def __post_init__(self):
+        if self.W is not None and any(w <= 0 for w in self.W):
+            raise ValueError("W must be a positive diagonal (all entries > 0)")
+
+
+@register("mic")
+class MultipleImpedanceController(Controller):
+    r"""Multiple Impedance Control: the same impedance at the object, every end-effector and the base.
+
+    Object level (Eq. 11-15)::
+
+        F_e,req = G# { M M_d^-1 (M_d xdd_des + K_d ed + K_p e + Fc_hat)
+                       + F_omega - (Fc_hat + F_o) } + (1 - G# G) F_int
+
+    System level (Eq. 18-19), controlled coordinates x~ = (base pose if the
+    base is actuated, each end-effector's controlled coordinates),
+    block-diagonal copies of M_d, K_d, K_p and U_fc stacking Fc_hat into
+    every block (full wrench for the base and rigid grasps, its force part
+    for pivot and RCC grasps)::
+
+        Qt_m = Ht M~_d^-1 [M~_d xdd~_des + K~_d ed~ + K~_p e~ + U_fc Fc_hat] + Ct
+        Qt   = Qt_m + (0 for base rows; F_e,req for end-effector rows)   (Eq. 16)
+        Q    = J_C^T Qt
+
+    With Ht = J_C^-T H J_C^-1 and Ct = J_C^-T C - Ht Jdot_C qdot (Eq. 5b),
+    J_C^T Qt_m = H J_C^-1 (a~ - Jdot_C qdot) + C, where a~ is the bracket
+    divided by M~_d: the same law, computed with one linear solve instead of
+    explicit inverses. Eq. 17's reaction -F_e is physics (the plant), not a
+    command. Actuator limits are applied by the plant.
+
+    The contact estimate Fc_hat comes from the scenario's estimator
+    (Eq. 13-14 by default). Eq. 19 uses the rate of e~ (the paper prints
+    e-dot; it means the system-level error rate).
+    """
+
+    name = "mic"
+    summary = "Multiple Impedance Control: one impedance at object, end-effectors and base (Eqs. 8-19)"
+    Gains = MICGains
+
+    def step(self, t, m, state):
+        x_des, xd_des, xdd_des, e, ed = self.object_errors(t, m)
+        G = grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
+        Fc_hat, state = self.contact_estimate(m, state, G)
+        M_d, K_d, K_p = self.M_d, self.K_d, self.K_p
+        M = self.object.mass_matrix(m.x)
+        F_w = self.object.nonlinear_terms(m.x, m.xd)
+        k = G.shape[1]
+        W = self.gains.W if self.gains.W is not None else np.ones(k)
+        if len(W) != k:
+            raise ValueError(f"controllers.mic.W must have {k} entries (one per end-effector force component), got {len(W)}")
+        G_pinv = weighted_pseudoinverse(G, W)
+        # Eq. 11: the object's target impedance, inverted through its own dynamics
+        F_e_req = G_pinv @ (M @ ((M_d * xdd_des + K_d * ed + K_p * e + Fc_hat) / M_d) + F_w - (Fc_hat + self.F_o))
+        if self.gains.F_int is not None:  # Eq. 15
+            F_e_req = F_e_req + (np.eye(k) - G_pinv @ G) @ np.asarray(self.gains.F_int, float)
+
+        # System level, Eq. 18-19
+        rob = self.robot
+        rob.update(m.q, m.v)
+        J, Jdv = self.task_jacobian(t)
+        p_des, v_des, a_des = self.desired_ee(x_des, xd_des, xdd_des)
+        md, kd, kp, xt, xt_des, vt_des, at_des, ufc = [], [], [], [], [], [], [], []
+        if rob.base_actuated:
+            md.append(M_d); kd.append(K_d); kp.append(K_p)  # noqa: E702
+            xt.append(m.q[rob.layout.base]); xt_des.append(self.base_hold)  # noqa: E702
+            vt_des.append(np.zeros(3)); at_des.append(np.zeros(3)); ufc.append(Fc_hat)  # noqa: E702
+        for i, rows in enumerate(self.ee_rows):
+            sel = slice(0, 3) if len(rows) == 3 else slice(0, 2)
+            md.append(M_d[sel]); kd.append(K_d[sel]); kp.append(K_p[sel])  # noqa: E702
+            xt.append(rob.ee_pose(i)[sel]); xt_des.append(p_des[i, sel])  # noqa: E702
+            vt_des.append(v_des[i, sel]); at_des.append(a_des[i, sel]); ufc.append(Fc_hat[sel])  # noqa: E702
+        md, kd, kp = np.concatenate(md), np.concatenate(kd), np.concatenate(kp)
+        e_t = np.concatenate(xt_des) - np.concatenate(xt)
+        ed_t = np.concatenate(vt_des) - J @ m.v
+        a_t = (md * np.concatenate(at_des) + kd * ed_t + kp * e_t + np.concatenate(ufc)) / md
+        Qt_f = np.concatenate([np.zeros(3), F_e_req]) if rob.base_actuated else F_e_req  # Eq. 16
+        Q = rob.H @ np.linalg.solve(J, a_t - Jdv) + rob.C + J.T @ Qt_f
+        return self.actuated(Q), state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}

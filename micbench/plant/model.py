@@ -1,0 +1,571 @@
+"""The shared free-flyer plant: base, arms and object as one Pinocchio model.
+
+The multibody tree is built by Pinocchio from the scenario: the base (fixed,
+or a planar floating body for ``free_flying`` / ``free_floating``), each arm
+a chain of revolute joints mounted on it, and the object as a separate
+floating body. The closed chains of the grasp are not in the tree; they are
+constraints:
+
+* ``pivot`` -- the end-effector point and the grasp point coincide (two
+  equations in the plane): an exact constraint, solved with the dynamics in
+  one KKT system (``pinocchio.forwardDynamics``) with Baumgarte
+  stabilisation of the constraint drift.
+* ``rigid`` -- the same plus the relative angle (a weld).
+* ``rcc`` -- a spring-damper between end-effector and grasp point that
+  passes force only (the paper's Remote Centre Compliance).
+
+Walls are unilateral penalty contacts on chosen object points.
+
+Coordinates: every joint here is Euclidean (revolute about z, or prismatic
+along world x and y for a floating body), so ``q`` and ``v = dq/dt`` have the
+same size and integration is plain addition. Task-space quantities are taken
+from Pinocchio's 6-D frame quantities through a row selection
+(``TASK_ROWS``: x, y and the z rotation in the plane), so that the same code
+serves spatial arms once their joints and rows are added.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ScenarioError
+
+__all__ = [
+    "TASK_ROWS",
+    "LINEAR_ROWS",
+    "ANGULAR_ROWS",
+    "Layout",
+    "build_model",
+    "Plant",
+    "PlantEvaluation",
+    "RobotModel",
+    "ObjectModel",
+    "rotation",
+]
+
+#: rows of Pinocchio's 6-D (linear; angular) vectors that a planar task uses
+TASK_ROWS = np.array([0, 1, 5])
+LINEAR_ROWS = np.array([0, 1])
+ANGULAR_ROWS = np.array([5])
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def rotation(theta: float) -> np.ndarray:
+    """Planar rotation matrix R(theta), shape (2, 2)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def _inertia(mass, com_x, izz):
+    # Planar bodies: only I_zz acts. The other two principal moments are set
+    # equal to it so the tensor is physically valid for Pinocchio.
+    return pin.Inertia(float(mass), np.array([float(com_x), 0.0, 0.0]), np.diag([izz, izz, izz]).astype(float))
+
+
+def _se2(x, y, angle=0.0):
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return pin.SE3(R, np.array([float(x), float(y), 0.0]))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each body's coordinates sit in ``q``/``v`` and the command ``u``.
+
+    Attributes
+    ----------
+    nq : int
+        Size of ``q`` (equal to ``nv`` here).
+    base : ndarray of int, shape (0,) or (3,)
+        Indices of the base pose (x, y, theta) when the base moves.
+    arms : tuple of ndarray of int
+        Joint indices of each arm.
+    object : ndarray of int, shape (3,) or (0,)
+        Indices of the object pose (x_G, y_G, theta).
+    robot : ndarray of int
+        Base then arm indices (the robot's own coordinates, in order).
+    actuated : ndarray of int
+        The coordinates the command ``u`` drives, in ``u``'s order.
+    """
+
+    nq: int
+    base: np.ndarray
+    arms: tuple
+    object: np.ndarray
+    robot: np.ndarray
+    actuated: np.ndarray
+
+
+def build_model(scenario, *, include_object=True, link_scale=None):
+    """Build the Pinocchio model of a scenario's robot (and object).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    include_object : bool
+        Add the object as a floating body (the plant) or not (a controller's
+        model of the robot alone).
+
+    Returns
+    -------
+    model : pinocchio.Model
+    layout : Layout
+    frames : dict
+        Frame ids: ``"ee"`` (tuple, one per arm), ``"grasp"`` (tuple, one per
+        object grasp point), ``"contact"`` (tuple of tuples, per wall),
+        ``"object"`` (the object's CM frame) and ``"base"``.
+    """
+    model = pin.Model()
+    model.name = scenario.name
+    g = scenario.gravity
+    model.gravity = pin.Motion(np.array([g[0], g[1], 0.0, 0.0, 0.0, 0.0]))
+    base = scenario.base
+    idx = 0
+    base_idx = np.array([], dtype=int)
+    if base.mode == "fixed":
+        base_joint = 0
+        base_placement = _se2(*base.pose)
+    else:
+        jx = model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "base_x")
+        jy = model.addJoint(jx, pin.JointModelPY(), pin.SE3.Identity(), "base_y")
+        base_joint = model.addJoint(jy, pin.JointModelRZ(), pin.SE3.Identity(), "base_theta")
+        model.appendBodyToJoint(base_joint, _inertia(base.mass, 0.0, base.inertia), pin.SE3.Identity())
+        base_placement = pin.SE3.Identity()
+        base_idx = np.arange(3)
+        idx = 3
+    base_frame = model.addFrame(pin.Frame("base", base_joint, 0, base_placement, pin.FrameType.OP_FRAME))
+
+    arm_idx, ee_frames = [], []
+    for a, arm in enumerate(scenario.arms):
+        parent = base_joint
+        placement = base_placement * _se2(*arm.mount)
+        start = idx
+        for j, link in enumerate(arm.links):
+            jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"arm{a + 1}_joint{j + 1}")
+            model.appendBodyToJoint(jid, _inertia(link.mass, link.com, link.inertia), pin.SE3.Identity())
+            model.addFrame(pin.Frame(f"arm{a + 1}_link{j + 1}", jid, 0, pin.SE3.Identity(), pin.FrameType.BODY))
+            parent = jid
+            placement = _se2(link.length, 0.0)
+            idx += 1
+        ee_frames.append(model.addFrame(pin.Frame(f"ee{a + 1}", parent, 0, placement, pin.FrameType.OP_FRAME)))
+        arm_idx.append(np.arange(start, idx))
+
+    grasp_frames, contact_frames, obj_frame = (), (), -1
+    obj_idx = np.array([], dtype=int)
+    if include_object:
+        obj = scenario.object
+        jx = model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "object_x")
+        jy = model.addJoint(jx, pin.JointModelPY(), pin.SE3.Identity(), "object_y")
+        jt = model.addJoint(jy, pin.JointModelRZ(), pin.SE3.Identity(), "object_theta")
+        model.appendBodyToJoint(jt, _inertia(obj.mass, 0.0, obj.inertia), pin.SE3.Identity())
+        obj_frame = model.addFrame(pin.Frame("object", jt, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+        grasp_frames = tuple(
+            model.addFrame(pin.Frame(f"grasp{i + 1}", jt, 0, _se2(*r), pin.FrameType.OP_FRAME))
+            for i, r in enumerate(obj.grasp_points)
+        )
+        contact_frames = tuple(
+            tuple(
+                model.addFrame(pin.Frame(f"{w.name}_point{k + 1}", jt, 0, _se2(*p), pin.FrameType.OP_FRAME))
+                for k, p in enumerate(w.contact_points)
+            )
+            for w in scenario.walls
+        )
+        obj_idx = np.arange(idx, idx + 3)
+        idx += 3
+
+    robot = np.concatenate([base_idx, *arm_idx]).astype(int)
+    if base.mode == "free_flying":
+        actuated = robot
+    else:
+        actuated = np.concatenate(arm_idx).astype(int)
+    layout = Layout(nq=idx, base=base_idx, arms=tuple(arm_idx), object=obj_idx, robot=robot, actuated=actuated)
+    frames = {"ee": tuple(ee_frames), "grasp": grasp_frames, "contact": contact_frames, "object": obj_frame, "base": base_frame}
+    assert model.nq == model.nv == idx
+    return model, layout, frames
+
+
+def _symmetric(M):
+    # Pinocchio fills the upper triangle of the mass matrix.
+    return np.triu(M) + np.triu(M, 1).T
+
+
+@dataclass
+class PlantEvaluation:
+    """Everything the plant computed at one state under one command.
+
+    Attributes
+    ----------
+    qdd : ndarray, shape (nq,)
+        Generalised accelerations.
+    grasp_forces : list of ndarray
+        ``F_e`` of each arm's grasp: the force (and, for rigid grasps, the
+        moment about the grasp point) the end-effector applies to the object,
+        world frame. Shape (2,) for pivot and rcc, (3,) for rigid.
+    contact_force : ndarray, shape (3,)
+        The walls' total wrench on the object about its CM (f_x, f_y, n_z).
+    contact_points : ndarray, shape (n_contacts, 2)
+        World positions of the wall contact points.
+    contact_normal_forces : ndarray, shape (n_contacts,)
+        Normal force at each contact point (0 when apart).
+    constraint_error : float
+        Norm of the exact grasps' position violation (m).
+    """
+
+    qdd: np.ndarray
+    grasp_forces: list
+    contact_force: np.ndarray
+    contact_points: np.ndarray
+    contact_normal_forces: np.ndarray
+    constraint_error: float
+
+
+class Plant:
+    """The simulated system: physics only, no control.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Notes
+    -----
+    The model and its parameters are immutable after construction; the
+    Pinocchio ``data`` is scratch space reused by every evaluation.
+    """
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.model, self.layout, self.frames = build_model(scenario, include_object=True)
+        self.data = self.model.createData()
+        nq = self.layout.nq
+        self.nq = nq
+        self.nu = len(self.layout.actuated)
+        self.actuation = np.zeros((nq, self.nu))
+        self.actuation[self.layout.actuated, np.arange(self.nu)] = 1.0
+        self.grasps = scenario.grasp_of_arm
+        self.command_limit = self._limits(scenario)
+        omega = scenario.simulation.baumgarte_frequency
+        # critically damped Baumgarte: e'' + 2 w e' + w^2 e = 0
+        self._bg_d, self._bg_p = 2.0 * omega, omega**2
+        self._exact = [i for i, g in enumerate(self.grasps) if g.type in ("pivot", "rigid")]
+        self._rcc = [i for i, g in enumerate(self.grasps) if g.type == "rcc"]
+        self._n_lambda = sum(2 if self.grasps[i].type == "pivot" else 3 for i in self._exact)
+        self._zero_lambda = np.zeros(0)
+        self.walls = scenario.walls
+        q0, v0 = self._initial_state(scenario)
+        self.q0, self.v0 = q0, v0
+        self._rest = self._rest_offsets(scenario, q0)
+
+    # -- construction helpers ------------------------------------------------
+    def _limits(self, scenario):
+        lim = []
+        if scenario.base.mode == "free_flying":
+            b = scenario.base
+            lim += [b.force_limit, b.force_limit, b.torque_limit]
+        for arm in scenario.arms:
+            lim += [link.torque_limit for link in arm.links]
+        return np.array(lim, dtype=float)
+
+    def _initial_state(self, scenario):
+        L = self.layout
+        q = np.zeros(self.nq)
+        v = np.zeros(self.nq)
+        if len(L.base):
+            q[L.base] = scenario.base.pose
+            v[L.base] = scenario.base.velocity
+        for a, arm in enumerate(scenario.arms):
+            q[L.arms[a]] = arm.q0
+            v[L.arms[a]] = arm.qd0
+        init = scenario.object.initial
+        if init.pose is not None:
+            q[L.object] = init.pose
+        else:
+            # Place the object so that the chosen grasp closes exactly:
+            # x_G = p_E - R(theta) r_e (spec: "x_G(0) = p_E1(0) - r_e1").
+            point = init.at_grasp - 1
+            arm = next(i for i, g in enumerate(self.grasps) if g.point - 1 == point)
+            pin.framesForwardKinematics(self.model, self.data, q)
+            p_e = self.data.oMf[self.frames["ee"][arm]].translation[:2]
+            r = rotation(init.theta) @ np.asarray(scenario.object.grasp_points[point])
+            q[L.object] = [*(p_e - r), init.theta]
+        v[L.object] = init.velocity
+        return q, v
+
+    def _rest_offsets(self, scenario, q0):
+        pin.framesForwardKinematics(self.model, self.data, q0)
+        rest = {}
+        for i, g in enumerate(self.grasps):
+            pe = self.data.oMf[self.frames["ee"][i]]
+            pg = self.data.oMf[self.frames["grasp"][g.point - 1]]
+            if g.type == "rcc":
+                rest[i] = (pe.translation[:2] - pg.translation[:2]) if g.rest_offset == "initial" else np.asarray(g.rest_offset, float)
+            elif g.type == "rigid":
+                rest[i] = _angle(pe.rotation) - _angle(pg.rotation)
+        return rest
+
+    def initial_state(self):
+        """``(q0, v0)`` from the scenario, each shape (nq,)."""
+        return self.q0.copy(), self.v0.copy()
+
+    @property
+    def rcc_rest_offsets(self):
+        """``{arm index: d0}`` for each RCC grasp, world frame, shape (2,)."""
+        return {i: d.copy() for i, d in self._rest.items() if self.grasps[i].type == "rcc"}
+
+    def check_initial_grasps(self, tol=1e-6):
+        """Raise ScenarioError if an exact grasp does not close at t = 0."""
+        pin.framesForwardKinematics(self.model, self.data, self.q0)
+        for i in self._exact:
+            g = self.grasps[i]
+            gap = self.data.oMf[self.frames["ee"][i]].translation[:2] - self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2]
+            if np.linalg.norm(gap) > tol:
+                raise ScenarioError(
+                    f"puts grasp point {g.point} {np.linalg.norm(gap):.4g} m from arm {g.arm}'s end-effector; "
+                    f"a {g.type} grasp must start closed (use object.initial.at_grasp)",
+                    source=self.scenario.name, field="object.initial.pose")
+
+    # -- dynamics ------------------------------------------------------------
+    def clip(self, u):
+        """Apply the actuator limits to a command, shape (nu,)."""
+        return np.clip(u, -self.command_limit, self.command_limit)
+
+    def prepare(self, q, v):
+        """Compute every torque-independent term at ``(q, v)``.
+
+        Returns an opaque tuple for :meth:`solve`; two solves at the same
+        state (the held and the new command) share one call.
+        """
+        model, data, fr = self.model, self.data, self.frames
+        pin.computeAllTerms(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        tau_ext = np.zeros(self.nq)
+        grasp_forces = [None] * len(self.grasps)
+        n_l = self._n_lambda
+        Jc = np.empty((n_l, self.nq))
+        gamma = np.empty(n_l)
+        row = 0
+        err2 = 0.0
+        for i, g in enumerate(self.grasps):
+            fe, fg = fr["ee"][i], fr["grasp"][g.point - 1]
+            Je = pin.getFrameJacobian(model, data, fe, _LWA)
+            Jg = pin.getFrameJacobian(model, data, fg, _LWA)
+            pe, pg = data.oMf[fe].translation[:2], data.oMf[fg].translation[:2]
+            dJ = Je - Jg
+            dv = dJ @ v
+            if g.type == "rcc":
+                f = np.asarray(g.stiffness) * (pe - pg - self._rest[i]) + np.asarray(g.damping) * dv[:2]
+                # f acts on the object at the grasp point, -f on the end-effector
+                tau_ext -= dJ[:2].T @ f
+                grasp_forces[i] = f
+                continue
+            ae = pin.getFrameClassicalAcceleration(model, data, fe, _LWA)
+            ag = pin.getFrameClassicalAcceleration(model, data, fg, _LWA)
+            drift = ae.linear[:2] - ag.linear[:2]
+            pos_err = pe - pg
+            err2 += pos_err @ pos_err
+            Jc[row:row + 2] = dJ[:2]
+            gamma[row:row + 2] = drift + self._bg_d * dv[:2] + self._bg_p * pos_err
+            row += 2
+            if g.type == "rigid":
+                ang_err = _wrap(_angle(data.oMf[fe].rotation) - _angle(data.oMf[fg].rotation) - self._rest[i])
+                Jc[row] = dJ[5]
+                gamma[row] = (ae.angular[2] - ag.angular[2]) + self._bg_d * dv[5] + self._bg_p * ang_err
+                row += 1
+        contact = np.zeros(3)
+        cps, fns = [], []
+        x_obj = data.oMf[fr["object"]].translation[:2] if len(self.layout.object) else None
+        for w, wall in enumerate(self.walls):
+            n = np.asarray(wall.normal)
+            w0 = np.asarray(wall.point)
+            for fid in fr["contact"][w]:
+                p = data.oMf[fid].translation[:2]
+                depth = (w0 - p) @ n
+                fn = 0.0
+                if depth > 0.0:
+                    J = pin.getFrameJacobian(model, data, fid, _LWA)
+                    rate = -(J[:2] @ v) @ n
+                    fn = max(wall.stiffness * depth + wall.damping * rate, 0.0)  # unilateral
+                    if fn > 0.0:
+                        f = fn * n
+                        tau_ext += J[:2].T @ f
+                        r = p - x_obj
+                        contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
+                cps.append(p.copy())
+                fns.append(fn)
+        return (tau_ext, Jc, gamma, grasp_forces, contact, np.array(cps).reshape(-1, 2), np.array(fns), np.sqrt(err2))
+
+    def solve(self, prepared, u):
+        """Accelerations and forces at the prepared state under command ``u``.
+
+        Returns
+        -------
+        PlantEvaluation
+        """
+        tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, err = prepared
+        tau = self.actuation @ u + tau_ext
+        if len(gamma):
+            qdd = pin.forwardDynamics(self.model, self.data, tau, Jc, gamma).copy()
+            lam = self.data.lambda_c
+            # pinocchio: M qdd = tau - b + Jc^T lambda with Jc = J_ee - J_grasp,
+            # so the end-effector receives lambda and the object -lambda.
+            forces = list(grasp_forces)
+            row = 0
+            for i in self._exact:
+                k = 2 if self.grasps[i].type == "pivot" else 3
+                forces[i] = -lam[row:row + k].copy()
+                row += k
+        else:  # no exact grasp: plain H qdd = tau - C
+            qdd = np.linalg.solve(_symmetric(self.data.M), tau - self.data.nle)
+            forces = list(grasp_forces)
+        return PlantEvaluation(qdd, forces, contact, cps, fns, err)
+
+    def evaluate(self, q, v, u):
+        """One-shot :meth:`prepare` + :meth:`solve` at ``(q, v)`` under ``u``."""
+        return self.solve(self.prepare(q, v), u)
+
+    def acceleration(self, q, v, u):
+        """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,)."""
+        return self.evaluate(q, v, u).qdd
+
+    # -- energy and momentum (validation) -------------------------------------
+    def kinetic_energy(self, q, v):
+        """0.5 v^T H(q) v, from Pinocchio's mass matrix."""
+        pin.crba(self.model, self.data, q)
+        H = _symmetric(self.data.M)
+        return 0.5 * v @ H @ v
+
+    def potential_energy(self, q):
+        """Elastic energy of the RCC springs and walls (microgravity), J."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        energy = 0.0
+        for i in self._rcc:
+            g = self.grasps[i]
+            d = self.data.oMf[self.frames["ee"][i]].translation[:2] - self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2] - self._rest[i]
+            energy += 0.5 * np.sum(np.asarray(g.stiffness) * d**2)
+        for w, wall in enumerate(self.walls):
+            for fid in self.frames["contact"][w]:
+                depth = (np.asarray(wall.point) - self.data.oMf[fid].translation[:2]) @ np.asarray(wall.normal)
+                if depth > 0:
+                    energy += 0.5 * wall.stiffness * depth**2
+        if np.any(self.model.gravity.linear):
+            energy += pin.computePotentialEnergy(self.model, self.data, q)
+        return energy
+
+    def momentum(self, q, v):
+        """Total linear and angular momentum about the world origin, shape (3,): (p_x, p_y, L_z)."""
+        pin.forwardKinematics(self.model, self.data, q, v)
+        p = np.zeros(2)
+        L = 0.0
+        for j in range(1, self.model.njoints):
+            Y = self.model.inertias[j]
+            if Y.mass == 0.0:
+                continue
+            oMi = self.data.oMi[j]
+            h = oMi.act(Y * self.data.v[j])  # body momentum, world frame, about the origin
+            p += h.linear[:2]
+            L += h.angular[2]
+        return np.array([p[0], p[1], L])
+
+    def constraint_error(self, q):
+        """Norm of the exact grasps' position violation at ``q`` (m)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        err = 0.0
+        for i in self._exact:
+            g = self.grasps[i]
+            d = self.data.oMf[self.frames["ee"][i]].translation[:2] - self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2]
+            err += d @ d
+        return float(np.sqrt(err))
+
+
+def _angle(R):
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class RobotModel:
+    """What a controller may know of the robot: its dynamics and kinematics.
+
+    Built from a scenario (possibly a perturbed copy, for model error). Only
+    the robot (base and arms) is modelled; the object is :class:`ObjectModel`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Notes
+    -----
+    Call :meth:`update` once per sample, then read the properties. ``H``,
+    ``C`` and Jacobians are over the robot's own coordinates
+    (``layout.robot`` order: base pose, then each arm's joints).
+    """
+
+    def __init__(self, scenario):
+        self.model, self.layout, self.frames = build_model(scenario, include_object=False)
+        self.data = self.model.createData()
+        self.n = self.layout.nq
+        self.n_arms = len(self.layout.arms)
+        self.base_moves = scenario.base.mode != "fixed"
+        self.base_actuated = scenario.base.mode == "free_flying"
+
+    def update(self, q, v):
+        """Compute H, C, Jacobians and Jdot v at the robot state ``(q, v)``, each shape (n,)."""
+        pin.computeAllTerms(self.model, self.data, q, v)
+        pin.updateFramePlacements(self.model, self.data)
+        self._v = v
+
+    @property
+    def H(self):
+        """Mass matrix H(q), shape (n, n) (Eq. 2)."""
+        return _symmetric(self.data.M)
+
+    @property
+    def C(self):
+        """Nonlinear velocity terms C(q, qdot), shape (n,) (Eq. 2)."""
+        return self.data.nle.copy()
+
+    def ee_pose(self, arm):
+        """End-effector pose (x, y, phi), shape (3,)."""
+        M = self.data.oMf[self.frames["ee"][arm]]
+        return np.array([M.translation[0], M.translation[1], _angle(M.rotation)])
+
+    def ee_jacobian(self, arm, rows=TASK_ROWS):
+        """End-effector Jacobian (world-aligned), shape (len(rows), n)."""
+        return pin.getFrameJacobian(self.model, self.data, self.frames["ee"][arm], _LWA)[rows]
+
+    def ee_bias_acceleration(self, arm, rows=TASK_ROWS):
+        """Jdot qdot of the end-effector (classical acceleration at zero qdd), shape (len(rows),)."""
+        a = pin.getFrameClassicalAcceleration(self.model, self.data, self.frames["ee"][arm], _LWA)
+        return a.vector[rows]
+
+    def base_pose(self, q):
+        """Base pose (x, y, theta), shape (3,) (only when the base moves)."""
+        return q[self.layout.base]
+
+
+class ObjectModel:
+    """What a controller may know of the object: Eq. 7's M and F_omega, and the grasp.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+
+    def __init__(self, scenario):
+        obj = scenario.object
+        self.mass = obj.mass
+        self.inertia = obj.inertia
+        self.grasp_points = np.array(obj.grasp_points, dtype=float)
+        self.M = np.diag([obj.mass, obj.mass, obj.inertia])
+
+    def mass_matrix(self, x):
+        """M of Eq. 7, shape (3, 3)."""
+        return self.M
+
+    def nonlinear_terms(self, x, xdot):
+        """F_omega of Eq. 7, shape (3,): zero for a planar rigid body with no rotor."""
+        return np.zeros(3)

@@ -1,0 +1,620 @@
+"""Scenarios: typed, frozen dataclasses loaded strictly from YAML.
+
+A scenario carries every number of one experiment: the spacecraft base, the
+arms (Table 1's format), the object, the grasps, the walls, the desired
+trajectory, the target impedance, the contact-force estimator and the
+simulation settings. Loading is strict: an unknown key, a wrong shape or a
+non-physical value raises :class:`~micbench.errors.ScenarioError` whose
+one-line message names the file, the field and what is allowed.
+
+Overrides (``--set object.mass=6``) are applied to the raw YAML tree before
+validation; values are parsed with :func:`yaml.safe_load`, never ``eval``.
+
+Planar convention: positions are ``(x, y)``, poses ``(x, y, theta)`` with
+``theta`` counter-clockwise from +x, wrenches ``(f_x, f_y, n_z)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import ScenarioError
+
+__all__ = [
+    "LinkSpec",
+    "ArmSpec",
+    "BaseSpec",
+    "ObjectSpec",
+    "ObjectInitialSpec",
+    "GraspSpec",
+    "WallSpec",
+    "TrajectorySpec",
+    "ImpedanceSpec",
+    "EstimatorSpec",
+    "SimulationSpec",
+    "Scenario",
+    "load_scenario",
+    "scenario_from_dict",
+    "apply_overrides",
+    "parse_override",
+]
+
+
+class _Invalid(Exception):
+    """Raised by a field parser; the loader adds the file and the field path."""
+
+
+# --------------------------------------------------------------------------
+# field parsers: each takes the raw YAML value and returns the typed value
+# --------------------------------------------------------------------------
+_FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+def _number(value, what="a number"):
+    # PyYAML follows YAML 1.1, which reads 2e4 or 2.0e4 (no exponent sign)
+    # as text; accept such literals as the numbers a researcher meant.
+    if isinstance(value, str) and _FLOAT_TEXT.match(value.strip()):
+        value = float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _Invalid(f"must be {what}, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise _Invalid(f"must be {what} (finite), got {value!r}")
+    return value
+
+
+def real(value):
+    return _number(value)
+
+
+def positive(value):
+    v = _number(value, "a positive number")
+    if v <= 0:
+        raise _Invalid(f"must be a positive number, got {value!r}")
+    return v
+
+
+def nonnegative(value):
+    v = _number(value, "a number >= 0")
+    if v < 0:
+        raise _Invalid(f"must be a number >= 0, got {value!r}")
+    return v
+
+
+def integer(value):
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _Invalid(f"must be an integer, got {value!r}")
+    return value
+
+
+def text(value):
+    if not isinstance(value, str):
+        raise _Invalid(f"must be a string, got {value!r}")
+    return value
+
+
+def choice(*options):
+    def parse(value):
+        if value not in options:
+            raise _Invalid(f"must be one of {', '.join(map(str, options))}; got {value!r}")
+        return value
+
+    parse.options = options
+    return parse
+
+
+def vector(length, element=real, what="numbers"):
+    def parse(value):
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and length is None:
+            value = [value]
+        if not isinstance(value, (list, tuple)):
+            raise _Invalid(f"must be a list of {length or 'any number of'} {what}, got {value!r}")
+        if length is not None and len(value) != length:
+            raise _Invalid(f"must be a list of {length} {what}, got {len(value)}: {value!r}")
+        out = []
+        for i, v in enumerate(value):
+            try:
+                out.append(element(v))
+            except _Invalid as exc:
+                raise _Invalid(f"entry {i}: {exc}") from None
+        return tuple(out)
+
+    return parse
+
+
+def optional(parser):
+    def parse(value):
+        return None if value is None else parser(value)
+
+    return parse
+
+
+def nested(cls):
+    def parse(value):
+        return _build(cls, value)
+
+    return parse
+
+
+def list_of(cls, min_length=0):
+    def parse(value):
+        if not isinstance(value, list):
+            raise _Invalid(f"must be a list of mappings, got {value!r}")
+        if len(value) < min_length:
+            raise _Invalid(f"must have at least {min_length} entries, got {len(value)}")
+        out = []
+        for i, v in enumerate(value):
+            try:
+                out.append(_build(cls, v))
+            except _FieldInvalid as exc:
+                raise _FieldInvalid(f"{i}.{exc.path}", exc.message) from None
+            except _Invalid as exc:
+                raise _FieldInvalid(str(i), str(exc)) from None
+        return tuple(out)
+
+    return parse
+
+
+def mapping(value):
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise _Invalid(f"must be a mapping, got {value!r}")
+    return dict(value)
+
+
+class _FieldInvalid(Exception):
+    def __init__(self, path, message):
+        super().__init__(f"{path}: {message}")
+        self.path = path
+        self.message = message
+
+
+def _f(parser: Callable, default=dataclasses.MISSING, doc: str = "", unit: str = ""):
+    """A scenario field: its parser, default, one-line meaning and unit."""
+    kwargs = {"metadata": {"parse": parser, "doc": doc, "unit": unit}}
+    if default is not dataclasses.MISSING:
+        if isinstance(default, (list, dict)):
+            kwargs["default_factory"] = lambda d=default: type(d)(d)
+        else:
+            kwargs["default"] = default
+    return field(**kwargs)
+
+
+def _build(cls, data):
+    """Build dataclass ``cls`` from a YAML mapping, strictly."""
+    if not isinstance(data, dict):
+        raise _Invalid(f"must be a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls))}; got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            close = [n for n in fields if _similar(str(key), n)]
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise _FieldInvalid(str(key), f"unknown key{hint}; allowed: {', '.join(fields)}")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise _FieldInvalid(name, f"is required ({f.metadata.get('doc', '')})".replace(" ()", ""))
+            continue
+        try:
+            kwargs[name] = f.metadata["parse"](data[name])
+        except _FieldInvalid as exc:
+            raise _FieldInvalid(f"{name}.{exc.path}", exc.message) from None
+        except _Invalid as exc:
+            raise _FieldInvalid(name, str(exc)) from None
+    try:
+        return cls(**kwargs)
+    except _FieldInvalid:
+        raise
+    except _Invalid as exc:  # a cross-field check in __post_init__
+        raise _FieldInvalid(getattr(exc, "path", "?"), str(exc)) from None
+
+
+def _similar(a, b):
+    a, b = a.lower(), b.lower()
+    if a == b:
+        return True
+    if abs(len(a) - len(b)) > 2:
+        return False
+    # one edit or a transposition apart, or same letters
+    return sorted(a) == sorted(b) or sum(x != y for x, y in zip(a, b)) <= 1 and abs(len(a) - len(b)) <= 1
+
+
+def _invalid(path, message):
+    exc = _Invalid(message)
+    exc.path = path
+    return exc
+
+
+# --------------------------------------------------------------------------
+# the scenario's parts
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LinkSpec:
+    """One link of an arm, in Table 1's format (planar: lengths along the link)."""
+
+    length: float = _f(positive, doc="joint-to-joint length", unit="m")
+    com: float = _f(nonnegative, doc="distance of the centre of mass from the proximal joint, along the link", unit="m")
+    mass: float = _f(positive, doc="link mass", unit="kg")
+    inertia: float = _f(positive, doc="moment of inertia about the centre of mass", unit="kg m^2")
+    torque_limit: float = _f(positive, doc="joint torque limit (commands are clipped)", unit="N m")
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """An arm: a chain of revolute joints mounted on the base."""
+
+    links: tuple = _f(list_of(LinkSpec, 1), doc="links from the base outward")
+    q0: tuple = _f(vector(None), doc="initial joint angles (q1 from the mount's x axis, then relative)", unit="rad")
+    mount: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="joint 1 pose on the base (x, y, angle)", unit="m, rad")
+    qd0: tuple | None = _f(optional(vector(None)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
+    name: str | None = _f(optional(text), default=None, doc="label used in tables")
+
+    def __post_init__(self):
+        n = len(self.links)
+        if len(self.q0) != n:
+            raise _invalid("q0", f"must have one angle per link ({n}), got {len(self.q0)}")
+        if self.qd0 is None:
+            object.__setattr__(self, "qd0", (0.0,) * n)
+        elif len(self.qd0) != n:
+            raise _invalid("qd0", f"must have one rate per link ({n}), got {len(self.qd0)}")
+
+
+@dataclass(frozen=True)
+class BaseSpec:
+    """The spacecraft base."""
+
+    mode: str = _f(choice("fixed", "free_flying", "free_floating"), doc="fixed, free_flying (actuated base wrench) or free_floating (no base actuation)")
+    mass: float = _f(positive, default=500.0, doc="base mass", unit="kg")
+    inertia: float = _f(positive, default=100.0, doc="base moment of inertia about its centre of mass", unit="kg m^2")
+    pose: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial pose of the base centre of mass (x, y, theta)", unit="m, rad")
+    velocity: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial base velocity (vx, vy, omega)", unit="m/s, rad/s")
+    force_limit: float = _f(positive, default=200.0, doc="free_flying: thruster force limit per axis", unit="N")
+    torque_limit: float = _f(positive, default=100.0, doc="free_flying: base torque limit", unit="N m")
+
+
+@dataclass(frozen=True)
+class ObjectInitialSpec:
+    """Where the object starts: attached at a grasp, or at an explicit pose."""
+
+    at_grasp: int | None = _f(optional(integer), default=None, doc="place the object so this grasp (1-based) closes exactly")
+    pose: tuple | None = _f(optional(vector(3)), default=None, doc="explicit pose (x_G, y_G, theta)", unit="m, rad")
+    theta: float = _f(real, default=0.0, doc="initial orientation when placed at a grasp", unit="rad")
+    velocity: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial object rate", unit="m/s, rad/s")
+
+    def __post_init__(self):
+        if (self.at_grasp is None) == (self.pose is None):
+            raise _invalid("at_grasp", "give exactly one of object.initial.at_grasp or object.initial.pose")
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """The held object: a rigid body with grasp points in its own frame."""
+
+    mass: float = _f(positive, doc="object mass m", unit="kg")
+    inertia: float = _f(positive, doc="moment of inertia I_G about the centre of mass", unit="kg m^2")
+    grasp_points: tuple = _f(vector(None, vector(2), "points [x, y]"), doc="grasp points r_e^0 in the object frame", unit="m")
+    initial: ObjectInitialSpec = _f(nested(ObjectInitialSpec), doc="initial placement")
+
+    def __post_init__(self):
+        if not self.grasp_points:
+            raise _invalid("grasp_points", "must list at least one point [x, y]")
+
+
+@dataclass(frozen=True)
+class GraspSpec:
+    """How an arm's end-effector holds a grasp point."""
+
+    arm: int = _f(integer, doc="arm number (1-based)")
+    point: int = _f(integer, doc="grasp point number (1-based)")
+    type: str = _f(choice("pivot", "rigid", "rcc"), doc="pivot (force only, exact), rigid (weld, exact) or rcc (spring-damper, force only)")
+    stiffness: tuple | None = _f(optional(vector(2, nonnegative)), default=None, doc="rcc: K_e diagonal", unit="N/m")
+    damping: tuple | None = _f(optional(vector(2, nonnegative)), default=None, doc="rcc: B_e diagonal", unit="N s/m")
+    rest_offset: Any = _f(lambda v: v if v == "initial" else vector(2)(v), default="initial",
+                          doc="rcc: rest offset d0 = p_E - p_g (inertial), or 'initial' for tension-free at t = 0", unit="m")
+
+    def __post_init__(self):
+        if self.type == "rcc":
+            for name in ("stiffness", "damping"):
+                if getattr(self, name) is None:
+                    raise _invalid(name, "is required for an rcc grasp (two numbers, diagonal)")
+        else:
+            for name in ("stiffness", "damping"):
+                if getattr(self, name) is not None:
+                    raise _invalid(name, f"applies to rcc grasps only, not {self.type}")
+
+
+@dataclass(frozen=True)
+class WallSpec:
+    """A unilateral penalty wall (a line in the plane)."""
+
+    point: tuple = _f(vector(2), doc="a point on the wall", unit="m")
+    normal: tuple = _f(vector(2), doc="normal pointing from the wall into free space")
+    stiffness: float = _f(positive, doc="penalty stiffness k_w", unit="N/m")
+    contact_points: tuple = _f(vector(None, vector(2), "points [x, y]"), doc="object-frame points that can touch the wall", unit="m")
+    damping: float = _f(nonnegative, default=0.0, doc="penalty damping (acts only while in contact, never pulls)", unit="N s/m")
+    name: str = _f(text, default="wall", doc="label")
+
+    def __post_init__(self):
+        norm = math.hypot(*self.normal)
+        if norm < 1e-12:
+            raise _invalid("normal", "must be a non-zero vector")
+        object.__setattr__(self, "normal", tuple(c / norm for c in self.normal))
+        if not self.contact_points:
+            raise _invalid("contact_points", "must list at least one object point [x, y]")
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """Desired object motion x_des(t) = final + (start - final) exp(-t / time_constant)."""
+
+    start: tuple = _f(vector(3), doc="x_des(0): (x_G, y_G, theta)", unit="m, rad")
+    final: tuple = _f(vector(3), doc="x_des(infinity)", unit="m, rad")
+    time_constant: float = _f(positive, doc="time constant of the exponential approach", unit="s")
+    type: str = _f(choice("exponential"), default="exponential", doc="trajectory family")
+
+
+@dataclass(frozen=True)
+class ImpedanceSpec:
+    """Target impedance M_d edd + K_d ed + K_p e + F = 0, for the object and each body alike (diagonals)."""
+
+    M_d: tuple = _f(vector(3, positive), doc="desired mass diagonal (x, y, theta)", unit="kg, kg m^2")
+    K_d: tuple = _f(vector(3, nonnegative), doc="damping diagonal", unit="N s/m, N m s/rad")
+    K_p: tuple = _f(vector(3, nonnegative), doc="stiffness diagonal", unit="N/m, N m/rad")
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """The contact-force estimator (Eq. 13-14)."""
+
+    type: str = _f(choice("finite_difference", "low_pass", "exact"), doc="finite_difference, low_pass (finite difference + first-order filter) or exact (truth)")
+    dt: float = _f(positive, default=0.010, doc="finite-difference spacing Delta t of Eq. 14", unit="s")
+    formula: str = _f(choice("second_difference", "velocity_difference"), default="second_difference",
+                      doc="Eq. 14b (poses) or Eq. 14a (rates)")
+    cutoff: float | None = _f(optional(positive), default=None, doc="low_pass: cut-off frequency", unit="Hz")
+
+    def __post_init__(self):
+        if self.type == "low_pass" and self.cutoff is None:
+            raise _invalid("cutoff", "is required for a low_pass estimator (Hz)")
+        if self.type != "low_pass" and self.cutoff is not None:
+            raise _invalid("cutoff", f"applies to the low_pass estimator only, not {self.type}")
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Sampling, integration and stop conditions."""
+
+    duration: float = _f(positive, doc="simulated time", unit="s")
+    control_rate: float = _f(positive, default=1000.0, doc="controller sampling rate (zero-order hold)", unit="Hz")
+    step: float = _f(positive, default=0.001, doc="fixed integration step of the plant", unit="s")
+    integrator: str = _f(choice("rk4", "rk2", "euler"), default="rk4", doc="fixed-step method")
+    baumgarte_frequency: float = _f(positive, default=50.0, doc="Baumgarte stabilisation natural frequency of exact grasps", unit="rad/s")
+    divergence_speed: float = _f(positive, default=1.0e3, doc="a state rate above this is called divergence", unit="m/s or rad/s")
+
+    def __post_init__(self):
+        period = 1.0 / self.control_rate
+        ratio = period / self.step
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise _invalid("step", f"must divide the control period {period:g} s into a whole number of steps, got {self.step:g} s")
+        samples = self.duration * self.control_rate
+        if abs(samples - round(samples)) > 1e-6:
+            raise _invalid("duration", f"must be a whole number of control periods ({period:g} s), got {self.duration:g} s")
+
+    @property
+    def control_period(self) -> float:
+        return 1.0 / self.control_rate
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.control_period / self.step))
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.duration * self.control_rate))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment, every number explicit.
+
+    Build with :func:`load_scenario` (from YAML, strict) or
+    :func:`scenario_from_dict`; change with :func:`dataclasses.replace` or
+    overrides.
+    """
+
+    name: str = _f(text, doc="short name (used in result paths)")
+    base: BaseSpec = _f(nested(BaseSpec), doc="spacecraft base")
+    arms: tuple = _f(list_of(ArmSpec, 1), doc="the arms, arm 1 first")
+    object: ObjectSpec = _f(nested(ObjectSpec), doc="the held object")
+    grasps: tuple = _f(list_of(GraspSpec, 1), doc="one grasp per arm")
+    trajectory: TrajectorySpec = _f(nested(TrajectorySpec), doc="desired object motion")
+    impedance: ImpedanceSpec = _f(nested(ImpedanceSpec), doc="target impedance")
+    estimator: EstimatorSpec = _f(nested(EstimatorSpec), doc="contact-force estimator")
+    simulation: SimulationSpec = _f(nested(SimulationSpec), doc="sampling and integration")
+    description: str = _f(text, default="", doc="what the scenario tests")
+    seed: int = _f(integer, default=0, doc="random seed (noise, sampling); same seed, same numbers")
+    gravity: tuple = _f(vector(2), default=(0.0, 0.0), doc="gravity (microgravity by default)", unit="m/s^2")
+    walls: tuple = _f(list_of(WallSpec), default=(), doc="penalty walls")
+    external_wrench: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="F_o: other constant wrench on the object", unit="N, N m")
+    controllers: dict = _f(mapping, default={}, doc="per-controller options, keyed by controller name")
+
+    def __post_init__(self):
+        n_arms = len(self.arms)
+        n_points = len(self.object.grasp_points)
+        seen_arms, seen_points = set(), set()
+        for i, g in enumerate(self.grasps):
+            if not 1 <= g.arm <= n_arms:
+                raise _invalid(f"grasps.{i}.arm", f"must be an arm number 1..{n_arms}, got {g.arm}")
+            if not 1 <= g.point <= n_points:
+                raise _invalid(f"grasps.{i}.point", f"must be a grasp point number 1..{n_points}, got {g.point}")
+            if g.arm in seen_arms:
+                raise _invalid(f"grasps.{i}.arm", f"arm {g.arm} already holds a grasp point; each arm holds one")
+            if g.point in seen_points:
+                raise _invalid(f"grasps.{i}.point", f"grasp point {g.point} is already held")
+            seen_arms.add(g.arm)
+            seen_points.add(g.point)
+        if seen_arms != set(range(1, n_arms + 1)):
+            missing = sorted(set(range(1, n_arms + 1)) - seen_arms)
+            raise _invalid("grasps", f"every arm must hold a grasp point; arm(s) {missing} hold none")
+        ag = self.object.initial.at_grasp
+        if ag is not None:
+            types = {g.point: g.type for g in self.grasps}
+            if ag not in types or types[ag] == "rcc":
+                exact = sorted(p for p, t in types.items() if t != "rcc")
+                raise _invalid("object.initial.at_grasp", f"must be a point held by a pivot or rigid grasp ({exact}), got {ag}")
+        if self.estimator.type != "exact":
+            ratio = self.estimator.dt * self.simulation.control_rate
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+                raise _invalid("estimator.dt", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.estimator.dt:g} s")
+
+    # ---------------------------------------------------------------
+    @property
+    def grasp_of_arm(self) -> tuple:
+        """``grasp_of_arm[i]`` is the :class:`GraspSpec` of arm ``i`` (0-based)."""
+        by_arm = {g.arm: g for g in self.grasps}
+        return tuple(by_arm[i + 1] for i in range(len(self.arms)))
+
+    def to_dict(self) -> dict:
+        """Plain-data form (lists and floats), as it would be written to YAML."""
+        return _plain(dataclasses.asdict(self))
+
+    def content_hash(self) -> str:
+        """SHA-256 of the canonical, fully resolved scenario (after overrides)."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+# --------------------------------------------------------------------------
+# loading and overrides
+# --------------------------------------------------------------------------
+def scenario_from_dict(data: dict, *, source: str = "<dict>") -> Scenario:
+    """Build a :class:`Scenario` from a raw mapping, strictly.
+
+    Raises
+    ------
+    ScenarioError
+        With ``source`` and the dotted field path, on any invalid entry.
+    """
+    try:
+        return _build(Scenario, data)
+    except _FieldInvalid as exc:
+        raise ScenarioError(exc.message, source=source, field=exc.path) from None
+    except _Invalid as exc:
+        raise ScenarioError(str(exc), source=source, field=getattr(exc, "path", None)) from None
+
+
+def parse_override(text_: str) -> tuple[list, Any]:
+    """Split ``"a.b.0.c=value"`` into a key path and a ``yaml.safe_load``-ed value."""
+    import yaml
+
+    if "=" not in text_:
+        raise ScenarioError("an override must look like key.path=value (e.g. object.mass=6)", source="--set", field=text_)
+    key, _, raw = text_.partition("=")
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ScenarioError("the key path is empty or has an empty part", source="--set", field=text_)
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"value {raw!r} is not valid YAML ({str(exc).splitlines()[0]})", source="--set", field=key) from None
+    path = [int(p) if p.lstrip("-").isdigit() else p for p in key.split(".")]
+    return path, value
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """Return a deep copy of ``data`` with each ``key.path=value`` override applied, in order."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for item in overrides:
+        path, value = parse_override(item)
+        node = data
+        for depth, part in enumerate(path[:-1]):
+            where = ".".join(map(str, path[: depth + 1]))
+            if isinstance(node, dict):
+                if part not in node or node[part] is None:
+                    node[part] = {}
+                node = node[part]
+            elif isinstance(node, list) and isinstance(part, int):
+                if not -len(node) <= part < len(node):
+                    raise ScenarioError(f"index {part} is out of range (the list has {len(node)} entries)", source="--set", field=where)
+                node = node[part]
+            else:
+                raise ScenarioError(f"cannot index {type(node).__name__} with {part!r}", source="--set", field=where)
+        last = path[-1]
+        if isinstance(node, dict):
+            node[last] = value
+        elif isinstance(node, list) and isinstance(last, int) and -len(node) <= last < len(node):
+            node[last] = value
+        else:
+            raise ScenarioError(f"cannot set {last!r} here", source="--set", field=".".join(map(str, path)))
+    return data
+
+
+def load_scenario(path, overrides=()) -> Scenario:
+    """Load a scenario YAML file strictly, applying ``key=value`` overrides.
+
+    Parameters
+    ----------
+    path : str or Path
+        The YAML file.
+    overrides : sequence of str
+        ``"key.path=value"`` items, applied in order after the file.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file, the field and what is allowed.
+    """
+    import yaml
+
+    path = Path(path)
+    source = str(path)
+    try:
+        raw_text = path.read_text()
+    except FileNotFoundError:
+        raise ScenarioError("file not found", source=source) from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read ({exc.strerror})", source=source) from None
+    try:
+        data = yaml.safe_load(raw_text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark else None
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ScenarioError(f"not valid YAML: {problem}", source=source, field=where) from None
+    if not isinstance(data, dict):
+        raise ScenarioError("must be a YAML mapping of scenario fields", source=source)
+    data.setdefault("name", path.stem)
+    data = apply_overrides(data, overrides)
+    if overrides:
+        source = f"{source} (with --set)"
+    return scenario_from_dict(data, source=source)
+
+
+def field_docs(cls=Scenario, prefix="") -> list[tuple[str, str, str]]:
+    """``(dotted name, unit, meaning)`` for every field, for documentation."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        rows.append((prefix + f.name, f.metadata.get("unit", ""), f.metadata.get("doc", "")))
+    return rows

@@ -1,0 +1,248 @@
+"""The simulator: joins a plant and a controller, sampled with a zero-order hold.
+
+At each sample t_k (assumption A3 of the paper scenario):
+
+1. the sensors are read with the previous, held command still acting
+   (joint and object state, the pin's constraint force, the RCC force);
+2. the controller computes the new command from them; the plant's actuator
+   limits clip it;
+3. the plant is integrated to t_(k+1) with a fixed-step method
+   (``simulation.integrator``, ``simulation.step``) under the held command.
+
+A run that diverges (non-finite state or a rate above
+``simulation.divergence_speed``) or whose controller fails is a result with
+``status`` "diverged" or "failed" and the time it happened, not a crash.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .controllers import make_controller
+from .controllers.base import Measurement
+from .errors import ControllerError
+from .plant.model import TASK_ROWS, Plant, _LWA
+from .task import desired_ee_motion, grasp_offsets, make_trajectory
+
+__all__ = ["SimulationResult", "simulate"]
+
+
+@dataclass
+class SimulationResult:
+    """The record of one run, sampled at the control rate.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    controller : str
+    status : {"ok", "diverged", "failed"}
+    message : str
+        Empty when ok; otherwise e.g. ``"diverged at t = 2.310 s"``.
+    signals : dict of str to ndarray
+        Time series, each shape (n_samples,) (see :meth:`to_pandas`).
+    wall_time : float
+        Seconds spent in the simulation loop.
+    """
+
+    scenario: object
+    controller: str
+    status: str
+    message: str
+    signals: dict
+    wall_time: float
+    simulated_time: float
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self):
+        """Simulated seconds per wall-clock second."""
+        return self.simulated_time / self.wall_time if self.wall_time > 0 else float("inf")
+
+    def to_pandas(self):
+        """The time series as a :class:`pandas.DataFrame`, one row per control sample."""
+        import pandas as pd
+
+        return pd.DataFrame(self.signals)
+
+    def metrics(self):
+        """The documented metrics (:mod:`micbench.metrics`), as an ordered dict."""
+        from .metrics import compute_metrics
+
+        return compute_metrics(self)
+
+    def plot(self):
+        """The paper's six-panel figure (Fig. 4 layout); returns a matplotlib Figure."""
+        from .plots import plot_result
+
+        return plot_result(self)
+
+
+def _rk_step(plant, q, v, u, h, k1, method):
+    """One fixed step of the plant ODE (qdot = v, vdot = qdd(q, v, u))."""
+    acc = plant.acceleration
+    if method == "euler":  # semi-implicit (symplectic) Euler
+        v1 = v + h * k1
+        return q + h * v1, v1
+    if method == "rk2":  # explicit midpoint
+        qm, vm = q + 0.5 * h * v, v + 0.5 * h * k1
+        return q + h * vm, v + h * acc(qm, vm, u)
+    a2q, a2v = v + 0.5 * h * k1, None
+    a2v = acc(q + 0.5 * h * v, a2q, u)
+    a3q = v + 0.5 * h * a2v
+    a3v = acc(q + 0.5 * h * a2q, a3q, u)
+    a4q = v + h * a3v
+    a4v = acc(q + h * a3q, a4q, u)
+    q_new = q + (h / 6.0) * (v + 2.0 * a2q + 2.0 * a3q + a4q)
+    v_new = v + (h / 6.0) * (k1 + 2.0 * a2v + 2.0 * a3v + a4v)
+    return q_new, v_new
+
+
+def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
+    """Run one scenario with one controller.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : str
+        A registered name or ``"module:Class"``.
+    controller_obj : Controller, optional
+        An already built controller (overrides ``controller``).
+    progress : callable, optional
+        Called as ``progress(k, n_samples)`` every 100 samples.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    plant = Plant(scenario)
+    plant.check_initial_grasps()
+    ctrl = controller_obj or make_controller(controller, scenario, source=source)
+    name = getattr(ctrl, "name", controller)
+    sim = scenario.simulation
+    T, h, nsub, N = sim.control_period, sim.step, sim.substeps, sim.samples
+    L = plant.layout
+    n_arms = len(L.arms)
+    ncmd = plant.nu
+    traj = make_trajectory(scenario.trajectory)
+    grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in plant.grasps], float)
+
+    n = N + 1
+    sig = {k: np.full(n, np.nan) for k in ("t", "obj_x", "obj_y", "obj_theta", "err_x", "err_y", "err_theta",
+                                           "derr_x", "derr_y", "derr_theta", "dderr_x", "dderr_y", "dderr_theta",
+                                           "fc_x", "fc_y", "fc_n", "fc_est_x", "fc_est_y", "fc_est_n", "constraint_drift")}
+    tau_names = []
+    if scenario.base.mode == "free_flying":
+        tau_names += ["f_base_x", "f_base_y", "n_base"]
+    for a, arm in enumerate(scenario.arms):
+        tau_names += [f"tau_{a + 1}_{j + 1}" for j in range(len(arm.links))]
+    for nm in tau_names:
+        sig[nm] = np.full(n, np.nan)
+        sig[nm.replace("tau_", "tau_cmd_", 1) if nm.startswith("tau_") else nm + "_cmd"] = np.full(n, np.nan)
+    cmd_names = [nm.replace("tau_", "tau_cmd_", 1) if nm.startswith("tau_") else nm + "_cmd" for nm in tau_names]
+    for a in range(n_arms):
+        for c in ("x", "y", "phi"):
+            for pre in ("ee{}_", "ee{}_err_", "ee{}_derr_", "ee{}_dderr_"):
+                sig[pre.format(a + 1) + c] = np.full(n, np.nan)
+        for c in ("x", "y"):
+            sig[f"fe{a + 1}_{c}"] = np.full(n, np.nan)
+    if plant.walls:
+        for w, wall in enumerate(plant.walls):
+            for kk in range(len(wall.contact_points)):
+                sig[f"contact{w + 1}_{kk + 1}_x"] = np.full(n, np.nan)
+                sig[f"contact{w + 1}_{kk + 1}_y"] = np.full(n, np.nan)
+
+    q, v = plant.initial_state()
+    u_held = np.zeros(ncmd)  # before t = 0 nothing is commanded
+    state = None
+    offsets = None
+    status, message = "ok", ""
+    model, data = plant.model, plant.data
+    wall_start = time.perf_counter()
+    k_done = -1
+    for k in range(n):
+        t = k * T
+        prepared = plant.prepare(q, v)
+        sensed = plant.solve(prepared, u_held)
+        meas = Measurement(t, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(sensed.grasp_forces), sensed.contact_force)
+        # end-effector kinematics of the plant, for the logs (world frame)
+        ee_p = np.empty((n_arms, 3))
+        ee_J = []
+        ee_b = np.empty((n_arms, 3))
+        for a in range(n_arms):
+            fid = plant.frames["ee"][a]
+            M = data.oMf[fid]
+            ee_p[a] = (M.translation[0], M.translation[1], np.arctan2(M.rotation[1, 0], M.rotation[0, 0]))
+            ee_J.append(pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS])
+            ee_b[a] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
+        try:
+            if state is None:
+                state = ctrl.initial_state(meas)
+                offsets = grasp_offsets(scenario, ee_p, q[L.object])
+            u_cmd, state, info = ctrl.step(t, meas, state)
+            u_cmd = np.asarray(u_cmd, float)
+            if u_cmd.shape != (ncmd,) or not np.all(np.isfinite(u_cmd)):
+                raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} "
+                                      f"{'with non-finite entries ' if u_cmd.shape == (ncmd,) else ''}(expected ({ncmd},) finite)")
+        except (ControllerError, np.linalg.LinAlgError, ValueError) as exc:
+            status, message = "failed", f"controller failed at t = {t:.3f} s: {exc}"
+            break
+        u = plant.clip(u_cmd)
+        after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
+
+        # -- log ---------------------------------------------------------------
+        x_des, xd_des, xdd_des = traj(t)
+        xo, vo, ao = q[L.object], v[L.object], after.qdd[L.object]
+        sig["t"][k] = t
+        sig["obj_x"][k], sig["obj_y"][k], sig["obj_theta"][k] = xo
+        sig["err_x"][k], sig["err_y"][k], sig["err_theta"][k] = x_des - xo
+        sig["derr_x"][k], sig["derr_y"][k], sig["derr_theta"][k] = xd_des - vo
+        sig["dderr_x"][k], sig["dderr_y"][k], sig["dderr_theta"][k] = xdd_des - ao
+        sig["fc_x"][k], sig["fc_y"][k], sig["fc_n"][k] = sensed.contact_force
+        sig["fc_est_x"][k], sig["fc_est_y"][k], sig["fc_est_n"][k] = info["contact_force_estimate"]
+        sig["constraint_drift"][k] = sensed.constraint_error
+        for j, nm in enumerate(tau_names):
+            sig[nm][k] = u[j]
+            sig[cmd_names[j]][k] = u_cmd[j]
+        p_des, v_des, a_des = desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)
+        for a in range(n_arms):
+            ve = ee_J[a] @ v
+            ae = ee_J[a] @ after.qdd + ee_b[a]
+            for c, cn in enumerate(("x", "y", "phi")):
+                sig[f"ee{a + 1}_{cn}"][k] = ee_p[a, c]
+                sig[f"ee{a + 1}_err_{cn}"][k] = p_des[a, c] - ee_p[a, c]
+                sig[f"ee{a + 1}_derr_{cn}"][k] = v_des[a, c] - ve[c]
+                sig[f"ee{a + 1}_dderr_{cn}"][k] = a_des[a, c] - ae[c]
+            sig[f"fe{a + 1}_x"][k], sig[f"fe{a + 1}_y"][k] = sensed.grasp_forces[a][:2]
+        col = 0
+        for w, wall in enumerate(plant.walls):
+            for kk in range(len(wall.contact_points)):
+                sig[f"contact{w + 1}_{kk + 1}_x"][k], sig[f"contact{w + 1}_{kk + 1}_y"][k] = sensed.contact_points[col]
+                col += 1
+        k_done = k
+        if progress is not None and k % 100 == 0:
+            progress(k, n)
+        if k == N:
+            break
+
+        # -- integrate to the next sample under the held command -----------------
+        k1 = after.qdd
+        for s in range(nsub):
+            if s:
+                k1 = plant.acceleration(q, v, u)
+            q, v = _rk_step(plant, q, v, u, h, k1, sim.integrator)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or np.max(np.abs(v)) > sim.divergence_speed:
+            status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
+            break
+        u_held = u
+    wall_time = time.perf_counter() - wall_start
+    if k_done < n - 1:
+        for key in sig:
+            sig[key] = sig[key][: k_done + 1]
+    return SimulationResult(scenario=scenario, controller=name, status=status, message=message, signals=sig,
+                            wall_time=wall_time, simulated_time=max(k_done, 0) * T,
+                            extras={"tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
+                                    "n_arms": n_arms})

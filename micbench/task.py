@@ -1,0 +1,116 @@
+"""The task: the object's desired motion and what it implies for each body.
+
+Shared by every controller and by the metrics, so that "desired" means the
+same thing everywhere (``controllers.md``, "Desired EE motion"):
+
+    p_Ei,des = x_G,des + R(theta_des) r_i^0 + d_i
+    v_Ei,des = v_G,des + omega_des x r_i
+    a_Ei,des = a_G,des + alpha_des x r_i + omega_des x (omega_des x r_i)
+
+with d_i a fixed offset (an RCC's rest offset d0; zero for pivot and rigid
+grasps) and, for rigid grasps, phi_Ei,des = theta_des + phi_i (the initial
+relative angle).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ExponentialTrajectory", "make_trajectory", "grasp_offsets", "desired_ee_motion", "cross_z"]
+
+
+class ExponentialTrajectory:
+    """x_des(t) = final + (start - final) exp(-t / tau), each coordinate.
+
+    Parameters
+    ----------
+    start, final : array_like, shape (3,)
+    time_constant : float
+    """
+
+    def __init__(self, start, final, time_constant):
+        self.start = np.asarray(start, float)
+        self.final = np.asarray(final, float)
+        self.tau = float(time_constant)
+
+    def __call__(self, t):
+        """Return ``(x_des, xd_des, xdd_des)``, each shape (3,)."""
+        d = (self.start - self.final) * np.exp(-t / self.tau)
+        return self.final + d, -d / self.tau, d / self.tau**2
+
+
+def make_trajectory(spec):
+    """The trajectory object of a :class:`~micbench.scenario.TrajectorySpec`."""
+    if spec.type == "exponential":
+        return ExponentialTrajectory(spec.start, spec.final, spec.time_constant)
+    raise ValueError(f"unknown trajectory type {spec.type!r}")  # the loader rejects it first
+
+
+def cross_z(w, r):
+    """omega (scalar, about z) x r (shape (..., 2)) in the plane."""
+    r = np.asarray(r)
+    return w * np.stack([-r[..., 1], r[..., 0]], axis=-1)
+
+
+def grasp_offsets(scenario, ee_poses, object_pose):
+    """Fixed offsets of each arm's desired end-effector pose from its grasp point.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    ee_poses : ndarray, shape (n_arms, 3)
+        End-effector poses (x, y, phi) at t = 0.
+    object_pose : ndarray, shape (3,)
+        Object pose at t = 0.
+
+    Returns
+    -------
+    ndarray, shape (n_arms, 3)
+        (d_x, d_y, d_phi): RCC rest offset d0 (translation, world frame) and,
+        for rigid grasps, the relative angle phi_Ei - theta.
+    """
+    out = np.zeros((len(scenario.arms), 3))
+    theta = object_pose[2]
+    c, s = np.cos(theta), np.sin(theta)
+    for i, g in enumerate(scenario.grasp_of_arm):
+        r0 = np.asarray(scenario.object.grasp_points[g.point - 1], float)
+        p_g = object_pose[:2] + np.array([c * r0[0] - s * r0[1], s * r0[0] + c * r0[1]])
+        if g.type == "rcc":
+            out[i, :2] = ee_poses[i, :2] - p_g if g.rest_offset == "initial" else g.rest_offset
+        elif g.type == "rigid":
+            out[i, 2] = ee_poses[i, 2] - theta
+    return out
+
+
+def desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets):
+    """Desired pose, velocity and acceleration of every end-effector.
+
+    Parameters
+    ----------
+    x_des, xd_des, xdd_des : ndarray, shape (3,)
+        Desired object pose, rate and acceleration.
+    grasp_points : ndarray, shape (n_arms, 2)
+        r_i^0 of each arm's grasp point, object frame.
+    offsets : ndarray, shape (n_arms, 3)
+        From :func:`grasp_offsets`.
+
+    Returns
+    -------
+    p, v, a : ndarray, each shape (n_arms, 3)
+        (x, y, phi) of each end-effector and their rates.
+    """
+    th, w, al = x_des[2], xd_des[2], xdd_des[2]
+    c, s = np.cos(th), np.sin(th)
+    r0 = np.asarray(grasp_points)
+    r = np.stack([c * r0[:, 0] - s * r0[:, 1], s * r0[:, 0] + c * r0[:, 1]], axis=-1)
+    n = len(r)
+    p = np.empty((n, 3))
+    v = np.empty((n, 3))
+    a = np.empty((n, 3))
+    p[:, :2] = x_des[:2] + r + offsets[:, :2]
+    p[:, 2] = th + offsets[:, 2]
+    v[:, :2] = xd_des[:2] + cross_z(w, r)
+    v[:, 2] = w
+    a[:, :2] = xdd_des[:2] + cross_z(al, r) + cross_z(w, cross_z(w, r))
+    a[:, 2] = al
+    return p, v, a
