@@ -1,0 +1,136 @@
+"""The ``micbench`` command line: thin, it parses and calls the library.
+
+Heavy modules (numpy, Pinocchio, pandas, matplotlib) are imported inside the
+commands, so ``micbench --help`` answers at once.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="micbench",
+    help="Benchmark of impedance control (IC, OIC, MIC) for multi-arm space robots holding one object.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+class _UserError(Exception):
+    pass
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", help="Print the micbench version and exit.", is_eager=True)):
+    if version:
+        from . import __version__
+
+        typer.echo(__version__)
+        raise typer.Exit()
+
+
+@app.command()
+def run(
+    scenario: Path = typer.Argument(..., help="Scenario YAML file, e.g. scenarios/impact.yaml."),
+    controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
+                                   help="Override a scenario field (repeatable), e.g. --set object.mass=6; values are YAML."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder [default: results/<scenario>/<controller>/]."),
+    no_plot: bool = typer.Option(False, "--no-plot", help="Skip figure.png (faster)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
+):
+    """Run one scenario with one controller.
+
+    Prints the metrics table and writes metrics.json, metrics.csv,
+    timeseries.csv, figure.png and manifest.json (each file atomically).
+    A run that diverges is reported as such, with the time (exit code 0,
+    status in the files); bad input exits with code 2.
+    """
+    from .scenario import load_scenario
+    from .sim import simulate
+
+    scn = load_scenario(scenario, set_)
+    progress = None
+    if not quiet and sys.stderr.isatty():
+        from rich.progress import Progress
+
+        bar = Progress(transient=True)
+        task = bar.add_task(f"{scn.name} / {controller}", total=scn.simulation.samples + 1)
+        bar.start()
+        progress = lambda k, n: bar.update(task, completed=k)  # noqa: E731
+    try:
+        result = simulate(scn, controller, source=str(scenario))
+    finally:
+        if progress is not None:
+            bar.stop()
+    from .report import default_out_dir, format_value, write_run
+
+    metrics = result.metrics()
+    out_dir = out or default_out_dir(scn.name, controller)
+    write_run(result, out_dir, metrics=metrics, plot=not no_plot, scenario_path=scenario)
+    if quiet:
+        typer.echo(str(out_dir))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    from .metrics import METRICS
+
+    units = {}
+    for m in METRICS:
+        for part in m.name.split(" / "):
+            units[part.split("<")[0].rstrip("_")] = m.unit
+    table = Table(title=f"{scn.name} -- {result.controller}", show_lines=False)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for k, v in metrics.items():
+        if isinstance(v, list):
+            if not v:
+                continue
+            v = ", ".join(f"{a:.3f}-{b:.3f}" for a, b in v[:4]) + (" ..." if len(v) > 4 else "")
+        elif k.startswith("saturation_fraction") and v == 0.0:
+            continue
+        table.add_row(k, format_value(v))
+    console = Console()
+    console.print(table)
+    if result.status != "ok":
+        console.print(f"[bold red]{result.message}[/]")
+    console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
+
+
+def main(argv=None):
+    """Console entry point: micbench errors become one line and exit code 2."""
+    from .errors import MicbenchError
+
+    try:
+        app(args=argv, standalone_mode=False)
+    except MicbenchError as exc:
+        typer.echo(f"micbench: error: {exc}", err=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        typer.echo("micbench: aborted", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        typer.echo("micbench: interrupted; no partial table was written", err=True)
+        sys.exit(130)
+    except Exception as exc:  # click's usage errors
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise
+    sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

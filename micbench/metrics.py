@@ -1,0 +1,230 @@
+"""Metrics: every number micbench reports about a run, documented in one place.
+
+Each metric is a named function of a :class:`~micbench.sim.SimulationResult`
+with a unit and a definition (:data:`METRICS`). Per-arm and per-joint metrics
+are expanded with the arm and joint numbers (``rms_ee_error_1``,
+``saturation_fraction_tau_1_2``). Conventions: errors are desired minus
+actual (the paper's e); f_c is the walls' force on the object; RMS is over
+all control samples of the run; "the end" is the last sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Metric", "METRICS", "compute_metrics", "metric_table", "HEADLINE_METRICS", "IMPACT_WINDOW"]
+
+#: window after first contact for the post-impact estimate error (s)
+IMPACT_WINDOW = 0.5
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A documented metric: ``fn(result) -> {name: value}``."""
+
+    name: str
+    unit: str
+    definition: str
+    fn: Callable
+
+
+METRICS: list[Metric] = []
+
+
+def _metric(name, unit, definition):
+    def deco(fn):
+        METRICS.append(Metric(name, unit, definition, fn))
+        return fn
+
+    return deco
+
+
+def _rms(x):
+    x = np.asarray(x, float)
+    return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
+
+
+def _contact_mask(s):
+    return np.hypot(s["fc_x"], s["fc_y"]) > 0.0
+
+
+def _first_contact_index(s):
+    mask = _contact_mask(s)
+    return int(np.argmax(mask)) if mask.any() else None
+
+
+def _impedance(r):
+    imp = r.scenario.impedance
+    return np.asarray(imp.M_d), np.asarray(imp.K_d), np.asarray(imp.K_p)
+
+
+@_metric("status", "-", "ok, diverged or failed (with the time, in the manifest's message)")
+def _status(r):
+    return {"status": r.status}
+
+
+@_metric("first_contact_time", "s", "first sample at which any wall pushes on the object (none: no contact)")
+def _first_contact(r):
+    i = _first_contact_index(r.signals)
+    return {"first_contact_time": None if i is None else float(r.signals["t"][i])}
+
+
+@_metric("final_contact_force_x / _y", "N", "f_c at the end of the run")
+def _final_force(r):
+    s = r.signals
+    return {"final_contact_force_x": float(s["fc_x"][-1]), "final_contact_force_y": float(s["fc_y"][-1])}
+
+
+@_metric("peak_contact_force", "N", "max over the run of |f_c| (force part)")
+def _peak_force(r):
+    s = r.signals
+    return {"peak_contact_force": float(np.max(np.hypot(s["fc_x"], s["fc_y"])))}
+
+
+@_metric("final_error_x / _y / _theta", "m, m, rad", "object error e = x_des - x at the end")
+def _final_error(r):
+    s = r.signals
+    return {f"final_error_{c}": float(s[f"err_{c}"][-1]) for c in ("x", "y", "theta")}
+
+
+@_metric("final_error_position", "m", "|(e_x, e_y)| at the end")
+def _final_error_pos(r):
+    s = r.signals
+    return {"final_error_position": float(np.hypot(s["err_x"][-1], s["err_y"][-1]))}
+
+
+@_metric("rms_error_position / rms_error_theta", "m, rad", "RMS of |(e_x, e_y)| and of e_theta")
+def _rms_error(r):
+    s = r.signals
+    return {"rms_error_position": _rms(np.hypot(s["err_x"], s["err_y"])), "rms_error_theta": _rms(s["err_theta"])}
+
+
+@_metric("peak_error_theta", "rad", "max |e_theta| over the run")
+def _peak_theta(r):
+    return {"peak_error_theta": float(np.max(np.abs(r.signals["err_theta"])))}
+
+
+@_metric("rms_ee_error_<arm>", "m", "RMS of the end-effector position error |p_E,des - p_E|")
+def _rms_ee(r):
+    s = r.signals
+    return {f"rms_ee_error_{a + 1}": _rms(np.hypot(s[f"ee{a + 1}_err_x"], s[f"ee{a + 1}_err_y"])) for a in range(r.extras["n_arms"])}
+
+
+def _intervals(t, mask):
+    out, start = [], None
+    for ti, m in zip(t, mask):
+        if m and start is None:
+            start = ti
+        elif not m and start is not None:
+            out.append([float(start), float(prev)])
+            start = None
+        prev = ti
+    if start is not None:
+        out.append([float(start), float(t[-1])])
+    return out
+
+
+@_metric("saturation_fraction_<joint> / saturation_intervals_<joint>", "-, s",
+         "fraction of samples whose command reached the actuator limit, and the [start, end] intervals where it did")
+def _saturation(r):
+    s = r.signals
+    out = {}
+    t = s["t"]
+    for name, cmd, lim in zip(r.extras["tau_names"], r.extras["cmd_names"], r.extras["limits"]):
+        mask = np.abs(s[cmd]) >= lim * (1 - 1e-12)
+        out[f"saturation_fraction_{name}"] = float(np.mean(mask)) if len(mask) else float("nan")
+        out[f"saturation_intervals_{name}"] = _intervals(t, mask)
+    return out
+
+
+@_metric("control_effort", "N^2 m^2 s", "integral over the run of the sum of squared applied commands")
+def _effort(r):
+    s = r.signals
+    T = r.scenario.simulation.control_period
+    return {"control_effort": float(sum(np.sum(s[n] ** 2) for n in r.extras["tau_names"]) * T)}
+
+
+@_metric("estimate_error_rms", "N", "RMS of |f_c - f_c_hat| (force part) over the run")
+def _est_rms(r):
+    s = r.signals
+    return {"estimate_error_rms": _rms(np.hypot(s["fc_x"] - s["fc_est_x"], s["fc_y"] - s["fc_est_y"]))}
+
+
+@_metric("estimate_error_max_after_impact / estimate_error_relative_after_impact", "N, -",
+         f"max |f_c - f_c_hat| in the {IMPACT_WINDOW} s after first contact, and that divided by the peak |f_c| in the same window")
+def _est_impact(r):
+    s = r.signals
+    i = _first_contact_index(s)
+    if i is None:
+        return {"estimate_error_max_after_impact": None, "estimate_error_relative_after_impact": None}
+    w = (s["t"] >= s["t"][i]) & (s["t"] <= s["t"][i] + IMPACT_WINDOW)
+    err = np.hypot(s["fc_x"] - s["fc_est_x"], s["fc_y"] - s["fc_est_y"])[w]
+    peak = np.max(np.hypot(s["fc_x"], s["fc_y"])[w])
+    return {"estimate_error_max_after_impact": float(np.max(err)),
+            "estimate_error_relative_after_impact": float(np.max(err) / peak) if peak > 0 else None}
+
+
+@_metric("impedance_residual_rms_object / impedance_residual_rms_ee<arm>", "N (N m in rotational rows)",
+         "RMS over samples of |M_d edd + K_d ed + K_p e + F_c| (Eq. 8/22) with the true F_c and the plant's "
+         "acceleration just after each new command; end-effectors use their controlled coordinates and the force part of F_c")
+def _residual(r):
+    s = r.signals
+    M_d, K_d, K_p = _impedance(r)
+    Fc = np.stack([s["fc_x"], s["fc_y"], s["fc_n"]], axis=1)
+    out = {}
+    e = np.stack([s[f"err_{c}"] for c in ("x", "y", "theta")], axis=1)
+    ed = np.stack([s[f"derr_{c}"] for c in ("x", "y", "theta")], axis=1)
+    edd = np.stack([s[f"dderr_{c}"] for c in ("x", "y", "theta")], axis=1)
+    out["impedance_residual_rms_object"] = _rms(np.linalg.norm(M_d * edd + K_d * ed + K_p * e + Fc, axis=1))
+    for a, g in enumerate(r.scenario.grasp_of_arm):
+        cs = ("x", "y", "phi") if g.type == "rigid" else ("x", "y")
+        k = len(cs)
+        e = np.stack([s[f"ee{a + 1}_err_{c}"] for c in cs], axis=1)
+        ed = np.stack([s[f"ee{a + 1}_derr_{c}"] for c in cs], axis=1)
+        edd = np.stack([s[f"ee{a + 1}_dderr_{c}"] for c in cs], axis=1)
+        res = M_d[:k] * edd + K_d[:k] * ed + K_p[:k] * e + Fc[:, :k]
+        out[f"impedance_residual_rms_ee{a + 1}"] = _rms(np.linalg.norm(res, axis=1))
+    return out
+
+
+@_metric("constraint_drift_max", "m", "max over samples of the exact grasps' position violation")
+def _drift(r):
+    return {"constraint_drift_max": float(np.max(r.signals["constraint_drift"]))}
+
+
+@_metric("wall_time / real_time_factor", "s, -", "wall-clock time of the simulation loop, and simulated time divided by it")
+def _timing(r):
+    return {"wall_time": float(r.wall_time), "real_time_factor": float(r.real_time_factor)}
+
+
+#: the metrics the step-convergence test and the summary tables use
+HEADLINE_METRICS = ("first_contact_time", "final_contact_force_x", "peak_contact_force", "final_error_x",
+                    "final_error_y", "rms_error_position", "rms_error_theta", "peak_error_theta",
+                    "estimate_error_rms", "estimate_error_max_after_impact", "impedance_residual_rms_object")
+
+#: metrics that depend on the machine, not on the physics (left out of determinism checks)
+TIMING_METRICS = ("wall_time", "real_time_factor")
+
+
+def compute_metrics(result):
+    """All metrics of a run, in :data:`METRICS` order.
+
+    Returns
+    -------
+    dict
+        name -> float, str, None (not applicable) or a list of intervals.
+    """
+    out = {}
+    if len(result.signals["t"]) == 0:
+        return {"status": result.status}
+    for m in METRICS:
+        out.update(m.fn(result))
+    return out
+
+
+def metric_table(metrics):
+    """Rows ``(name, value)`` of the scalar metrics, for printing."""
+    return [(k, v) for k, v in metrics.items() if not isinstance(v, list)]
