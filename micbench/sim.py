@@ -131,29 +131,22 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in plant.grasps], float)
 
     n = N + 1
-    sig = {k: np.full(n, np.nan) for k in ("t", "obj_x", "obj_y", "obj_theta", "err_x", "err_y", "err_theta",
-                                           "derr_x", "derr_y", "derr_theta", "dderr_x", "dderr_y", "dderr_theta",
-                                           "fc_x", "fc_y", "fc_n", "fc_est_x", "fc_est_y", "fc_est_n", "constraint_drift")}
     tau_names = []
     if scenario.base.mode == "free_flying":
         tau_names += ["f_base_x", "f_base_y", "n_base"]
     for a, arm in enumerate(scenario.arms):
         tau_names += [f"tau_{a + 1}_{j + 1}" for j in range(len(arm.links))]
-    for nm in tau_names:
-        sig[nm] = np.full(n, np.nan)
-        sig[nm.replace("tau_", "tau_cmd_", 1) if nm.startswith("tau_") else nm + "_cmd"] = np.full(n, np.nan)
     cmd_names = [nm.replace("tau_", "tau_cmd_", 1) if nm.startswith("tau_") else nm + "_cmd" for nm in tau_names]
-    for a in range(n_arms):
-        for c in ("x", "y", "phi"):
-            for pre in ("ee{}_", "ee{}_err_", "ee{}_derr_", "ee{}_dderr_"):
-                sig[pre.format(a + 1) + c] = np.full(n, np.nan)
-        for c in ("x", "y"):
-            sig[f"fe{a + 1}_{c}"] = np.full(n, np.nan)
-    if plant.walls:
-        for w, wall in enumerate(plant.walls):
-            for kk in range(len(wall.contact_points)):
-                sig[f"contact{w + 1}_{kk + 1}_x"] = np.full(n, np.nan)
-                sig[f"contact{w + 1}_{kk + 1}_y"] = np.full(n, np.nan)
+    xyz = ("x", "y", "theta")
+    columns = (["t"] + [f"obj_{c}" for c in xyz] + [f"err_{c}" for c in xyz] + [f"derr_{c}" for c in xyz]
+               + [f"dderr_{c}" for c in xyz] + ["fc_x", "fc_y", "fc_n", "fc_est_x", "fc_est_y", "fc_est_n", "constraint_drift"]
+               + tau_names + cmd_names)
+    for pre in ("ee{}_", "ee{}_err_", "ee{}_derr_", "ee{}_dderr_"):
+        columns += [pre.format(a + 1) + c for a in range(n_arms) for c in ("x", "y", "phi")]
+    columns += [f"fe{a + 1}_{c}" for a in range(n_arms) for c in ("x", "y")]
+    columns += [f"contact{w + 1}_{kk + 1}_{c}" for w, wall in enumerate(plant.walls)
+                for kk in range(len(wall.contact_points)) for c in ("x", "y")]
+    record = np.full((n, len(columns)), np.nan)
 
     q, v = plant.initial_state()
     u_held = np.zeros(ncmd)  # before t = 0 nothing is commanded
@@ -161,27 +154,20 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     offsets = None
     status, message = "ok", ""
     model, data = plant.model, plant.data
+    ee_frames = plant.frames["ee"]
+    ee_p = np.empty((n_arms, 3))
+    ee_v = np.empty((n_arms, 3))
+    ee_a = np.empty((n_arms, 3))
     wall_start = time.perf_counter()
     k_done = -1
     for k in range(n):
         t = k * T
         prepared = plant.prepare(q, v)
-        sensed = plant.solve(prepared, u_held)
+        sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
         meas = Measurement(t, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(sensed.grasp_forces), sensed.contact_force)
-        # end-effector kinematics of the plant, for the logs (world frame)
-        ee_p = np.empty((n_arms, 3))
-        ee_J = []
-        ee_b = np.empty((n_arms, 3))
-        for a in range(n_arms):
-            fid = plant.frames["ee"][a]
-            M = data.oMf[fid]
-            ee_p[a] = (M.translation[0], M.translation[1], np.arctan2(M.rotation[1, 0], M.rotation[0, 0]))
-            ee_J.append(pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS])
-            ee_b[a] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
         try:
             if state is None:
                 state = ctrl.initial_state(meas)
-                offsets = grasp_offsets(scenario, ee_p, q[L.object])
             u_cmd, state, info = ctrl.step(t, meas, state)
             u_cmd = np.asarray(u_cmd, float)
             if u_cmd.shape != (ncmd,) or not np.all(np.isfinite(u_cmd)):
@@ -193,35 +179,24 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         u = plant.clip(u_cmd)
         after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
 
-        # -- log ---------------------------------------------------------------
-        x_des, xd_des, xdd_des = traj(t)
-        xo, vo, ao = q[L.object], v[L.object], after.qdd[L.object]
-        sig["t"][k] = t
-        sig["obj_x"][k], sig["obj_y"][k], sig["obj_theta"][k] = xo
-        sig["err_x"][k], sig["err_y"][k], sig["err_theta"][k] = x_des - xo
-        sig["derr_x"][k], sig["derr_y"][k], sig["derr_theta"][k] = xd_des - vo
-        sig["dderr_x"][k], sig["dderr_y"][k], sig["dderr_theta"][k] = xdd_des - ao
-        sig["fc_x"][k], sig["fc_y"][k], sig["fc_n"][k] = sensed.contact_force
-        sig["fc_est_x"][k], sig["fc_est_y"][k], sig["fc_est_n"][k] = info["contact_force_estimate"]
-        sig["constraint_drift"][k] = sensed.constraint_error
-        for j, nm in enumerate(tau_names):
-            sig[nm][k] = u[j]
-            sig[cmd_names[j]][k] = u_cmd[j]
-        p_des, v_des, a_des = desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)
+        # -- log: the plant's truth at t_k (world frame) ---------------------------
         for a in range(n_arms):
-            ve = ee_J[a] @ v
-            ae = ee_J[a] @ after.qdd + ee_b[a]
-            for c, cn in enumerate(("x", "y", "phi")):
-                sig[f"ee{a + 1}_{cn}"][k] = ee_p[a, c]
-                sig[f"ee{a + 1}_err_{cn}"][k] = p_des[a, c] - ee_p[a, c]
-                sig[f"ee{a + 1}_derr_{cn}"][k] = v_des[a, c] - ve[c]
-                sig[f"ee{a + 1}_dderr_{cn}"][k] = a_des[a, c] - ae[c]
-            sig[f"fe{a + 1}_x"][k], sig[f"fe{a + 1}_y"][k] = sensed.grasp_forces[a][:2]
-        col = 0
-        for w, wall in enumerate(plant.walls):
-            for kk in range(len(wall.contact_points)):
-                sig[f"contact{w + 1}_{kk + 1}_x"][k], sig[f"contact{w + 1}_{kk + 1}_y"][k] = sensed.contact_points[col]
-                col += 1
+            fid = ee_frames[a]
+            M = data.oMf[fid]
+            R = M.rotation
+            ee_p[a] = (M.translation[0], M.translation[1], np.arctan2(R[1, 0], R[0, 0]))
+            J = pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS]
+            ee_v[a] = J @ v
+            ee_a[a] = J @ after.qdd + pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
+        if offsets is None:
+            offsets = grasp_offsets(scenario, ee_p, q[L.object])
+        x_des, xd_des, xdd_des = traj(t)
+        p_des, v_des, a_des = desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)
+        record[k] = np.concatenate([
+            (t,), q[L.object], x_des - q[L.object], xd_des - v[L.object], xdd_des - after.qdd[L.object],
+            sensed.contact_force, info["contact_force_estimate"], (sensed.constraint_error,), u, u_cmd,
+            ee_p.ravel(), (p_des - ee_p).ravel(), (v_des - ee_v).ravel(), (a_des - ee_a).ravel(),
+            *[f[:2] for f in sensed.grasp_forces], sensed.contact_points.ravel()])
         k_done = k
         if progress is not None and k % 100 == 0:
             progress(k, n)
@@ -239,9 +214,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             break
         u_held = u
     wall_time = time.perf_counter() - wall_start
-    if k_done < n - 1:
-        for key in sig:
-            sig[key] = sig[key][: k_done + 1]
+    sig = {c: record[: k_done + 1, i].copy() for i, c in enumerate(columns)}
     return SimulationResult(scenario=scenario, controller=name, status=status, message=message, signals=sig,
                             wall_time=wall_time, simulated_time=max(k_done, 0) * T,
                             extras={"tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),

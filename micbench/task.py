@@ -102,15 +102,17 @@ def desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets):
     th, w, al = x_des[2], xd_des[2], xdd_des[2]
     c, s = np.cos(th), np.sin(th)
     r0 = np.asarray(grasp_points)
-    r = np.stack([c * r0[:, 0] - s * r0[:, 1], s * r0[:, 0] + c * r0[:, 1]], axis=-1)
+    r = r0 @ np.array([[c, s], [-s, c]])  # rows R(theta) r_i^0
+    r_perp = r[:, ::-1] * (-1.0, 1.0)  # z x r
     n = len(r)
     p = np.empty((n, 3))
     v = np.empty((n, 3))
     a = np.empty((n, 3))
     p[:, :2] = x_des[:2] + r + offsets[:, :2]
     p[:, 2] = th + offsets[:, 2]
-    v[:, :2] = xd_des[:2] + cross_z(w, r)
+    v[:, :2] = xd_des[:2] + w * r_perp
     v[:, 2] = w
-    a[:, :2] = xdd_des[:2] + cross_z(al, r) + cross_z(w, cross_z(w, r))
+    # alpha x r + omega x (omega x r) = alpha (z x r) - omega^2 r in the plane
+    a[:, :2] = xdd_des[:2] + al * r_perp - (w * w) * r
     a[:, 2] = al
     return p, v, a

@@ -257,6 +257,15 @@ class Plant:
         q0, v0 = self._initial_state(scenario)
         self.q0, self.v0 = q0, v0
         self._rest = self._rest_offsets(scenario, q0)
+        # per-grasp constants for the hot path: (kind, ee frame, grasp frame, K, B, rest)
+        self._grasp_terms = [
+            (g.type, self.frames["ee"][i], self.frames["grasp"][g.point - 1],
+             np.asarray(g.stiffness, float) if g.type == "rcc" else None,
+             np.asarray(g.damping, float) if g.type == "rcc" else None, self._rest.get(i))
+            for i, g in enumerate(self.grasps)]
+        self._wall_terms = [(np.asarray(w.point, float), np.asarray(w.normal, float), w.stiffness, w.damping, self.frames["contact"][k])
+                            for k, w in enumerate(self.walls)]
+        self._n_contacts = sum(len(w.contact_points) for w in self.walls)
 
     # -- construction helpers ------------------------------------------------
     def _limits(self, scenario):
@@ -342,59 +351,52 @@ class Plant:
         pin.updateFramePlacements(model, data)
         tau_ext = np.zeros(self.nq)
         grasp_forces = [None] * len(self.grasps)
-        n_l = self._n_lambda
-        Jc = np.empty((n_l, self.nq))
-        gamma = np.empty(n_l)
+        Jc = np.empty((self._n_lambda, self.nq))
+        gamma = np.empty(self._n_lambda)
         row = 0
         err2 = 0.0
-        for i, g in enumerate(self.grasps):
-            fe, fg = fr["ee"][i], fr["grasp"][g.point - 1]
-            Je = pin.getFrameJacobian(model, data, fe, _LWA)
-            Jg = pin.getFrameJacobian(model, data, fg, _LWA)
-            pe, pg = data.oMf[fe].translation[:2], data.oMf[fg].translation[:2]
-            dJ = Je - Jg
+        oMf = data.oMf
+        for i, (kind, fe, fg, K, B, rest) in enumerate(self._grasp_terms):
+            dJ = pin.getFrameJacobian(model, data, fe, _LWA) - pin.getFrameJacobian(model, data, fg, _LWA)
+            gap = oMf[fe].translation[:2] - oMf[fg].translation[:2]
             dv = dJ @ v
-            if g.type == "rcc":
-                f = np.asarray(g.stiffness) * (pe - pg - self._rest[i]) + np.asarray(g.damping) * dv[:2]
+            if kind == "rcc":
                 # f acts on the object at the grasp point, -f on the end-effector
+                f = K * (gap - rest) + B * dv[:2]
                 tau_ext -= dJ[:2].T @ f
                 grasp_forces[i] = f
                 continue
-            ae = pin.getFrameClassicalAcceleration(model, data, fe, _LWA)
-            ag = pin.getFrameClassicalAcceleration(model, data, fg, _LWA)
-            drift = ae.linear[:2] - ag.linear[:2]
-            pos_err = pe - pg
-            err2 += pos_err @ pos_err
+            drift = (pin.getFrameClassicalAcceleration(model, data, fe, _LWA).vector
+                     - pin.getFrameClassicalAcceleration(model, data, fg, _LWA).vector)
+            err2 += gap @ gap
             Jc[row:row + 2] = dJ[:2]
-            gamma[row:row + 2] = drift + self._bg_d * dv[:2] + self._bg_p * pos_err
+            gamma[row:row + 2] = drift[:2] + self._bg_d * dv[:2] + self._bg_p * gap
             row += 2
-            if g.type == "rigid":
-                ang_err = _wrap(_angle(data.oMf[fe].rotation) - _angle(data.oMf[fg].rotation) - self._rest[i])
+            if kind == "rigid":
+                ang_err = _wrap(_angle(oMf[fe].rotation) - _angle(oMf[fg].rotation) - rest)
                 Jc[row] = dJ[5]
-                gamma[row] = (ae.angular[2] - ag.angular[2]) + self._bg_d * dv[5] + self._bg_p * ang_err
+                gamma[row] = drift[5] + self._bg_d * dv[5] + self._bg_p * ang_err
                 row += 1
         contact = np.zeros(3)
-        cps, fns = [], []
-        x_obj = data.oMf[fr["object"]].translation[:2] if len(self.layout.object) else None
-        for w, wall in enumerate(self.walls):
-            n = np.asarray(wall.normal)
-            w0 = np.asarray(wall.point)
-            for fid in fr["contact"][w]:
-                p = data.oMf[fid].translation[:2]
+        cps = np.empty((self._n_contacts, 2))
+        fns = np.zeros(self._n_contacts)
+        c = 0
+        for w0, n, k_w, b_w, fids in self._wall_terms:
+            for fid in fids:
+                p = oMf[fid].translation[:2]
+                cps[c] = p
                 depth = (w0 - p) @ n
-                fn = 0.0
                 if depth > 0.0:
-                    J = pin.getFrameJacobian(model, data, fid, _LWA)
-                    rate = -(J[:2] @ v) @ n
-                    fn = max(wall.stiffness * depth + wall.damping * rate, 0.0)  # unilateral
+                    J = pin.getFrameJacobian(model, data, fid, _LWA)[:2]
+                    fn = max(k_w * depth - b_w * ((J @ v) @ n), 0.0)  # unilateral: never pulls
                     if fn > 0.0:
                         f = fn * n
-                        tau_ext += J[:2].T @ f
-                        r = p - x_obj
+                        tau_ext += J.T @ f
+                        r = p - oMf[fr["object"]].translation[:2]
                         contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
-                cps.append(p.copy())
-                fns.append(fn)
-        return (tau_ext, Jc, gamma, grasp_forces, contact, np.array(cps).reshape(-1, 2), np.array(fns), np.sqrt(err2))
+                        fns[c] = fn
+                c += 1
+        return (tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, np.sqrt(err2))
 
     def solve(self, prepared, u):
         """Accelerations and forces at the prepared state under command ``u``.
