@@ -140,6 +140,31 @@ def _saturation(r):
     return out
 
 
+#: band for torque settling, as a fraction of each joint's torque limit
+SETTLING_BAND = 0.02
+
+
+@_metric("torque_settling_after_contact_<arm>", "s",
+         f"time from first contact until every joint torque of the arm stays within {SETTLING_BAND:.0%} of its "
+         "torque limit of its final value (none: no contact)")
+def _settling(r):
+    s = r.signals
+    i = _first_contact_index(s)
+    out = {}
+    for a in range(r.extras["n_arms"]):
+        names = [(n, lim) for n, lim in zip(r.extras["tau_names"], r.extras["limits"]) if n.startswith(f"tau_{a + 1}_")]
+        if i is None:
+            out[f"torque_settling_after_contact_{a + 1}"] = None
+            continue
+        outside = np.zeros(len(s["t"]), bool)
+        for n, lim in names:
+            outside |= np.abs(s[n] - s[n][-1]) > SETTLING_BAND * lim
+        last = np.nonzero(outside)[0]
+        t_last = s["t"][last[-1]] if len(last) else s["t"][0]
+        out[f"torque_settling_after_contact_{a + 1}"] = float(max(t_last - s["t"][i], 0.0))
+    return out
+
+
 @_metric("control_effort", "N^2 m^2 s", "integral over the run of the sum of squared applied commands")
 def _effort(r):
     s = r.signals

@@ -1,0 +1,82 @@
+"""The command line, as a user meets it."""
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+
+from micbench.cli import main
+
+REQUIRED = ["t", "obj_x", "obj_y", "obj_theta", "err_x", "err_y", "err_theta", "fc_x", "fc_y", "fc_est_x", "fc_est_y",
+            "tau_1_1", "tau_1_2", "tau_2_1", "tau_2_2"]
+
+
+def _micbench(*args):
+    return subprocess.run([sys.executable, "-c", "from micbench.cli import main; main()", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_run_writes_every_file(tmp_path):
+    out = tmp_path / "run"
+    p = _micbench("run", "scenarios/impact.yaml", "--set", "simulation.duration=0.3", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    for name in ("metrics.json", "metrics.csv", "timeseries.csv", "figure.png", "manifest.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.glob(".*.tmp"))
+    ts = pd.read_csv(out / "timeseries.csv")
+    assert set(REQUIRED) <= set(ts.columns)
+    assert len(ts) == 301 and ts["t"].iloc[-1] == 0.3
+    man = json.loads((out / "manifest.json").read_text())
+    for key in ("micbench_version", "scenario_sha256", "seed", "wall_time", "real_time_factor"):
+        assert key in man
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "ok"
+    assert "impact -- mic" in p.stdout
+
+
+def test_same_run_same_files(tmp_path):
+    args = ["run", "scenarios/impact.yaml", "--set", "simulation.duration=0.2", "--no-plot", "--quiet"]
+    for d in ("a", "b"):
+        assert _micbench(*args, "--out", str(tmp_path / d)).returncode == 0
+    for name in ("timeseries.csv", "metrics.csv"):
+        a = (tmp_path / "a" / name).read_text().splitlines()
+        b = (tmp_path / "b" / name).read_text().splitlines()
+        if name == "metrics.csv":  # wall time differs by nature
+            a = [x for x in a if not x.startswith(("wall_time", "real_time_factor"))]
+            b = [x for x in b if not x.startswith(("wall_time", "real_time_factor"))]
+        assert a == b
+
+
+def test_bad_override_is_one_line_exit_2():
+    p = _micbench("run", "scenarios/impact.yaml", "--set", "object.mass=-3")
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "object.mass" in lines[0] and "positive" in lines[0]
+    assert "Traceback" not in p.stderr
+
+
+def test_unknown_controller_lists_the_known_ones():
+    p = _micbench("run", "scenarios/impact.yaml", "--controller", "nope")
+    assert p.returncode == 2
+    assert "unknown controller 'nope'" in p.stderr and "mic" in p.stderr
+
+
+def test_bad_gain_names_the_field(tmp_path):
+    p = _micbench("run", "scenarios/impact.yaml", "--set", "controllers.mic.Wx=[1,1,1,1]")
+    assert p.returncode == 2 and "controllers.mic.Wx" in p.stderr
+
+
+def test_help_explains_run():
+    p = _micbench("run", "--help")
+    assert p.returncode == 0
+    for word in ("--controller", "--set", "--out", "--no-plot"):
+        assert word in p.stdout
+
+
+def test_missing_file_exit_2(capsys):
+    try:
+        main(["run", "no/such.yaml"])
+    except SystemExit as exc:
+        assert exc.code == 2
+    assert "no/such.yaml: file not found" in capsys.readouterr().err

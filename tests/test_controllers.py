@@ -1,0 +1,135 @@
+"""MIC, the contact estimators and the registry."""
+
+import numpy as np
+import pytest
+
+from micbench.controllers import controller_names, get_controller, register, unregister
+from micbench.controllers.base import grasp_matrix, weighted_pseudoinverse
+from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
+from micbench.errors import RegistrationError
+from micbench.scenario import load_scenario
+from micbench.sim import simulate
+
+M = np.diag([3.0, 3.0, 0.5])
+ZERO = np.zeros(3)
+
+
+def _run_estimator(est, xs, xds, G_Fe):
+    state = est.initial_state(xs[0], xds[0])
+    out = []
+    for x, xd in zip(xs, xds):
+        fc, state = est.estimate(state, x=x, xd=xd, M=M, F_omega=ZERO, F_o=ZERO, G_Fe=G_Fe, true_force=np.array([1.0, 2.0, 3.0]))
+        assert state.shape == (est.state_size,)
+        out.append(fc)
+    return np.array(out)
+
+
+def test_second_difference_is_exact_for_constant_acceleration():
+    T, dt = 1e-3, 1e-2
+    a = np.array([0.7, -0.2, 0.1])
+    t = np.arange(60) * T
+    xs = 0.5 * a * t[:, None] ** 2
+    est = FiniteDifferenceEstimator(dt, T, "second_difference")
+    assert est.state_size == 3 * 20
+    fc = _run_estimator(est, xs, a * t[:, None], G_Fe=np.array([1.0, 0.0, 0.0]))
+    # after 2 dt of history the estimate is M a - G F_e exactly
+    assert np.allclose(fc[20:], M @ a - [1.0, 0.0, 0.0], atol=1e-9)
+    # A4: the history before t = 0 is the t = 0 pose, so the first estimate sees no motion
+    assert np.allclose(fc[0], -np.array([1.0, 0.0, 0.0]))
+
+
+def test_velocity_difference_is_exact_for_constant_acceleration():
+    T, dt = 1e-3, 5e-3
+    a = np.array([0.3, 0.4, -0.5])
+    t = np.arange(30) * T
+    fc = _run_estimator(FiniteDifferenceEstimator(dt, T, "velocity_difference"), 0.5 * a * t[:, None] ** 2, a * t[:, None], ZERO)
+    assert np.allclose(fc[5:], M @ a, atol=1e-9)
+
+
+def test_low_pass_reaches_a_step_with_its_time_constant():
+    T, fcut = 1e-3, 5.0
+    est = LowPassEstimator(1e-2, T, fcut)
+    n = 400
+    xs = np.zeros((n, 3))
+    fc = _run_estimator(est, xs, xs, G_Fe=np.array([-2.0, 0.0, 0.0]))  # raw estimate: a step of +2 N
+    tau = 1.0 / (2 * np.pi * fcut)
+    k = int(round(tau / T))
+    assert fc[k - 1, 0] == pytest.approx(2.0 * (1 - np.exp(-1)), rel=0.02)
+    assert fc[-1, 0] == pytest.approx(2.0, rel=1e-4)
+
+
+def test_exact_estimator_returns_the_truth():
+    fc = _run_estimator(ExactEstimator(), np.zeros((3, 3)), np.zeros((3, 3)), ZERO)
+    assert np.array_equal(fc[-1], [1.0, 2.0, 3.0])
+
+
+def test_grasp_matrix_and_pseudoinverse():
+    G = grasp_matrix(0.3, [(-0.3, 0.0), (0.3, 0.0)], ["pivot", "rcc"])
+    assert G.shape == (3, 4)
+    r = 0.3 * np.array([np.cos(0.3), np.sin(0.3)])
+    assert np.allclose(G[:, 2:], [[1, 0], [0, 1], [-r[1], r[0]]])
+    Gp = weighted_pseudoinverse(G, np.ones(4))
+    assert np.allclose(G @ Gp, np.eye(3))
+    assert np.allclose(Gp, np.linalg.pinv(G))  # W = I: the Moore-Penrose inverse
+    Gw = weighted_pseudoinverse(G, [1.0, 1.0, 4.0, 4.0])
+    assert np.allclose(G @ Gw, np.eye(3)) and not np.allclose(Gw, Gp)
+    Gr = grasp_matrix(0.0, [(0.2, 0.1)], ["rigid"])
+    assert np.allclose(Gr, [[1, 0, 0], [0, 1, 0], [-0.1, 0.2, 1]])
+
+
+def test_mic_under_exact_estimate_holds_the_object_impedance_in_steady_contact():
+    # with the exact contact force, the steady contact force is -K_p e_x of the object (Eq. 8)
+    r = simulate(load_scenario("scenarios/impact.yaml", ["estimator.type=exact", "simulation.duration=6"]))
+    assert r.status == "ok"
+    s = r.signals
+    t, e_x = s["t"][-1], s["err_x"][-1]
+    xd_des, xdd_des = np.exp(-t), -np.exp(-t)  # x_Gdes = 1 - exp(-t); the object is blocked (x' = x'' = 0)
+    implied = -(10.0 * xdd_des + 300.0 * xd_des + 100.0 * e_x)  # Eq. 8: M_d e'' + K_d e' + K_p e + F_c = 0
+    assert s["fc_x"][-1] == pytest.approx(implied, rel=2e-3)
+
+
+def test_mic_on_free_flying_base_runs_and_holds_the_base():
+    r = simulate(load_scenario("scenarios/impact.yaml", ["base.mode=free_flying", "simulation.duration=1.5"]))
+    assert r.status == "ok", r.message
+    assert 0.9 <= r.metrics()["first_contact_time"] <= 1.2
+    assert "f_base_x" in r.signals
+
+
+def test_free_floating_base_is_a_clear_failure_not_garbage():
+    r = simulate(load_scenario("scenarios/impact.yaml", ["base.mode=free_floating", "simulation.duration=0.1"]))
+    assert r.status == "failed"
+    assert "free_floating" in r.message and "at t = 0.000 s" in r.message
+
+
+def test_divergence_is_a_result():
+    ov = ["impedance.M_d=[0.2,0.2,0.2]", "simulation.duration=2"]
+    ov += [f"arms.{a}.links.{k}.torque_limit=1e7" for a in (0, 1) for k in (0, 1)]
+    r = simulate(load_scenario("scenarios/impact.yaml", ov))
+    assert r.status == "diverged"
+    assert r.message.startswith("diverged at t = ")
+    assert len(r.signals["t"]) >= 1 and np.all(np.isfinite(r.signals["err_x"]))
+
+
+def test_registry_knows_mic_through_its_entry_point():
+    assert "mic" in controller_names()
+    assert get_controller("mic").__name__ == "MultipleImpedanceController"
+    assert get_controller("micbench.controllers.mic:MultipleImpedanceController") is get_controller("mic")
+
+
+def test_registry_errors():
+    with pytest.raises(RegistrationError, match="known: .*mic"):
+        get_controller("nope")
+    with pytest.raises(RegistrationError, match="cannot load"):
+        get_controller("no_such_module:Thing")
+
+    @register("test_dummy")
+    class Dummy:
+        pass
+
+    try:
+        with pytest.raises(RegistrationError, match="already registered"):
+            @register("test_dummy")
+            class Other:
+                pass
+    finally:
+        unregister("test_dummy")
