@@ -319,15 +319,22 @@ class GraspSpec:
     stiffness: tuple | None = _f(optional(vector(2, nonnegative)), default=None, doc="rcc: K_e diagonal", unit="N/m")
     damping: tuple | None = _f(optional(vector(2, nonnegative)), default=None, doc="rcc: B_e diagonal", unit="N s/m")
     rest_offset: Any = _f(lambda v: v if v == "initial" else vector(2)(v), default="initial",
-                          doc="rcc: rest offset d0 = p_E - p_g (inertial), or 'initial' for tension-free at t = 0", unit="m")
+                          doc="rcc: rest offset d0 = p_E - p_g (inertial, at t = 0), or 'initial' for tension-free at t = 0", unit="m")
+    compliance_frame: str | None = _f(optional(choice("end_effector", "inertial")), default=None,
+                                      doc="rcc: end_effector (the compliance centre is fixed in the end-effector frame and the force "
+                                          "passes through one point: energy and angular momentum conserved) or inertial (the spec's "
+                                          "f = K (p_E - p_g - d0) with d0 fixed in the inertial frame: energy conserved, angular "
+                                          "momentum not); default end_effector")
 
     def __post_init__(self):
         if self.type == "rcc":
             for name in ("stiffness", "damping"):
                 if getattr(self, name) is None:
                     raise _invalid(name, "is required for an rcc grasp (two numbers, diagonal)")
+            if self.compliance_frame is None:
+                object.__setattr__(self, "compliance_frame", "end_effector")
         else:
-            for name in ("stiffness", "damping"):
+            for name in ("stiffness", "damping", "compliance_frame"):
                 if getattr(self, name) is not None:
                     raise _invalid(name, f"applies to rcc grasps only, not {self.type}")
 

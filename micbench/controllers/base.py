@@ -19,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from .._linalg import solve, solve_with_abs_det
 from ..errors import ControllerError, ScenarioError
 from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel
 from ..task import desired_ee_motion, grasp_offsets, make_trajectory
@@ -62,21 +63,24 @@ def grasp_matrix(theta, grasp_points, types):
     r_i = R(theta) r_i^0 is the grasp point relative to the object's CM.
     """
     c, s = np.cos(theta), np.sin(theta)
-    cols = []
-    for r0, kind in zip(grasp_points, types):
+    widths = [3 if kind == "rigid" else 2 for kind in types]
+    G = np.zeros((3, sum(widths)))
+    col = 0
+    for r0, w in zip(grasp_points, widths):
         rx, ry = c * r0[0] - s * r0[1], s * r0[0] + c * r0[1]
-        if kind == "rigid":
-            cols.append(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-ry, rx, 1.0]]))
-        else:
-            cols.append(np.array([[1.0, 0.0], [0.0, 1.0], [-ry, rx]]))
-    return np.hstack(cols)
+        G[0, col] = G[1, col + 1] = 1.0
+        G[2, col], G[2, col + 1] = -ry, rx
+        if w == 3:
+            G[2, col + 2] = 1.0
+        col += w
+    return G
 
 
 def weighted_pseudoinverse(G, W_diag):
     """G# = W^-1 G^T (G W^-1 G^T)^-1 (Eq. 12), shape (sum k_i, 3)."""
-    Wi = 1.0 / np.asarray(W_diag, float)
-    GW = G * Wi  # G W^-1
-    return (Wi[:, None] * G.T) @ np.linalg.inv(GW @ G.T)
+    GW = G / np.asarray(W_diag, float)  # G W^-1
+    # G# = (A^-1 G W^-1)^T with A = G W^-1 G^T symmetric: one solve, no inverse
+    return solve(GW @ G.T, GW).T
 
 
 def parse_gains(cls, values, *, source, prefix):
@@ -164,6 +168,7 @@ class Controller:
         ee = np.array([self.robot.ee_pose(i) for i in range(self.robot.n_arms)])
         self.offsets = grasp_offsets(self.scenario, ee, m.x)
         self.base_hold = m.q[self.robot.layout.base].copy()
+        self._task_layout()
         return self.estimator.initial_state(m.x, m.xd)
 
     def step(self, t, measurement, state):
@@ -197,42 +202,83 @@ class Controller:
         """Desired (p, v, a) of every end-effector, each shape (n_arms, 3)."""
         return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
 
-    def task_jacobian(self, t):
-        """J_C and Jdot_C qdot of the controlled coordinates (Eq. 4).
+    def _task_layout(self):
+        """Constant index maps of the system-level coordinates x~ (Eq. 3).
 
-        Rows: the base pose (when the base is actuated), then each
-        end-effector's controlled coordinates. Requires ``robot.update``.
+        Blocks: the base pose (when actuated), then each end-effector's
+        controlled coordinates (x, y; plus phi for a rigid grasp). Sets the
+        block-diagonal impedance diagonals and U_fc's selection of Fc_hat.
+        """
+        rob = self.robot
+        if rob.base_moves and not rob.base_actuated:
+            raise ControllerError(
+                f"{self.name}: the base is free_floating (unactuated); J_C needs the generalised Jacobian, "
+                "which this controller does not implement yet. Use base.mode: fixed or free_flying.")
+        ee_index, coord = [], []
+        for a, rows in enumerate(self.ee_rows):
+            k = len(rows)
+            ee_index += [3 * a + c for c in range(k)]
+            coord += list(range(k))
+        base_coord = [0, 1, 2] if rob.base_actuated else []
+        coord = np.array(base_coord + coord)
+        self._ee_index = np.array(ee_index, dtype=int)
+        self._n_base_rows = len(base_coord)
+        # one impedance block per body (Eq. 18), U_fc puts Fc_hat's matching component in each row
+        self._md_t, self._kd_t, self._kp_t = self.M_d[coord], self.K_d[coord], self.K_p[coord]
+        self._ufc_index = coord
+
+    def task_jacobian(self, t, q):
+        """Controlled coordinates x~, J_C and Jdot_C qdot (Eq. 3-4). Requires ``robot.update``.
+
+        Returns
+        -------
+        x : ndarray, shape (n,)
+        J : ndarray, shape (n, n)
+        Jdv : ndarray, shape (n,)
 
         Raises
         ------
         ControllerError
-            If J_C is not square or is singular.
+            If J_C is not square (see :meth:`solve_task` for singular).
         """
         rob = self.robot
-        blocks, bias = [], []
-        if rob.base_actuated:
+        poses, J_all, bias_all = rob.ee_terms()
+        idx = self._ee_index
+        x, J, Jdv = poses.ravel()[idx], J_all[idx], bias_all[idx]
+        if self._n_base_rows:
             Jb = np.zeros((3, rob.n))
             Jb[np.arange(3), rob.layout.base] = 1.0
-            blocks.append(Jb)
-            bias.append(np.zeros(3))
-        elif rob.base_moves:
-            raise ControllerError(
-                f"{self.name}: the base is free_floating (unactuated); J_C needs the generalised Jacobian, "
-                "which this controller does not implement yet. Use base.mode: fixed or free_flying.")
-        for i, rows in enumerate(self.ee_rows):
-            blocks.append(rob.ee_jacobian(i, rows))
-            bias.append(rob.ee_bias_acceleration(i, rows))
-        J = np.vstack(blocks)
+            x = np.concatenate([q[rob.layout.base], x])
+            J = np.vstack([Jb, J])
+            Jdv = np.concatenate([np.zeros(3), Jdv])
         if J.shape[0] != J.shape[1]:
             raise ControllerError(
                 f"{self.name}: J_C is {J.shape[0]}x{J.shape[1]}, not square: the grasps control {J.shape[0]} "
                 f"coordinates but the robot has {J.shape[1]} actuated coordinates")
-        # Hadamard: |det J| <= product of row norms, with equality for
-        # orthogonal rows; the ratio is a scale-free distance from singularity.
-        ratio = abs(np.linalg.det(J)) / max(np.prod(np.linalg.norm(J, axis=1)), 1e-300)
-        if ratio < 1e-6:
+        return x, J, Jdv
+
+    def solve_task(self, t, J, rhs):
+        """J_C^-1 rhs, with a clear error where J_C is singular.
+
+        Hadamard: |det J| <= the product of its row norms, with equality for
+        orthogonal rows; their ratio is a scale-free distance from a
+        kinematic singularity (0 at it).
+        """
+        x, abs_det = solve_with_abs_det(J, rhs)
+        norms = np.sqrt(np.einsum("ij,ij->i", J, J))
+        if abs_det < 1e-6 * float(np.prod(norms)):
             raise ControllerError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
-        return J, np.concatenate(bias)
+        return x
+
+    def task_desired(self, x_des, xd_des, xdd_des):
+        """x~_des, its rate and acceleration (base: hold its initial pose), each shape (n,)."""
+        p, v, a = desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
+        idx = self._ee_index
+        p, v, a = p.ravel()[idx], v.ravel()[idx], a.ravel()[idx]
+        if self._n_base_rows:
+            z = np.zeros(3)
+            return np.concatenate([self.base_hold, p]), np.concatenate([z, v]), np.concatenate([z, a])
+        return p, v, a
 
     def actuated(self, Q):
         """Select the commanded coordinates from a full robot generalised force."""

@@ -87,22 +87,15 @@ class MultipleImpedanceController(Controller):
         # System level, Eq. 18-19
         rob = self.robot
         rob.update(m.q, m.v)
-        J, Jdv = self.task_jacobian(t)
-        p_des, v_des, a_des = self.desired_ee(x_des, xd_des, xdd_des)
-        md, kd, kp, xt, xt_des, vt_des, at_des, ufc = [], [], [], [], [], [], [], []
-        if rob.base_actuated:
-            md.append(M_d); kd.append(K_d); kp.append(K_p)  # noqa: E702
-            xt.append(m.q[rob.layout.base]); xt_des.append(self.base_hold)  # noqa: E702
-            vt_des.append(np.zeros(3)); at_des.append(np.zeros(3)); ufc.append(Fc_hat)  # noqa: E702
-        for i, rows in enumerate(self.ee_rows):
-            sel = slice(0, 3) if len(rows) == 3 else slice(0, 2)
-            md.append(M_d[sel]); kd.append(K_d[sel]); kp.append(K_p[sel])  # noqa: E702
-            xt.append(rob.ee_pose(i)[sel]); xt_des.append(p_des[i, sel])  # noqa: E702
-            vt_des.append(v_des[i, sel]); at_des.append(a_des[i, sel]); ufc.append(Fc_hat[sel])  # noqa: E702
-        md, kd, kp = np.concatenate(md), np.concatenate(kd), np.concatenate(kp)
-        e_t = np.concatenate(xt_des) - np.concatenate(xt)
-        ed_t = np.concatenate(vt_des) - J @ m.v
-        a_t = (md * np.concatenate(at_des) + kd * ed_t + kp * e_t + np.concatenate(ufc)) / md
-        Qt_f = np.concatenate([np.zeros(3), F_e_req]) if rob.base_actuated else F_e_req  # Eq. 16
-        Q = rob.H @ np.linalg.solve(J, a_t - Jdv) + rob.C + J.T @ Qt_f
+        x_t, J, Jdv = self.task_jacobian(t, m.q)
+        xt_des, vt_des, at_des = self.task_desired(x_des, xd_des, xdd_des)
+        md, kd, kp = self._md_t, self._kd_t, self._kp_t
+        e_t = xt_des - x_t
+        ed_t = vt_des - J @ m.v
+        a_t = at_des + (kd * ed_t + kp * e_t + Fc_hat[self._ufc_index]) / md
+        if self._n_base_rows:  # Eq. 16: no object force in the base rows
+            F_e_req_t = np.concatenate([np.zeros(self._n_base_rows), F_e_req])
+        else:
+            F_e_req_t = F_e_req
+        Q = rob.H @ self.solve_task(t, J, a_t - Jdv) + rob.C + J.T @ F_e_req_t
         return self.actuated(Q), state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}

@@ -188,8 +188,13 @@ def build_model(scenario, *, include_object=True, link_scale=None):
 
 
 def _symmetric(M):
-    # Pinocchio fills the upper triangle of the mass matrix.
-    return np.triu(M) + np.triu(M, 1).T
+    # Older Pinocchio releases fill only the upper triangle of the mass
+    # matrix; newer ones fill both. Copying the upper triangle down is right
+    # for both.
+    il = np.tril_indices(M.shape[0], -1)
+    H = M.copy()
+    H[il] = M.T[il]
+    return H
 
 
 @dataclass
@@ -258,14 +263,21 @@ class Plant:
         self.q0, self.v0 = q0, v0
         self._rest = self._rest_offsets(scenario, q0)
         # per-grasp constants for the hot path: (kind, ee frame, grasp frame, K, B, rest)
+        # kind "rcc" is the end-effector-frame RCC, "rcc_inertial" the spec's small-rotation form
         self._grasp_terms = [
-            (g.type, self.frames["ee"][i], self.frames["grasp"][g.point - 1],
+            ("rcc_inertial" if g.type == "rcc" and g.compliance_frame == "inertial" else g.type,
+             self.frames["ee"][i], self.frames["grasp"][g.point - 1],
              np.asarray(g.stiffness, float) if g.type == "rcc" else None,
-             np.asarray(g.damping, float) if g.type == "rcc" else None, self._rest.get(i))
+             np.asarray(g.damping, float) if g.type == "rcc" else None,
+             self._centre.get(i) if g.type == "rcc" and g.compliance_frame == "end_effector" else self._rest.get(i))
             for i, g in enumerate(self.grasps)]
         self._wall_terms = [(np.asarray(w.point, float), np.asarray(w.normal, float), w.stiffness, w.damping, self.frames["contact"][k])
                             for k, w in enumerate(self.walls)]
         self._n_contacts = sum(len(w.contact_points) for w in self.walls)
+        # F_o of Eq. 7: a constant wrench on the object about its CM, in the
+        # object's generalised coordinates (x_G, y_G, theta) directly
+        self._tau_external = np.zeros(self.nq)
+        self._tau_external[self.layout.object] = scenario.external_wrench
 
     # -- construction helpers ------------------------------------------------
     def _limits(self, scenario):
@@ -303,13 +315,17 @@ class Plant:
         return q, v
 
     def _rest_offsets(self, scenario, q0):
+        self._centre = {}
         pin.framesForwardKinematics(self.model, self.data, q0)
         rest = {}
         for i, g in enumerate(self.grasps):
             pe = self.data.oMf[self.frames["ee"][i]]
             pg = self.data.oMf[self.frames["grasp"][g.point - 1]]
             if g.type == "rcc":
-                rest[i] = (pe.translation[:2] - pg.translation[:2]) if g.rest_offset == "initial" else np.asarray(g.rest_offset, float)
+                d0 = (pe.translation[:2] - pg.translation[:2]) if g.rest_offset == "initial" else np.asarray(g.rest_offset, float)
+                rest[i] = d0
+                # the compliance centre in the end-effector frame: p_c = p_E + R_E c_E = p_E - d0 at t = 0
+                self._centre[i] = -pe.rotation[:2, :2].T @ d0
             elif g.type == "rigid":
                 rest[i] = _angle(pe.rotation) - _angle(pg.rotation)
         return rest
@@ -349,7 +365,7 @@ class Plant:
         model, data, fr = self.model, self.data, self.frames
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        tau_ext = np.zeros(self.nq)
+        tau_ext = self._tau_external.copy()
         grasp_forces = [None] * len(self.grasps)
         Jc = np.empty((self._n_lambda, self.nq))
         gamma = np.empty(self._n_lambda)
@@ -357,11 +373,32 @@ class Plant:
         err2 = 0.0
         oMf = data.oMf
         for i, (kind, fe, fg, K, B, rest) in enumerate(self._grasp_terms):
-            dJ = pin.getFrameJacobian(model, data, fe, _LWA) - pin.getFrameJacobian(model, data, fg, _LWA)
-            gap = oMf[fe].translation[:2] - oMf[fg].translation[:2]
-            dv = dJ @ v
+            Je = pin.getFrameJacobian(model, data, fe, _LWA)
+            Jg = pin.getFrameJacobian(model, data, fg, _LWA)
+            pe, pg = oMf[fe].translation[:2], oMf[fg].translation[:2]
             if kind == "rcc":
-                # f acts on the object at the grasp point, -f on the end-effector
+                # RCC mounted on the wrist: its compliance centre p_c is fixed in the
+                # end-effector frame; f acts on the object at p_g and -f on the
+                # end-effector's body at the same point, so the pair has no net
+                # moment (angular momentum) and the spring's work balances its
+                # energy (isotropic stiffness).
+                arm = oMf[fe].rotation[:2, :2] @ rest
+                pc = pe + arm
+                J_centre = Je[:2] + np.outer((-arm[1], arm[0]), Je[5])
+                f = K * (pc - pg) + B * ((J_centre - Jg[:2]) @ v)
+                r = pg - pe
+                tau_ext += (Jg[:2] - Je[:2] - np.outer((-r[1], r[0]), Je[5])).T @ f
+                grasp_forces[i] = f
+                continue
+            dJ = Je - Jg
+            gap = pe - pg
+            dv = dJ @ v
+            if kind == "rcc_inertial":
+                # the spec's form: f = K (p_E - p_g - d0) + B (v_E - v_g) with d0
+                # fixed in the inertial frame; +f on the object at p_g, -f on the
+                # end-effector at p_E (exact for energy; the pair's moment
+                # (p_g - p_E) x f is not balanced, so angular momentum is not
+                # conserved on a floating base)
                 f = K * (gap - rest) + B * dv[:2]
                 tau_ext -= dJ[:2].T @ f
                 grasp_forces[i] = f
@@ -444,7 +481,12 @@ class Plant:
         energy = 0.0
         for i in self._rcc:
             g = self.grasps[i]
-            d = self.data.oMf[self.frames["ee"][i]].translation[:2] - self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2] - self._rest[i]
+            pe = self.data.oMf[self.frames["ee"][i]]
+            pg = self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2]
+            if g.compliance_frame == "end_effector":
+                d = pe.translation[:2] + pe.rotation[:2, :2] @ self._centre[i] - pg
+            else:
+                d = pe.translation[:2] - pg - self._rest[i]
             energy += 0.5 * np.sum(np.asarray(g.stiffness) * d**2)
         for w, wall in enumerate(self.walls):
             for fid in self.frames["contact"][w]:
@@ -513,6 +555,11 @@ class RobotModel:
         self.n_arms = len(self.layout.arms)
         self.base_moves = scenario.base.mode != "fixed"
         self.base_actuated = scenario.base.mode == "free_flying"
+        # does this Pinocchio fill the whole mass matrix, or its upper triangle only?
+        q = np.linspace(0.3, 1.1, self.n)
+        pin.crba(self.model, self.data, q)
+        M = self.data.M
+        self._full_mass_matrix = bool(np.allclose(M, M.T) and np.any(np.tril(M, -1)))
 
     def update(self, q, v):
         """Compute H, C, Jacobians and Jdot v at the robot state ``(q, v)``, each shape (n,)."""
@@ -523,7 +570,10 @@ class RobotModel:
     @property
     def H(self):
         """Mass matrix H(q), shape (n, n) (Eq. 2)."""
-        return _symmetric(self.data.M)
+        M = self.data.M
+        if self._full_mass_matrix:
+            return M.copy()
+        return _symmetric(M)
 
     @property
     def C(self):
@@ -543,6 +593,29 @@ class RobotModel:
         """Jdot qdot of the end-effector (classical acceleration at zero qdd), shape (len(rows),)."""
         a = pin.getFrameClassicalAcceleration(self.model, self.data, self.frames["ee"][arm], _LWA)
         return a.vector[rows]
+
+    def ee_terms(self):
+        """Every end-effector's pose, Jacobian and Jdot qdot at once.
+
+        Returns
+        -------
+        poses : ndarray, shape (n_arms, 3)
+        J : ndarray, shape (n_arms * 3, n)
+            Rows (x, y, phi) of each arm in turn.
+        bias : ndarray, shape (n_arms * 3,)
+        """
+        model, data = self.model, self.data
+        na = self.n_arms
+        poses = np.empty((na, 3))
+        J = np.empty((3 * na, self.n))
+        bias = np.empty(3 * na)
+        for a, fid in enumerate(self.frames["ee"]):
+            M = data.oMf[fid]
+            t, R = M.translation, M.rotation
+            poses[a] = (t[0], t[1], np.arctan2(R[1, 0], R[0, 0]))
+            J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS]
+            bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
+        return poses, J, bias
 
     def base_pose(self, q):
         """Base pose (x, y, theta), shape (3,) (only when the base moves)."""
