@@ -105,6 +105,14 @@ def run(
     console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
 
 
+@app.command()
+def metrics():
+    """Print the documentation of every metric (name, unit, definition) as Markdown."""
+    from .metrics import metrics_markdown
+
+    typer.echo(metrics_markdown(), nl=False)
+
+
 def main(argv=None):
     """Console entry point: micbench errors become one line and exit code 2."""
     from .errors import MicbenchError

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Metric", "METRICS", "compute_metrics", "metric_table", "HEADLINE_METRICS", "IMPACT_WINDOW"]
+__all__ = ["Metric", "METRICS", "compute_metrics", "metric_table", "metrics_markdown", "HEADLINE_METRICS", "IMPACT_WINDOW"]
 
 #: window after first contact for the post-impact estimate error (s)
 IMPACT_WINDOW = 0.5
@@ -248,6 +248,15 @@ def compute_metrics(result):
     for m in METRICS:
         out.update(m.fn(result))
     return out
+
+
+def metrics_markdown():
+    """The metric documentation as a Markdown table (name, unit, definition)."""
+    rows = ["| metric | unit | definition |", "|---|---|---|"]
+    for m in METRICS:
+        definition = m.definition.replace("|", "\\|")  # GFM: a literal bar inside a cell
+        rows.append(f"| `{m.name}` | {m.unit} | {definition} |")
+    return "\n".join(rows) + "\n"
 
 
 def metric_table(metrics):

@@ -55,8 +55,10 @@ def format_value(v):
 
 
 def _json_clean(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
+    if isinstance(v, float):
+        # 12 significant digits: far below any physical meaning, and free of
+        # binary noise such as 2.0890000000000004
+        return float(f"{v:.12g}") if math.isfinite(v) else None
     if isinstance(v, dict):
         return {k: _json_clean(x) for k, x in v.items()}
     if isinstance(v, list):

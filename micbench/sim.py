@@ -161,7 +161,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     wall_start = time.perf_counter()
     k_done = -1
     for k in range(n):
-        t = k * T
+        t = k / sim.control_rate  # exact decimal sample times (k * T accumulates 1e-16 noise)
         prepared = plant.prepare(q, v)
         sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
         meas = Measurement(t, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(sensed.grasp_forces), sensed.contact_force)

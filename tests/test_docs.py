@@ -1,0 +1,18 @@
+"""The README's metric table is the one the code documents."""
+
+from pathlib import Path
+
+from micbench.metrics import METRICS, metrics_markdown
+
+
+def test_readme_metric_table_is_generated():
+    text = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()
+    start = text.index("<!-- metrics-table")
+    start = text.index("\n", start) + 1
+    end = text.index("<!-- end metrics-table -->")
+    assert text[start:end] == metrics_markdown(), "README is stale: paste the output of `micbench metrics`"
+
+
+def test_every_metric_has_unit_and_definition():
+    for m in METRICS:
+        assert m.name and m.unit and len(m.definition) > 10, m.name
