@@ -215,7 +215,7 @@ def _residual(r):
     return out
 
 
-@_metric("constraint_drift_max", "m", "max over samples of the exact grasps' position violation")
+@_metric("constraint_drift_max", "m (rad for rigid-grasp angles)", "max over samples of the norm of the exact grasps' violation")
 def _drift(r):
     return {"constraint_drift_max": float(np.max(r.signals["constraint_drift"]))}
 

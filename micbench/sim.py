@@ -90,14 +90,16 @@ def _rk_step(plant, q, v, u, h, k1, method):
     if method == "rk2":  # explicit midpoint
         qm, vm = q + 0.5 * h * v, v + 0.5 * h * k1
         return q + h * vm, v + h * acc(qm, vm, u)
-    a2q, a2v = v + 0.5 * h * k1, None
-    a2v = acc(q + 0.5 * h * v, a2q, u)
-    a3q = v + 0.5 * h * a2v
-    a3v = acc(q + 0.5 * h * a2q, a3q, u)
-    a4q = v + h * a3v
-    a4v = acc(q + h * a3q, a4q, u)
-    q_new = q + (h / 6.0) * (v + 2.0 * a2q + 2.0 * a3q + a4q)
-    v_new = v + (h / 6.0) * (k1 + 2.0 * a2v + 2.0 * a3v + a4v)
+    # classical RK4 on (q, v); the stage rates of q are the stage velocities
+    hh = 0.5 * h
+    v2 = v + hh * k1
+    a2 = acc(q + hh * v, v2, u)
+    v3 = v + hh * a2
+    a3 = acc(q + hh * v2, v3, u)
+    v4 = v + h * a3
+    a4 = acc(q + h * v3, v4, u)
+    q_new = q + (h / 6.0) * (v + 2.0 * (v2 + v3) + v4)
+    v_new = v + (h / 6.0) * (k1 + 2.0 * (a2 + a3) + a4)
     return q_new, v_new
 
 

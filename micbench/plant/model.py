@@ -216,7 +216,8 @@ class PlantEvaluation:
     contact_normal_forces : ndarray, shape (n_contacts,)
         Normal force at each contact point (0 when apart).
     constraint_error : float
-        Norm of the exact grasps' position violation (m).
+        Norm of the exact grasps' violation: positions (m) and, for rigid
+        grasps, relative angles (rad).
     """
 
     qdd: np.ndarray
@@ -411,6 +412,7 @@ class Plant:
             row += 2
             if kind == "rigid":
                 ang_err = _wrap(_angle(oMf[fe].rotation) - _angle(oMf[fg].rotation) - rest)
+                err2 += ang_err * ang_err
                 Jc[row] = dJ[5]
                 gamma[row] = drift[5] + self._bg_d * dv[5] + self._bg_p * ang_err
                 row += 1
@@ -435,6 +437,14 @@ class Plant:
                 c += 1
         return (tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, np.sqrt(err2))
 
+    def _qdd(self, tau_ext, Jc, gamma, u):
+        tau = tau_ext
+        tau[self.layout.actuated] += u  # tau_ext is this evaluation's own array
+        if len(gamma):
+            return pin.forwardDynamics(self.model, self.data, tau, Jc, gamma).copy()
+        # no exact grasp: plain H qdd = tau - C
+        return np.linalg.solve(_symmetric(self.data.M), tau - self.data.nle)
+
     def solve(self, prepared, u):
         """Accelerations and forces at the prepared state under command ``u``.
 
@@ -443,21 +453,17 @@ class Plant:
         PlantEvaluation
         """
         tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, err = prepared
-        tau = self.actuation @ u + tau_ext
+        qdd = self._qdd(tau_ext.copy(), Jc, gamma, u)
+        forces = list(grasp_forces)
         if len(gamma):
-            qdd = pin.forwardDynamics(self.model, self.data, tau, Jc, gamma).copy()
             lam = self.data.lambda_c
             # pinocchio: M qdd = tau - b + Jc^T lambda with Jc = J_ee - J_grasp,
             # so the end-effector receives lambda and the object -lambda.
-            forces = list(grasp_forces)
             row = 0
             for i in self._exact:
                 k = 2 if self.grasps[i].type == "pivot" else 3
                 forces[i] = -lam[row:row + k].copy()
                 row += k
-        else:  # no exact grasp: plain H qdd = tau - C
-            qdd = np.linalg.solve(_symmetric(self.data.M), tau - self.data.nle)
-            forces = list(grasp_forces)
         return PlantEvaluation(qdd, forces, contact, cps, fns, err)
 
     def evaluate(self, q, v, u):
@@ -465,8 +471,9 @@ class Plant:
         return self.solve(self.prepare(q, v), u)
 
     def acceleration(self, q, v, u):
-        """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,)."""
-        return self.evaluate(q, v, u).qdd
+        """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,) (the integrator's path)."""
+        tau_ext, Jc, gamma = self.prepare(q, v)[:3]
+        return self._qdd(tau_ext, Jc, gamma, u)
 
     # -- energy and momentum (validation) -------------------------------------
     def kinetic_energy(self, q, v):
