@@ -2,28 +2,57 @@
 
 Run with::
 
-    .venv/bin/python -m pytest benchmarks --benchmark-only
+    .venv/bin/python -m pytest benchmarks --benchmark-only -s
 
 (not part of the test suite: timing is a measurement, not a pass/fail test).
-The real-time factor is simulated time / wall time of the simulation loop.
+The command runs in-process on one core (CPU affinity and one BLAS thread);
+the real-time factor is simulated time / wall time of the whole command
+(load, simulate, metrics, files), excluding the interpreter's start-up.
 """
 
 import os
 
+import pytest
+
+from micbench.cli import main
 from micbench.scenario import load_scenario
 from micbench.sim import simulate
 
+SCENARIO = "scenarios/impact.yaml"
 
-def test_impact_real_time_factor(benchmark, tmp_path):
-    scenario = load_scenario("scenarios/impact.yaml")
+
+@pytest.fixture(autouse=True)
+def one_core():
     try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core
+        before = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {min(before)})
     except (AttributeError, OSError):
-        pass
-    result = benchmark.pedantic(simulate, args=(scenario,), rounds=3, iterations=1, warmup_rounds=0)
+        yield
+        return
+    yield
+    os.sched_setaffinity(0, before)
+
+
+def _run_command(out):
+    try:
+        main(["run", SCENARIO, "--no-plot", "--quiet", "--out", str(out)])
+    except SystemExit as exc:
+        assert exc.code == 0
+
+
+def test_run_command_real_time_factor(benchmark, tmp_path):
+    duration = load_scenario(SCENARIO).simulation.duration
+    benchmark.pedantic(_run_command, args=(tmp_path,), rounds=3, iterations=1, warmup_rounds=1)
+    mean = benchmark.stats.stats.mean
+    benchmark.extra_info["real_time_factor"] = duration / mean
+    print(f"\nmicbench run {SCENARIO} --no-plot: {duration:g} s simulated in {mean:.2f} s -> {duration / mean:.2f}x real time")
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "rk2"])
+def test_simulate_real_time_factor(benchmark, integrator):
+    scenario = load_scenario(SCENARIO, [f"simulation.integrator={integrator}"])
+    result = benchmark.pedantic(simulate, args=(scenario,), rounds=3, iterations=1)
     assert result.status == "ok"
     mean = benchmark.stats.stats.mean
-    benchmark.extra_info["simulated_s"] = scenario.simulation.duration
     benchmark.extra_info["real_time_factor"] = scenario.simulation.duration / mean
-    print(f"\nimpact.yaml: {scenario.simulation.duration:g} s simulated in {mean:.2f} s wall "
-          f"-> {scenario.simulation.duration / mean:.1f}x real time")
+    print(f"\nsimulate({integrator}): {scenario.simulation.duration / mean:.2f}x real time")

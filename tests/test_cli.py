@@ -80,3 +80,9 @@ def test_missing_file_exit_2(capsys):
     except SystemExit as exc:
         assert exc.code == 2
     assert "no/such.yaml: file not found" in capsys.readouterr().err
+
+
+def test_gain_of_wrong_size_is_a_load_error():
+    p = _micbench("run", "scenarios/impact.yaml", "--set", "controllers.mic.W=[1,1,1]")
+    assert p.returncode == 2
+    assert "controllers.mic.W: must have 4 entries" in p.stderr

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ScenarioError
 from .base import Controller, grasp_matrix, weighted_pseudoinverse
 from .registry import register
 
@@ -67,6 +68,20 @@ class MultipleImpedanceController(Controller):
     summary = "Multiple Impedance Control: one impedance at object, end-effectors and base (Eqs. 8-19)"
     Gains = MICGains
 
+    def __init__(self, scenario, **kwargs):
+        super().__init__(scenario, **kwargs)
+        k = sum(3 if t == "rigid" else 2 for t in self.grasp_types)
+        source = kwargs.get("source") or scenario.name
+        for name in ("W", "F_int"):
+            value = getattr(self.gains, name)
+            if value is not None and len(value) != k:
+                raise ScenarioError(f"must have {k} entries (one per end-effector force component), got {len(value)}",
+                                    source=source, field=f"controllers.{self.name}.{name}")
+        self._W = np.asarray(self.gains.W, float) if self.gains.W is not None else np.ones(k)
+        F_int = self.gains.F_int
+        # a zero internal force adds nothing (Eq. 15): skip its projection
+        self._F_int = np.asarray(F_int, float) if F_int is not None and any(F_int) else None
+
     def step(self, t, m, state):
         x_des, xd_des, xdd_des, e, ed = self.object_errors(t, m)
         G = grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
@@ -74,15 +89,11 @@ class MultipleImpedanceController(Controller):
         M_d, K_d, K_p = self.M_d, self.K_d, self.K_p
         M = self.object.mass_matrix(m.x)
         F_w = self.object.nonlinear_terms(m.x, m.xd)
-        k = G.shape[1]
-        W = self.gains.W if self.gains.W is not None else np.ones(k)
-        if len(W) != k:
-            raise ValueError(f"controllers.mic.W must have {k} entries (one per end-effector force component), got {len(W)}")
-        G_pinv = weighted_pseudoinverse(G, W)
+        G_pinv = weighted_pseudoinverse(G, self._W)
         # Eq. 11: the object's target impedance, inverted through its own dynamics
         F_e_req = G_pinv @ (M @ ((M_d * xdd_des + K_d * ed + K_p * e + Fc_hat) / M_d) + F_w - (Fc_hat + self.F_o))
-        if self.gains.F_int is not None:  # Eq. 15
-            F_e_req = F_e_req + (np.eye(k) - G_pinv @ G) @ np.asarray(self.gains.F_int, float)
+        if self._F_int is not None:  # Eq. 15
+            F_e_req = F_e_req + self._F_int - G_pinv @ (G @ self._F_int)
 
         # System level, Eq. 18-19
         rob = self.robot
