@@ -361,12 +361,28 @@ class WallSpec:
 
 @dataclass(frozen=True)
 class TrajectorySpec:
-    """Desired object motion x_des(t) = final + (start - final) exp(-t / time_constant)."""
+    """Desired object motion.
+
+    ``exponential``: x_des(t) = final + (start - final) exp(-t / time_constant).
+    ``quadratic``: x_des(t) = start + velocity t + acceleration t^2 / 2.
+    """
 
     start: tuple = _f(vector(3), doc="x_des(0): (x_G, y_G, theta)", unit="m, rad")
-    final: tuple = _f(vector(3), doc="x_des(infinity)", unit="m, rad")
-    time_constant: float = _f(positive, doc="time constant of the exponential approach", unit="s")
-    type: str = _f(choice("exponential"), default="exponential", doc="trajectory family")
+    type: str = _f(choice("exponential", "quadratic"), default="exponential", doc="trajectory family")
+    final: tuple | None = _f(optional(vector(3)), default=None, doc="exponential: x_des(infinity)", unit="m, rad")
+    time_constant: float | None = _f(optional(positive), default=None, doc="exponential: time constant", unit="s")
+    velocity: tuple | None = _f(optional(vector(3)), default=None, doc="quadratic: xd_des(0)", unit="m/s, rad/s")
+    acceleration: tuple | None = _f(optional(vector(3)), default=None, doc="quadratic: constant xdd_des", unit="m/s^2, rad/s^2")
+
+    def __post_init__(self):
+        needs = {"exponential": ("final", "time_constant"), "quadratic": ("velocity", "acceleration")}
+        for kind, names in needs.items():
+            for name in names:
+                given = getattr(self, name) is not None
+                if kind == self.type and not given:
+                    raise _invalid(name, f"is required for a {kind} trajectory")
+                if kind != self.type and given:
+                    raise _invalid(name, f"applies to {kind} trajectories only, not {self.type}")
 
 
 @dataclass(frozen=True)

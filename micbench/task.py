@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ExponentialTrajectory", "make_trajectory", "grasp_offsets", "desired_ee_motion", "cross_z"]
+__all__ = ["ExponentialTrajectory", "QuadraticTrajectory", "make_trajectory", "rigid_point_motion", "grasp_offsets", "desired_ee_motion", "cross_z"]
 
 
 class ExponentialTrajectory:
@@ -39,10 +39,26 @@ class ExponentialTrajectory:
         return self.final + d, -d / self.tau, d / self.tau**2
 
 
+class QuadraticTrajectory:
+    """x_des(t) = start + velocity t + acceleration t^2 / 2 (constant desired acceleration)."""
+
+    def __init__(self, start, velocity, acceleration):
+        self.start = np.asarray(start, float)
+        self.velocity = np.asarray(velocity, float)
+        self.acceleration = np.asarray(acceleration, float)
+
+    def __call__(self, t):
+        """Return ``(x_des, xd_des, xdd_des)``, each shape (3,)."""
+        return (self.start + self.velocity * t + 0.5 * self.acceleration * t * t,
+                self.velocity + self.acceleration * t, self.acceleration.copy())
+
+
 def make_trajectory(spec):
     """The trajectory object of a :class:`~micbench.scenario.TrajectorySpec`."""
     if spec.type == "exponential":
         return ExponentialTrajectory(spec.start, spec.final, spec.time_constant)
+    if spec.type == "quadratic":
+        return QuadraticTrajectory(spec.start, spec.velocity, spec.acceleration)
     raise ValueError(f"unknown trajectory type {spec.type!r}")  # the loader rejects it first
 
 
@@ -82,6 +98,28 @@ def grasp_offsets(scenario, ee_poses, object_pose):
     return out
 
 
+def rigid_point_motion(theta, omega, alpha, points):
+    """Points fixed in a rigid body: their offsets, and velocity and acceleration relative to the CM.
+
+    Parameters
+    ----------
+    theta, omega, alpha : float
+        The body's angle, rate and angular acceleration.
+    points : ndarray, shape (n, 2)
+        Points in the body frame (r^0).
+
+    Returns
+    -------
+    r, v, a : ndarray, each shape (n, 2)
+        r = R(theta) r^0, omega x r, and alpha x r + omega x (omega x r).
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    r = np.asarray(points) @ np.array([[c, s], [-s, c]])  # rows R(theta) r_i^0
+    r_perp = r[:, ::-1] * (-1.0, 1.0)  # z x r
+    # in the plane: omega x (omega x r) = -omega^2 r
+    return r, omega * r_perp, alpha * r_perp - (omega * omega) * r
+
+
 def desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets):
     """Desired pose, velocity and acceleration of every end-effector.
 
@@ -99,20 +137,15 @@ def desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets):
     p, v, a : ndarray, each shape (n_arms, 3)
         (x, y, phi) of each end-effector and their rates.
     """
-    th, w, al = x_des[2], xd_des[2], xdd_des[2]
-    c, s = np.cos(th), np.sin(th)
-    r0 = np.asarray(grasp_points)
-    r = r0 @ np.array([[c, s], [-s, c]])  # rows R(theta) r_i^0
-    r_perp = r[:, ::-1] * (-1.0, 1.0)  # z x r
+    r, v_pts, a_pts = rigid_point_motion(x_des[2], xd_des[2], xdd_des[2], grasp_points)
     n = len(r)
     p = np.empty((n, 3))
     v = np.empty((n, 3))
     a = np.empty((n, 3))
     p[:, :2] = x_des[:2] + r + offsets[:, :2]
-    p[:, 2] = th + offsets[:, 2]
-    v[:, :2] = xd_des[:2] + w * r_perp
-    v[:, 2] = w
-    # alpha x r + omega x (omega x r) = alpha (z x r) - omega^2 r in the plane
-    a[:, :2] = xdd_des[:2] + al * r_perp - (w * w) * r
-    a[:, 2] = al
+    p[:, 2] = x_des[2] + offsets[:, 2]
+    v[:, :2] = xd_des[:2] + v_pts
+    v[:, 2] = xd_des[2]
+    a[:, :2] = xdd_des[:2] + a_pts
+    a[:, 2] = xdd_des[2]
     return p, v, a

@@ -25,7 +25,7 @@ from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel
 from ..task import desired_ee_motion, grasp_offsets, make_trajectory
 from .estimators import make_estimator
 
-__all__ = ["Measurement", "Controller", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
+__all__ = ["Measurement", "Controller", "ImpedanceGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,31 @@ def parse_gains(cls, values, *, source, prefix):
         raise ScenarioError(str(exc), source=source, field=prefix) from None
 
 
+@dataclass(frozen=True)
+class ImpedanceGains:
+    """A controller's own target impedance, if it differs from the scenario's.
+
+    Each entry is a diagonal (x, y, theta); ``None`` takes the scenario's
+    ``impedance`` value. Checked at construction: M_d positive definite,
+    K_d and K_p positive semi-definite.
+    """
+
+    M_d: tuple | None = None
+    K_d: tuple | None = None
+    K_p: tuple | None = None
+
+    def __post_init__(self):
+        for name, strict in (("M_d", True), ("K_d", False), ("K_p", False)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if len(value) != 3:
+                raise ValueError(f"{name} must have 3 entries (x, y, theta), got {len(value)}")
+            if any((v <= 0) if strict else (v < 0) for v in value):
+                raise ValueError(f"{name} must be positive {'definite' if strict else 'semi-definite'} (diagonal entries "
+                                 f"{'> 0' if strict else '>= 0'}), got {list(value)}")
+
+
 class Controller:
     """Base class of micbench controllers.
 
@@ -127,7 +152,9 @@ class Controller:
 
     name: ClassVar[str] = ""
     summary: ClassVar[str] = ""
-    Gains: ClassVar[type]
+    Gains: ClassVar[type] = ImpedanceGains
+    #: whether the controller uses the scenario's contact-force estimator
+    uses_estimator: ClassVar[bool] = True
 
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
         self.scenario = scenario
@@ -145,7 +172,9 @@ class Controller:
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in self.grasps], float)
         self.F_o = np.asarray(scenario.external_wrench, float)
         imp = scenario.impedance
-        self.M_d, self.K_d, self.K_p = (np.asarray(v, float) for v in (imp.M_d, imp.K_d, imp.K_p))
+        own = [getattr(gains, n, None) for n in ("M_d", "K_d", "K_p")]
+        self.M_d, self.K_d, self.K_p = (np.asarray(o if o is not None else d, float)
+                                        for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
         # rows of each end-effector's controlled coordinates: force-only
         # grasps control the position, rigid grasps position and angle
         self.ee_rows = [TASK_ROWS if t == "rigid" else LINEAR_ROWS for t in self.grasp_types]
@@ -155,7 +184,8 @@ class Controller:
     # ------------------------------------------------------------------
     @property
     def state_size(self):
-        return self.estimator.state_size
+        """Length of the flat controller state."""
+        return self.estimator.state_size if self.uses_estimator else 0
 
     def initial_state(self, measurement):
         """Controller state before the first sample, shape (state_size,).
@@ -169,7 +199,7 @@ class Controller:
         self.offsets = grasp_offsets(self.scenario, ee, m.x)
         self.base_hold = m.q[self.robot.layout.base].copy()
         self._task_layout()
-        return self.estimator.initial_state(m.x, m.xd)
+        return self.estimator.initial_state(m.x, m.xd) if self.uses_estimator else np.zeros(0)
 
     def step(self, t, measurement, state):
         """One control sample.
@@ -279,6 +309,27 @@ class Controller:
             z = np.zeros(3)
             return np.concatenate([self.base_hold, p]), np.concatenate([z, v]), np.concatenate([z, a])
         return p, v, a
+
+    def task_wrench(self, per_arm):
+        """Stack per-arm wrenches into the rows of x~ (zeros in the base rows).
+
+        ``per_arm[i]`` has the size of arm i's controlled coordinates (2 for
+        force-only grasps, 3 for rigid grasps), as F_e and F_e,req do.
+        """
+        stacked = np.concatenate(per_arm)
+        if self._n_base_rows:
+            return np.concatenate([np.zeros(self._n_base_rows), stacked])
+        return stacked
+
+    def task_acceleration_to_command(self, t, J, Jdv, a_task, wrench_task, m):
+        """Q = J_C^T (Ht a~ + Ct + wrench) for the actuated coordinates (Eq. 5b).
+
+        J_C^T Ht a~ + J_C^T Ct = H J_C^-1 (a~ - Jdot_C qdot) + C: the
+        task-space law computed with one solve and no explicit inverse.
+        """
+        rob = self.robot
+        Q = rob.H @ self.solve_task(t, J, a_task - Jdv) + rob.C + J.T @ wrench_task
+        return self.actuated(Q)
 
     def actuated(self, Q):
         """Select the commanded coordinates from a full robot generalised force."""

@@ -7,18 +7,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ScenarioError
-from .base import Controller, grasp_matrix, weighted_pseudoinverse
+from .base import Controller, ImpedanceGains, grasp_matrix, weighted_pseudoinverse
 from .registry import register
 
 __all__ = ["MICGains", "MultipleImpedanceController"]
 
 
 @dataclass(frozen=True)
-class MICGains:
+class MICGains(ImpedanceGains):
     """MIC options beyond the scenario's target impedance.
 
     Attributes
     ----------
+    M_d, K_d, K_p : tuple of float or None
+        This controller's own target impedance (default: the scenario's).
     W : tuple of float or None
         Diagonal of the grasp-matrix weighting W of Eq. 12, one entry per
         end-effector force component (default: identity).
@@ -30,6 +32,7 @@ class MICGains:
     F_int: tuple | None = None
 
     def __post_init__(self):
+        super().__post_init__()
         if self.W is not None and any(w <= 0 for w in self.W):
             raise ValueError("W must be a positive diagonal (all entries > 0)")
 
@@ -104,9 +107,6 @@ class MultipleImpedanceController(Controller):
         e_t = xt_des - x_t
         ed_t = vt_des - J @ m.v
         a_t = at_des + (kd * ed_t + kp * e_t + Fc_hat[self._ufc_index]) / md
-        if self._n_base_rows:  # Eq. 16: no object force in the base rows
-            F_e_req_t = np.concatenate([np.zeros(self._n_base_rows), F_e_req])
-        else:
-            F_e_req_t = F_e_req
-        Q = rob.H @ self.solve_task(t, J, a_t - Jdv) + rob.C + J.T @ F_e_req_t
-        return self.actuated(Q), state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}
+        # Eq. 16: F_e,req in the end-effector rows, nothing in the base rows
+        u = self.task_acceleration_to_command(t, J, Jdv, a_t, self.task_wrench([F_e_req]), m)
+        return u, state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}
