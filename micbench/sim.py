@@ -25,7 +25,7 @@ import pinocchio as pin
 from .controllers import make_controller
 from .controllers.base import Measurement
 from .errors import ControllerError
-from .plant.model import TASK_ROWS, Plant, _LWA
+from .plant.model import TASK_ROWS, Plant, _LWA, wrap_angle
 from .task import desired_ee_motion, grasp_offsets, make_trajectory
 
 __all__ = ["SimulationResult", "simulate"]
@@ -194,10 +194,12 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             offsets = grasp_offsets(scenario, ee_p, q[L.object])
         x_des, xd_des, xdd_des = traj(t)
         p_des, v_des, a_des = desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)
+        ee_err = p_des - ee_p
+        ee_err[:, 2] = wrap_angle(ee_err[:, 2])
         record[k] = np.concatenate([
             (t,), q[L.object], x_des - q[L.object], xd_des - v[L.object], xdd_des - after.qdd[L.object],
             sensed.contact_force, info["contact_force_estimate"], (sensed.constraint_error,), u, u_cmd,
-            ee_p.ravel(), (p_des - ee_p).ravel(), (v_des - ee_v).ravel(), (a_des - ee_a).ravel(),
+            ee_p.ravel(), ee_err.ravel(), (v_des - ee_v).ravel(), (a_des - ee_a).ravel(),
             *[f[:2] for f in sensed.grasp_forces], sensed.contact_points.ravel()])
         k_done = k
         if progress is not None and k % 100 == 0:

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._linalg import solve, solve_with_abs_det
 from ..errors import ControllerError, ScenarioError
-from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel
+from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
 from ..task import desired_ee_motion, grasp_offsets, make_trajectory
 from .estimators import make_estimator
 
@@ -172,7 +172,8 @@ class Controller:
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in self.grasps], float)
         self.F_o = np.asarray(scenario.external_wrench, float)
         imp = scenario.impedance
-        own = [getattr(gains, n, None) for n in ("M_d", "K_d", "K_p")]
+        # a controller whose gains derive from ImpedanceGains may carry its own impedance
+        own = [getattr(gains, n) if isinstance(gains, ImpedanceGains) else None for n in ("M_d", "K_d", "K_p")]
         self.M_d, self.K_d, self.K_p = (np.asarray(o if o is not None else d, float)
                                         for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
         # rows of each end-effector's controlled coordinates: force-only
@@ -256,6 +257,10 @@ class Controller:
         # one impedance block per body (Eq. 18), U_fc puts Fc_hat's matching component in each row
         self._md_t, self._kd_t, self._kp_t = self.M_d[coord], self.K_d[coord], self.K_p[coord]
         self._ufc_index = coord
+        # rows holding an end-effector angle phi (read from a rotation matrix,
+        # so in (-pi, pi]): their errors are wrapped; base and object angles
+        # are joint coordinates and need no wrapping
+        self._angle_rows = np.array([i for i, c in enumerate(coord) if c == 2 and i >= self._n_base_rows], dtype=int)
 
     def task_jacobian(self, t, q):
         """Controlled coordinates x~, J_C and Jdot_C qdot (Eq. 3-4). Requires ``robot.update``.
@@ -299,6 +304,13 @@ class Controller:
         if abs_det < 1e-6 * float(np.prod(norms)):
             raise ControllerError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
         return x
+
+    def task_error(self, x_des_t, x_t):
+        """e~ = x~_des - x~, with end-effector angle rows wrapped to (-pi, pi]."""
+        e = x_des_t - x_t
+        if len(self._angle_rows):
+            e[self._angle_rows] = wrap_angle(e[self._angle_rows])
+        return e
 
     def task_desired(self, x_des, xd_des, xdd_des):
         """x~_des, its rate and acceleration (base: hold its initial pose), each shape (n,)."""

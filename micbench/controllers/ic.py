@@ -47,7 +47,7 @@ class ImpedanceController(Controller):
         x_t, J, Jdv = self.task_jacobian(t, m.q)
         xt_des, vt_des, at_des = self.task_desired(x_des, xd_des, xdd_des)
         F_ext = self.task_wrench([-np.asarray(f, float) for f in m.grasp_forces])
-        e_t = xt_des - x_t
+        e_t = self.task_error(xt_des, x_t)
         ed_t = vt_des - J @ m.v
         a_t = at_des + (self._kd_t * ed_t + self._kp_t * e_t + F_ext) / self._md_t
         u = self.task_acceleration_to_command(t, J, Jdv, a_t, -F_ext, m)

@@ -104,7 +104,7 @@ class MultipleImpedanceController(Controller):
         x_t, J, Jdv = self.task_jacobian(t, m.q)
         xt_des, vt_des, at_des = self.task_desired(x_des, xd_des, xdd_des)
         md, kd, kp = self._md_t, self._kd_t, self._kp_t
-        e_t = xt_des - x_t
+        e_t = self.task_error(xt_des, x_t)
         ed_t = vt_des - J @ m.v
         a_t = at_des + (kd * ed_t + kp * e_t + Fc_hat[self._ufc_index]) / md
         # Eq. 16: F_e,req in the end-effector rows, nothing in the base rows

@@ -10,6 +10,8 @@ installation step.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from importlib import metadata
 
 from ..errors import RegistrationError
@@ -71,6 +73,11 @@ def get_controller(name):
     """
     if ":" in name:
         module, _, attr = name.partition(":")
+        # like "python -m", let a module in the current folder be found
+        # (console scripts do not put it on sys.path)
+        cwd = os.getcwd()
+        if cwd not in sys.path:
+            sys.path.append(cwd)
         try:
             obj = getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:

@@ -44,6 +44,7 @@ __all__ = [
     "RobotModel",
     "ObjectModel",
     "rotation",
+    "wrap_angle",
 ]
 
 #: rows of Pinocchio's 6-D (linear; angular) vectors that a planar task uses
@@ -534,8 +535,12 @@ def _angle(R):
     return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
-def _wrap(a):
+def wrap_angle(a):
+    """Angles wrapped to [-pi, pi)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+_wrap = wrap_angle
 
 
 class RobotModel:

@@ -1,0 +1,69 @@
+"""One conformance test over every registered controller, and a third-party plug-in."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from micbench.conformance import check_controller
+from micbench.controllers import controller_names, get_controller, register, unregister
+from micbench.controllers.base import Controller
+
+EXAMPLE = "examples.jt_pd_example:JacobianTransposePD"
+
+
+@dataclass(frozen=True)
+class _HoldGains:
+    K: float = 50.0
+
+
+class ThirdPartyHold(Controller):
+    """A plug-in written as a third party would: joint-space damping only."""
+
+    name = "third_party_hold"
+    summary = "joint damping (test plug-in)"
+    Gains = _HoldGains
+    uses_estimator = False
+
+    def step(self, t, m, state):
+        return -self.gains.K * self.actuated(m.v), state, {"contact_force_estimate": np.zeros(3)}
+
+
+@pytest.mark.parametrize("name", sorted(set(controller_names()) | {EXAMPLE, "tests.test_conformance:ThirdPartyHold"}))
+def test_controller_conforms(name):
+    failed = [c for c in check_controller(name) if not c.passed]
+    assert not failed, failed
+
+
+def test_builtin_controllers_are_registered_through_entry_points():
+    assert {"ic", "oic", "mic"} <= set(controller_names())
+    for name in ("ic", "oic", "mic"):
+        cls = get_controller(name)
+        assert cls.name == name and cls.summary and cls.__doc__
+
+
+def test_a_hidden_memory_is_caught():
+    class Leaky(ThirdPartyHold):
+        """Keeps a counter outside its state (not allowed)."""
+
+        calls = 0
+
+        def step(self, t, m, state):
+            self.calls += 1
+            u, s, info = super().step(t, m, state)
+            return u * self.calls, s, info
+
+    checks = {c.name: c.passed for c in check_controller(Leaky)}
+    assert checks["step is pure in (t, measurement, state)"] is False
+
+
+def test_register_then_use_by_name():
+    @register("test_registered_hold")
+    class Registered(ThirdPartyHold):
+        """Registered under a name."""
+
+    try:
+        assert "test_registered_hold" in controller_names()
+        assert all(c.passed for c in check_controller("test_registered_hold"))
+    finally:
+        unregister("test_registered_hold")
