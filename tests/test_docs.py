@@ -16,3 +16,11 @@ def test_readme_metric_table_is_generated():
 def test_every_metric_has_unit_and_definition():
     for m in METRICS:
         assert m.name and m.unit and len(m.definition) > 10, m.name
+
+
+def test_readme_example_controller_is_the_tested_file():
+    root = Path(__file__).resolve().parents[1]
+    text = root.joinpath("README.md").read_text()
+    start = text.index("```python\n", text.index("<!-- example: examples/jt_pd_example.py")) + len("```python\n")
+    end = text.index("```\n<!-- end example -->")
+    assert text[start:end] == root.joinpath("examples", "jt_pd_example.py").read_text()
