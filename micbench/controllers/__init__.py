@@ -4,9 +4,9 @@ Importing this package is cheap; a controller module is imported when its
 name is first looked up (entry-point group ``micbench.controllers``).
 """
 
-from .registry import ENTRY_POINT_GROUP, controller_names, get_controller, register, unregister
+from .registry import ENTRY_POINT_GROUP, controller_names, describe_controllers, get_controller, register, unregister
 
-__all__ = ["ENTRY_POINT_GROUP", "controller_names", "get_controller", "register", "unregister", "make_controller"]
+__all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get_controller", "register", "unregister", "make_controller"]
 
 
 def make_controller(name, scenario, **kwargs):

@@ -16,7 +16,7 @@ from importlib import metadata
 
 from ..errors import RegistrationError
 
-__all__ = ["register", "get_controller", "controller_names", "unregister", "ENTRY_POINT_GROUP"]
+__all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "micbench.controllers"
 _REGISTRY: dict[str, type] = {}
@@ -93,3 +93,28 @@ def get_controller(name):
             raise RegistrationError(f"controller {name!r} ({ep.value}) failed to load: {exc}") from None
         _REGISTRY.setdefault(name, cls)
     return _REGISTRY[name]
+
+
+def describe_controllers():
+    """``(name, summary, source)`` of every known controller, sorted by name.
+
+    ``source`` is the entry point's ``module:Class`` and the distribution
+    that declares it, or the module of a class registered at run time. A
+    controller that fails to load is listed with its error as the summary.
+    """
+    rows = []
+    eps = _entry_points()
+    for name in controller_names():
+        ep = eps.get(name)
+        try:
+            cls = get_controller(name)
+            summary = getattr(cls, "summary", "") or (cls.__doc__ or "").strip().splitlines()[0]
+        except RegistrationError as exc:
+            cls, summary = None, f"(does not load: {exc})"
+        if ep is not None:
+            dist = getattr(getattr(ep, "dist", None), "name", None)
+            source = f"{ep.value}" + (f" [{dist}]" if dist else "")
+        else:
+            source = f"{cls.__module__}:{cls.__qualname__} (registered at run time)"
+        rows.append((name, summary, source))
+    return rows
