@@ -113,6 +113,65 @@ def metrics():
     typer.echo(metrics_markdown(), nl=False)
 
 
+@app.command()
+def compare(
+    controllers: List[str] = typer.Argument(..., metavar="CONTROLLER",
+                                            help="Controllers to compare: registered names or 'package.module:Class'."),
+    scenario: List[Path] = typer.Option([], "--scenario", metavar="FILE",
+                                        help="Scenario file (repeatable); default: every scenarios/*.yaml, sorted."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
+                                   help="Override applied to every scenario (repeatable), e.g. --set simulation.duration=2."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: Path = typer.Option(Path("results/compare"), "--out", "-o", help="Output folder."),
+    no_plot: bool = typer.Option(False, "--no-plot", help="Skip the overlay figures."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the written files."),
+):
+    """Compare controllers side by side over a set of scenarios.
+
+    Runs every controller on every scenario (in parallel), prints one table
+    per scenario (better value marked *) with a verdict, and writes
+    <A>_vs_<B>.csv/.md/.json and <scenario>_<A>_vs_<B>.png into the output
+    folder. A run that diverges or fails is a row saying so; bad input exits
+    with code 2 before any run starts.
+    """
+    from .compare import compare as run_compare
+    from .compare import scenario_files
+
+    paths = scenario or scenario_files()
+    progress, bar = None, None
+    if not quiet and sys.stderr.isatty():
+        from rich.console import Console as _Console
+        from rich.markup import escape as _escape
+        from rich.progress import Progress
+
+        bar = Progress(console=_Console(stderr=True), transient=True)
+        task = bar.add_task("compare", total=len(paths) * len(controllers))
+        bar.start()
+
+        def progress(rec, done, total):
+            bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
+
+    try:
+        result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress)
+    finally:
+        if bar is not None:
+            bar.stop()
+    written = result.write(out, plot=not no_plot)
+    if quiet:
+        for p in written:
+            typer.echo(str(p))
+        return
+    from rich.console import Console
+    from rich.markup import escape
+
+    console = Console()
+    for item in result.rich_tables():
+        console.print(item)
+    n_fig = len(written) - 3
+    console.print(escape(f"wrote {written[-3].with_suffix('')}.{{csv,md,json}}" + (f" and {n_fig} figure(s)" if n_fig else "")
+                  + f"  ({len(result.runs)} run(s) in {result.wall_time:.1f} s, {result.jobs} job(s))"))
+
+
 def main(argv=None):
     """Console entry point: micbench errors become one line and exit code 2."""
     from .errors import MicbenchError

@@ -262,3 +262,21 @@ def metrics_markdown():
 def metric_table(metrics):
     """Rows ``(name, value)`` of the scalar metrics, for printing."""
     return [(k, v) for k, v in metrics.items() if not isinstance(v, list)]
+
+
+#: band for the position settling time, as a fraction of the largest deviation from the final error
+POSITION_SETTLING_FRACTION = 0.02
+
+
+@_metric("settling_time_position", "s",
+         f"last time at which |e_pos(t) - e_pos(end)| exceeds {POSITION_SETTLING_FRACTION:.0%} of its maximum over the run, "
+         "with e_pos = |(e_x, e_y)| (the first sample if it never does; none: fewer than 2 samples)")
+def _settling_position(r):
+    s = r.signals
+    t = s["t"]
+    if len(t) < 2:
+        return {"settling_time_position": None}
+    e = np.hypot(s["err_x"], s["err_y"])
+    dev = np.abs(e - e[-1])
+    outside = np.nonzero(dev > POSITION_SETTLING_FRACTION * np.max(dev))[0]
+    return {"settling_time_position": float(t[outside[-1]] if len(outside) else t[0])}

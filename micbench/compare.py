@@ -1,0 +1,905 @@
+"""Side-by-side comparison of controllers over a set of scenarios.
+
+:func:`compare` runs every controller on every scenario (in parallel worker
+processes), and returns a :class:`ComparisonResult`: the documented metrics
+of every run, which controller is better on each metric (:data:`BETTER`,
+the one place that says which direction is better), and a verdict per
+scenario computed from the metrics. :meth:`ComparisonResult.write` writes
+the tables and one overlay figure per scenario.
+
+A run that diverges or fails is a result like any other (its ``status`` and
+``message`` say so), and so is an unexpected exception inside one run: it
+becomes a ``failed`` run carrying the exception's text. Bad input (an
+unknown controller, an invalid scenario file or override) raises before any
+run starts.
+
+Output files, for controllers ``A``, ``B``, ... (names made path-safe, see
+:func:`safe_name`), in ``out_dir``:
+
+``A_vs_B.csv``
+    The wide table: columns ``scenario, metric, unit, A, B, ..., better``;
+    one row per scenario and metric (``status``, ``message`` when a run is
+    not ok, every scalar metric except :data:`~micbench.metrics.TIMING_METRICS`,
+    then the ``verdict: ...`` rows). Numbers have 10 significant digits;
+    an empty cell is "not applicable". ``better`` lists the better
+    controller(s), ``;``-separated. Verdict rows hold ``yes`` in the
+    controllers they name. "Better" follows :data:`BETTER`, among ok runs,
+    with ties within :data:`TIE_TOLERANCE`.
+``A_vs_B.md``
+    One Markdown table per scenario (pandas ``to_markdown``), the better
+    value in bold, 4 significant digits, and the verdict.
+``A_vs_B.json``
+    Every metric of every run (timing and saturation intervals included),
+    status, message, the better controllers per metric and the verdicts.
+``<scenario>_A_vs_B.png``
+    Per scenario, the object's position and angle errors and the contact
+    force of every controller overlaid.
+
+The CSV and Markdown files depend only on the inputs: the same scenarios,
+overrides and controllers give byte-identical files, whatever ``jobs``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import re
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = [
+    "BETTER",
+    "TIE_TOLERANCE",
+    "PLOT_SIGNALS",
+    "RunRecord",
+    "ComparisonResult",
+    "compare",
+    "better_direction",
+    "metric_unit",
+    "safe_name",
+    "scenario_files",
+]
+
+#: Which value of a metric is better: ``"lower"``, ``"higher"``,
+#: ``"closer_to_zero"`` (signed errors) or ``None`` (no better: not marked).
+#: Keys follow :data:`micbench.metrics.METRICS`' names; ``<arm>`` and
+#: ``<joint>`` stand for any suffix. A metric missing here is not marked.
+BETTER = {
+    "status": None,
+    "first_contact_time": None,
+    "final_contact_force_x": None,
+    "final_contact_force_y": None,
+    "peak_contact_force": "lower",
+    "final_error_x": "closer_to_zero",
+    "final_error_y": "closer_to_zero",
+    "final_error_theta": "closer_to_zero",
+    "final_error_position": "lower",
+    "rms_error_position": "lower",
+    "rms_error_theta": "lower",
+    "peak_error_theta": "lower",
+    "rms_ee_error_<arm>": "lower",
+    "saturation_fraction_<joint>": "lower",
+    "torque_settling_after_contact_<arm>": "lower",
+    "settling_time_position": "lower",
+    "control_effort": "lower",
+    "estimate_error_rms": "lower",
+    "estimate_error_max_after_impact": "lower",
+    "estimate_error_relative_after_impact": "lower",
+    "impedance_residual_rms_object": "lower",
+    "impedance_residual_rms_ee<arm>": "lower",
+    "constraint_drift_max": "lower",
+    "wall_time": "lower",
+    "real_time_factor": "higher",
+}
+
+#: values within this relative distance of the best tie with it (about the 4 significant digits the tables show)
+TIE_TOLERANCE = 1e-3
+
+#: the time series a worker sends back, for the overlay figures
+PLOT_SIGNALS = ("t", "err_x", "err_y", "err_theta", "fc_x", "fc_y")
+
+#: the verdict rows: (row name in the tables, metric it is computed from or None)
+_VERDICTS = (("tracks best", "rms_error_position"), ("settles fastest", "settling_time_position"),
+             ("closest to target impedance", "impedance_residual_rms_object"), ("unstable", None), ("failed", None))
+_RESERVED_COLUMNS = ("scenario", "metric", "unit", "better")
+
+
+# --------------------------------------------------------------------------
+# names, units and directions
+# --------------------------------------------------------------------------
+def safe_name(name):
+    """``name`` with everything but letters, digits, ``.``, ``_`` and ``-`` replaced by ``_``.
+
+    ``"my_pkg.mod:MyController"`` becomes ``"my_pkg.mod_MyController"``; a
+    leading dot is replaced too, so no result is a hidden file.
+    """
+    out = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name))
+    if out.startswith("."):
+        out = "_" + out[1:]
+    return out or "_"
+
+
+def _lookup(table, metric):
+    """Value of ``table`` for ``metric``: an exact key, else the longest ``prefix<...>`` key that matches."""
+    if metric in table:
+        return table[metric], True
+    best = None
+    for key, value in table.items():
+        if "<" in key:
+            prefix = key.split("<", 1)[0]
+            if metric.startswith(prefix) and len(metric) > len(prefix) and (best is None or len(prefix) > len(best[0])):
+                best = (prefix, value)
+    return (best[1], True) if best else (None, False)
+
+
+def better_direction(metric):
+    """The better direction of a metric from :data:`BETTER`: "lower", "higher", "closer_to_zero" or None."""
+    return _lookup(BETTER, metric)[0]
+
+
+_UNITS = None
+
+
+def _unit_table():
+    global _UNITS
+    if _UNITS is None:
+        from .metrics import METRICS
+
+        _UNITS = {}
+        for m in METRICS:
+            parts = [p.strip() for p in m.name.split(" / ")]
+            units = [u.strip() for u in m.unit.split(", ")]
+            if len(units) != len(parts):
+                units = [m.unit] * len(parts)
+            stem = parts[0].rsplit("_", 1)[0]
+            for part, unit in zip(parts, units):
+                _UNITS[stem + part if part.startswith("_") else part] = unit
+    return _UNITS
+
+
+def metric_unit(metric):
+    """The unit of an (expanded) metric name, from :data:`micbench.metrics.METRICS` ("" if unknown)."""
+    if metric == "message":
+        return ""
+    return _lookup(_unit_table(), metric)[0] or ""
+
+
+def scenario_files(directory="scenarios"):
+    """Every ``*.yaml`` file in ``directory``, sorted by name.
+
+    Raises
+    ------
+    ScenarioError
+        If there is none.
+    """
+    from .errors import ScenarioError
+
+    files = sorted(Path(directory).glob("*.yaml"))
+    if not files:
+        raise ScenarioError("no *.yaml scenario files here; pass --scenario FILE", source=str(directory))
+    return files
+
+
+def _stem(controllers):
+    stem = "_vs_".join(safe_name(c) for c in controllers)
+    if len(stem) > 150:  # file names are limited to 255 bytes
+        stem = stem[:120] + "_" + hashlib.sha1(stem.encode()).hexdigest()[:12]
+    return stem
+
+
+def _round(v):
+    """The value as written (10 significant digits), for comparisons that agree with the files."""
+    return float(f"{v:.10g}")
+
+
+def _winners(vals, direction):
+    """The keys of ``vals`` (controller -> value) whose value is best, ties within :data:`TIE_TOLERANCE` included."""
+    if not vals:
+        return ()
+    key = {"lower": lambda x: x, "higher": lambda x: -x, "closer_to_zero": abs}[direction]
+    best_c = min(vals, key=lambda c: key(vals[c]))
+    best = vals[best_c]
+    return tuple(c for c, v in vals.items()
+                 if key(v) - key(best) <= TIE_TOLERANCE * max(abs(v), abs(best)))
+
+
+def _short(message, width=48):
+    """A run's message for a legend: up to the first parenthesis, at most ``width`` characters."""
+    text = message.split(" (", 1)[0]
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _fmt_csv(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.10g}"
+    return str(v)
+
+
+# --------------------------------------------------------------------------
+# one run
+# --------------------------------------------------------------------------
+@dataclass
+class RunRecord:
+    """One controller on one scenario.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's label (its ``name``, made unique in the comparison).
+    scenario_file : str
+    controller : str
+        The controller as named by the caller.
+    status : {"ok", "diverged", "failed"}
+    message : str
+        Empty when ok, e.g. ``"diverged at t = 2.310 s (...)"``.
+    metrics : dict
+        :func:`micbench.metrics.compute_metrics` of the run (only
+        ``status`` if it has no samples).
+    signals : dict of str to ndarray
+        :data:`PLOT_SIGNALS` of the run (possibly empty arrays).
+    wall_time, simulated_time : float
+    traceback : str
+        The worker's traceback when an unexpected exception failed the run.
+    """
+
+    scenario: str
+    scenario_file: str
+    controller: str
+    status: str
+    message: str
+    metrics: dict
+    signals: dict = field(repr=False, default_factory=dict)
+    wall_time: float = 0.0
+    simulated_time: float = 0.0
+    traceback: str = ""
+
+
+def _failed(exc, where):
+    text = str(exc).strip().splitlines()
+    text = text[0] if text else ""
+    msg = f"failed: {where} raised {type(exc).__name__}" + (f": {text}" if text else "")
+    return {"status": "failed", "message": msg, "metrics": {"status": "failed"}, "signals": {},
+            "wall_time": 0.0, "simulated_time": 0.0, "traceback": traceback.format_exc()}
+
+
+def _execute(task):
+    """Run one (scenario, controller) task; never raises an ``Exception``.
+
+    ``task`` is ``(scenario_path, overrides, controller_spec, register_as)``:
+    a name registered only in the parent process arrives as ``module:Class``
+    with the name to register it under here. Returns the fields of a
+    :class:`RunRecord` after ``scenario``, ``scenario_file`` and ``controller``.
+    """
+    path, overrides, spec, register_as = task
+    try:
+        from .scenario import load_scenario
+        from .sim import simulate
+
+        if register_as:
+            from .controllers import controller_names, get_controller, register
+
+            if register_as not in controller_names():
+                register(register_as)(get_controller(spec))
+            spec = register_as
+        scn = load_scenario(path, overrides)
+        res = simulate(scn, spec, source=str(path))
+    except Exception as exc:  # noqa: BLE001 -- one bad run must not end the comparison
+        return _failed(exc, "the run")
+    try:
+        metrics = res.metrics()
+    except Exception as exc:  # noqa: BLE001
+        return _failed(exc, "the metrics")
+    import numpy as np
+
+    signals = {k: np.asarray(res.signals[k]) for k in PLOT_SIGNALS if k in res.signals}
+    return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals,
+            "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time), "traceback": ""}
+
+
+def _init_worker(sys_path):
+    """Worker initialiser: the parent's import path; Ctrl-C is the parent's to handle."""
+    import signal
+
+    sys.path[:] = sys_path
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# --------------------------------------------------------------------------
+# validation, before any run
+# --------------------------------------------------------------------------
+def _entry_point_names():
+    from importlib import metadata
+
+    from .controllers.registry import ENTRY_POINT_GROUP
+
+    return {ep.name for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _worker_spec(name, cls, entry_points):
+    """How a worker process finds the controller: its name if the worker can resolve it, else ``module:Class``."""
+    if ":" in name or name in entry_points:
+        return name, True
+    module, qual = getattr(cls, "__module__", ""), getattr(cls, "__qualname__", "")
+    importable = bool(module) and module not in ("__main__", "__mp_main__") and "<locals>" not in qual
+    return f"{module}:{qual}", importable
+
+
+def _prepare(controllers, scenario_paths, overrides):
+    """Check every input before any run.
+
+    Returns
+    -------
+    tuple
+        ``(controllers, labels, paths, samples, specs, importable)``: the
+        names, unique scenario labels, paths, sample counts, each
+        controller's spec for a worker and whether a worker can import it.
+    """
+    from .controllers import get_controller, make_controller
+    from .errors import RegistrationError, ScenarioError
+    from .plant.model import Plant
+    from .scenario import load_scenario
+
+    controllers = [str(c) for c in controllers]
+    if not controllers:
+        raise RegistrationError("name at least one controller to compare")
+    seen = set()
+    for c in controllers:
+        if c in seen:
+            raise RegistrationError(f"controller {c!r} is named twice")
+        if c in _RESERVED_COLUMNS:
+            raise RegistrationError(f"controller name {c!r} clashes with a table column; register it under another name")
+        seen.add(c)
+    entry_points = _entry_point_names()
+    specs, importable = {}, {}
+    for c in controllers:
+        cls = get_controller(c)  # RegistrationError: unknown or not importable
+        specs[c], importable[c] = _worker_spec(c, cls, entry_points)
+
+    paths = [Path(p) for p in scenario_paths]
+    if not paths:
+        raise ScenarioError("no scenario files to compare on")
+    labels, samples, used = [], [], set()
+    for path in paths:
+        scn = load_scenario(path, overrides)  # ScenarioError
+        Plant(scn).check_initial_grasps()  # ScenarioError: grasps that do not close
+        for c in controllers:
+            try:
+                make_controller(c, scn, source=str(path))
+            except (ScenarioError, RegistrationError):
+                raise  # bad gains, bad plug-in: the input is wrong
+            except Exception:  # noqa: BLE001 -- left to the run, where it becomes a failed row
+                pass
+        label, k = scn.name, 1
+        while safe_name(label) in used:
+            k += 1
+            label = f"{scn.name}_{k}"
+        used.add(safe_name(label))
+        labels.append(label)
+        samples.append(scn.simulation.samples)
+    return controllers, labels, paths, samples, specs, importable
+
+
+# --------------------------------------------------------------------------
+# the comparison
+# --------------------------------------------------------------------------
+def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progress=None, scenario_dir="scenarios"):
+    """Run every controller on every scenario and collect the metrics.
+
+    Parameters
+    ----------
+    controllers : sequence of str
+        Registered names or ``"module:Class"`` strings, in column order.
+    scenario_paths : sequence of path-like, optional
+        Scenario YAML files, in row order. Default: every ``*.yaml`` in
+        ``scenario_dir``, sorted (:func:`scenario_files`).
+    overrides : sequence of str
+        ``"key.path=value"`` overrides applied to every scenario.
+    jobs : int, optional
+        Worker processes (default: ``os.cpu_count()``). With one job, or
+        one run, the runs happen in this process, one after the other.
+    progress : callable, optional
+        Called as ``progress(record, done, total)`` after each finished run.
+    scenario_dir : path-like
+        Where the default scenario set is looked for.
+
+    Returns
+    -------
+    ComparisonResult
+
+    Raises
+    ------
+    RegistrationError
+        An unknown, duplicated or unloadable controller (before any run).
+    ScenarioError
+        An invalid scenario file, override or controller gain (before any run).
+
+    Notes
+    -----
+    Workers are started with the ``spawn`` method (Pinocchio and forked
+    threads do not mix) and get this process's ``sys.path``, so a
+    ``"module:Class"`` controller importable here is importable there. A
+    controller registered only in this process (``@register`` in a script)
+    is sent to the workers as ``module:Class``; one defined in ``__main__``
+    or inside a function can only run with ``jobs=1``. If a worker process
+    dies (e.g. a crash in compiled code), the runs it took down are run again,
+    each in a process of its own, and only the one that kills its process
+    becomes a ``failed`` record. As with any ``spawn`` pool, a script that
+    calls this with ``jobs > 1`` must do so under
+    ``if __name__ == "__main__":``.
+    """
+    from .errors import RegistrationError
+
+    if jobs is None:
+        jobs = os.cpu_count() or 1
+    jobs = int(jobs)
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
+    overrides = tuple(overrides)
+    if scenario_paths is None:
+        scenario_paths = scenario_files(scenario_dir)
+    controllers, labels, paths, samples, specs, importable = _prepare(controllers, list(scenario_paths), overrides)
+
+    tasks = [(i, j) for i in range(len(paths)) for j in range(len(controllers))]
+    total = len(tasks)
+    workers = min(jobs, total)
+    if workers > 1:
+        stuck = [c for c in controllers if not importable[c]]
+        if stuck:
+            raise RegistrationError(
+                f"controller {stuck[0]!r} ({specs[stuck[0]]}) cannot be imported by worker processes; "
+                "define it in an importable module or use jobs=1")
+    results = {}
+    start = time.perf_counter()
+
+    def finish(key, fields):
+        i, j = key
+        rec = RunRecord(scenario=labels[i], scenario_file=str(paths[i]), controller=controllers[j], **fields)
+        results[key] = rec
+        if progress is not None:
+            progress(rec, len(results), total)
+
+    def payload(key):
+        i, j = key
+        c = controllers[j]
+        return (str(paths[i]), overrides, specs[c], c if specs[c] != c else None)
+
+    if workers <= 1:
+        for key in tasks:
+            finish(key, _execute((str(paths[key[0]]), overrides, controllers[key[1]], None)))
+    else:
+        # longest runs first, so the pool finishes sooner; the results' order does not depend on it
+        order = sorted(tasks, key=lambda key: -samples[key[0]])
+        _run_pool(order, payload, finish, workers)
+    runs = tuple(results[key] for key in tasks)
+    return ComparisonResult(controllers=tuple(controllers), scenarios=tuple(labels),
+                            scenario_files=tuple(str(p) for p in paths), overrides=overrides, runs=runs,
+                            jobs=workers, wall_time=time.perf_counter() - start)
+
+
+_DIED = ("the worker process died while running it (a crash in compiled code, os._exit, out of memory?); "
+         "rerun it with jobs=1 (--jobs 1) to see the error")
+
+
+def _terminate(pool):
+    """Stop a pool now: terminate its worker processes (ours only), drop queued work."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_pool(order, payload, finish, workers):
+    """Run ``order``'s tasks on ``workers`` spawned processes, calling ``finish(key, fields)`` for each.
+
+    A worker that dies breaks the whole pool (every unfinished future fails),
+    so the tasks it took down are run again, each in a process of its own:
+    only the one that kills its process becomes a "worker died" failure.
+    """
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = multiprocessing.get_context("spawn")
+    sys_path = [os.path.abspath(p) if p == "" or not os.path.isabs(p) else p for p in sys.path]
+
+    def new_pool(n):
+        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(sys_path,))
+
+    def outcome(fut, alone):
+        try:
+            return fut.result()
+        except BrokenProcessPool as exc:
+            if not alone:
+                return None  # retried alone below
+            return _failed(exc, "the run") | {"message": f"failed: {_DIED}"}
+        except Exception as exc:  # noqa: BLE001 -- e.g. a result that does not pickle
+            return _failed(exc, "the worker process")
+
+    broken = []
+    pool = new_pool(workers)
+    try:
+        pending = {pool.submit(_execute, payload(key)): key for key in order}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                key = pending.pop(fut)
+                fields = outcome(fut, alone=False)
+                if fields is None:
+                    broken.append(key)
+                else:
+                    finish(key, fields)
+    except BaseException:
+        _terminate(pool)
+        raise
+    pool.shutdown(wait=True)
+
+    for i in range(0, len(broken), workers):
+        chunk = broken[i:i + workers]
+        pools = [new_pool(1) for _ in chunk]
+        try:
+            futures = [p.submit(_execute, payload(key)) for p, key in zip(pools, chunk)]
+            for key, fut in zip(chunk, futures):
+                finish(key, outcome(fut, alone=True))
+        except BaseException:
+            for p in pools:
+                _terminate(p)
+            raise
+        for p in pools:
+            p.shutdown(wait=True)
+
+
+# --------------------------------------------------------------------------
+# the result
+# --------------------------------------------------------------------------
+@dataclass
+class ComparisonResult:
+    """Every run of a comparison, and the tables and figures made from them.
+
+    Attributes
+    ----------
+    controllers : tuple of str
+        Column order.
+    scenarios : tuple of str
+        Scenario labels, row order.
+    scenario_files : tuple of str
+    overrides : tuple of str
+    runs : tuple of RunRecord
+        Scenario-major, controller-minor.
+    jobs : int
+        Worker processes used (1: in this process).
+    wall_time : float
+        Seconds for all runs.
+    """
+
+    controllers: tuple
+    scenarios: tuple
+    scenario_files: tuple
+    overrides: tuple
+    runs: tuple
+    jobs: int = 1
+    wall_time: float = 0.0
+
+    # -- lookups ----------------------------------------------------------
+    def run(self, scenario, controller):
+        """The :class:`RunRecord` of ``controller`` on ``scenario``."""
+        for r in self.runs:
+            if r.scenario == scenario and r.controller == controller:
+                return r
+        raise KeyError((scenario, controller))
+
+    def _runs_of(self, scenario):
+        return [self.run(scenario, c) for c in self.controllers]
+
+    def metric_names(self, scenario):
+        """The table's metrics for a scenario: scalar metrics of its runs, first-seen order, no timing."""
+        from .metrics import TIMING_METRICS
+
+        names = []
+        for r in self._runs_of(scenario):
+            for k, v in r.metrics.items():
+                if k not in names and k not in TIMING_METRICS and not isinstance(v, (list, dict)):
+                    names.append(k)
+        return names
+
+    def better(self, scenario, metric):
+        """Controllers with the better value of ``metric`` on ``scenario`` (see :data:`BETTER`).
+
+        Only runs with status ok and a finite value compete, compared at the
+        10 significant digits the CSV holds; values within a relative
+        :data:`TIE_TOLERANCE` of the best tie with it. Nothing is marked when
+        fewer than two compete, when they all tie, or when the metric has no
+        better direction.
+
+        Returns
+        -------
+        tuple of str
+        """
+        direction = better_direction(metric)
+        if direction is None:
+            return ()
+        vals = {}
+        for r in self._runs_of(scenario):
+            v = r.metrics.get(metric)
+            if r.status == "ok" and _number(v):
+                vals[r.controller] = _round(float(v))
+        winners = _winners(vals, direction)
+        return () if len(vals) < 2 or len(winners) == len(vals) else winners
+
+    def verdict(self, scenario):
+        """The verdict on a scenario, from the metrics.
+
+        Returns
+        -------
+        dict
+            ``tracks_best``: the ok run(s) with the lowest
+            ``rms_error_position``; ``settles_fastest``: the ok run(s) with
+            the lowest ``settling_time_position``;
+            ``closest_to_target_impedance``: the ok run(s) with the lowest
+            ``impedance_residual_rms_object`` (in contact, the target
+            impedance asks for a position error, so the lowest error is not
+            always the intended behaviour); ``unstable``: runs that
+            diverged; ``failed``: runs that failed. Each a list of
+            controller names (ties within :data:`TIE_TOLERANCE`: all of
+            them; a single ok run wins alone), plus the best values
+            under ``<key>_value``.
+        """
+        runs = self._runs_of(scenario)
+        out = {}
+        for row, metric in _VERDICTS:
+            key = row.replace(" ", "_")
+            if metric is None:
+                status = "diverged" if row == "unstable" else "failed"
+                out[key] = [r.controller for r in runs if r.status == status]
+                continue
+            vals = {r.controller: _round(float(r.metrics[metric])) for r in runs
+                    if r.status == "ok" and _number(r.metrics.get(metric))}
+            out[key] = list(_winners(vals, "lower"))
+            out[key + "_value"] = min(vals.values()) if vals else None
+        return out
+
+    def verdict_text(self, scenario):
+        """The verdict as one sentence."""
+        v = self.verdict(scenario)
+
+        def names(key):
+            return ", ".join(v[key]) or "none"
+
+        parts = []
+        for row, metric in _VERDICTS:
+            key = row.replace(" ", "_")
+            text = f"{row}: {names(key)}"
+            if metric is not None and v[key]:
+                unit = metric_unit(metric).split(" (", 1)[0]
+                text += f" ({metric} = {v[key + '_value']:.4g}" + (f" {unit})" if unit and unit != "-" else ")")
+            parts.append(text)
+        return "; ".join(parts)
+
+    # -- tables -------------------------------------------------------------
+    def _rows(self):
+        """``(scenario, metric, unit, {controller: value}, winners)`` for every table row."""
+        rows = []
+        for s in self.scenarios:
+            runs = self._runs_of(s)
+            names = self.metric_names(s)
+            if "status" in names:
+                names.remove("status")
+            rows.append((s, "status", "", {r.controller: r.status for r in runs}, ()))
+            if any(r.status != "ok" for r in runs):
+                rows.append((s, "message", "", {r.controller: r.message for r in runs}, ()))
+            for m in names:
+                rows.append((s, m, metric_unit(m), {r.controller: r.metrics.get(m) for r in runs}, self.better(s, m)))
+            v = self.verdict(s)
+            for row, metric in _VERDICTS:
+                key = row.replace(" ", "_")
+                cells = {c: ("yes" if c in v[key] else "") for c in self.controllers}
+                rows.append((s, f"verdict: {row}", "", cells, tuple(v[key]) if metric else ()))
+        return rows
+
+    def to_pandas(self):
+        """The wide table as a :class:`pandas.DataFrame`.
+
+        Columns ``scenario, metric, unit``, one per controller (raw values:
+        float, str or None), and ``better`` (the better controllers,
+        ``;``-separated; empty if none).
+        """
+        import pandas as pd
+
+        records = []
+        for s, m, unit, cells, winners in self._rows():
+            rec = {"scenario": s, "metric": m, "unit": unit}
+            rec.update({c: cells.get(c) for c in self.controllers})
+            rec["better"] = ";".join(winners)
+            records.append(rec)
+        return pd.DataFrame.from_records(records, columns=["scenario", "metric", "unit", *self.controllers, "better"])
+
+    def to_csv(self):
+        """The wide table as CSV text (10 significant digits; empty cell: not applicable)."""
+        import csv
+
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["scenario", "metric", "unit", *self.controllers, "better"])
+        for s, m, unit, cells, winners in self._rows():
+            w.writerow([s, m, unit, *(_fmt_csv(cells.get(c)) for c in self.controllers), ";".join(winners)])
+        return buf.getvalue()
+
+    def to_markdown(self):
+        """Markdown: one table per scenario (better value in bold) and its verdict."""
+        import pandas as pd
+
+        from .report import format_value
+
+        title = " vs ".join(f"`{c}`" for c in self.controllers)
+        out = [f"# {title}", ""]
+        files = ", ".join(f"`{f}`" for f in self.scenario_files)
+        out.append(f"Scenarios: {files}." + (" Overrides: " + ", ".join(f"`{o}`" for o in self.overrides) + "."
+                                               if self.overrides else ""))
+        out.append("")
+        out.append("**Bold**: the better value (lower; for signed final errors, closer to zero), among runs whose "
+                   f"status is ok; values within {TIE_TOLERANCE:.1%} of the best tie with it, and a row where all tie "
+                   "has no bold. Values of a diverged or failed run cover the samples before it stopped.")
+        out.append("")
+        rows = self._rows()
+        for s in self.scenarios:
+            records = []
+            for rs, m, unit, cells, winners in rows:
+                if rs != s or m.startswith("verdict: "):
+                    continue
+                rec = {"metric": f"`{m}`" if m not in ("status", "message") else m, "unit": unit}
+                for c in self.controllers:
+                    v = cells.get(c)
+                    text = format_value(v).replace("|", "\\|")
+                    rec[c] = f"**{text}**" if c in winners else text
+                records.append(rec)
+            df = pd.DataFrame.from_records(records, columns=["metric", "unit", *self.controllers])
+            df = df.rename(columns={c: f"`{c}`" for c in self.controllers})
+            out += [f"## {s}", "", df.to_markdown(index=False, colalign=("left", "left") + ("right",) * len(self.controllers)),
+                    "", f"**Verdict** ({s}): {self.verdict_text(s)}.", ""]
+        return "\n".join(out)
+
+    def to_json(self):
+        """Every metric of every run, status and message, the better controllers and the verdicts, as JSON text."""
+        from . import __version__
+        from .report import _json_clean
+
+        doc = {
+            "micbench_version": __version__,
+            "controllers": list(self.controllers),
+            "scenarios": [{"name": s, "file": f} for s, f in zip(self.scenarios, self.scenario_files)],
+            "overrides": list(self.overrides),
+            "jobs": self.jobs,
+            "wall_time": self.wall_time,
+            "runs": [{"scenario": r.scenario, "scenario_file": r.scenario_file, "controller": r.controller,
+                      "status": r.status, "message": r.message, "simulated_time": r.simulated_time,
+                      "wall_time": r.wall_time, "metrics": r.metrics,
+                      **({"traceback": r.traceback} if r.traceback else {})} for r in self.runs],
+            "better": {s: {m: list(self.better(s, m)) for m in self.metric_names(s) if better_direction(m)}
+                       for s in self.scenarios},
+            "verdict": {s: self.verdict(s) for s in self.scenarios},
+        }
+        return json.dumps(_json_clean(doc), indent=2) + "\n"
+
+    def rich_tables(self):
+        """Per scenario, a :class:`rich.table.Table` (better value bold, marked ``*``) and the verdict line."""
+        from rich.markup import escape
+        from rich.table import Table
+        from rich.text import Text
+
+        from .report import format_value
+
+        out = []
+        rows = self._rows()
+        for s in self.scenarios:
+            table = Table(title=escape(f"{s} -- {' vs '.join(self.controllers)}"),
+                          caption=f"* better (where a direction is better; ok runs only; ties within {TIE_TOLERANCE:.1%})")
+            table.add_column("metric")
+            table.add_column("unit")
+            for c in self.controllers:
+                table.add_column(escape(c), justify="right")
+            for rs, m, unit, cells, winners in rows:
+                if rs != s or m.startswith("verdict: "):
+                    continue
+                values = []
+                for c in self.controllers:
+                    v = cells.get(c)
+                    text = format_value(v) if m != "message" else (v or "")
+                    if c in winners:
+                        values.append(Text(f"{text} *", style="bold green"))
+                    elif m == "status" and v != "ok":
+                        values.append(Text(text, style="bold red"))
+                    else:
+                        values.append(Text(text))
+                table.add_row(Text(m), Text(unit), *values)
+            out.append(table)
+            out.append(Text(f"verdict ({s}): {self.verdict_text(s)}", style="bold"))
+        return out
+
+    # -- figures and files --------------------------------------------------
+    def figure(self, scenario):
+        """The overlay figure of one scenario: position errors, angle error, contact force.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import numpy as np
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(9, 9), layout="constrained")
+        axes = fig.subplots(3, 1, sharex=True)
+        panels = ((axes[0], (("err_x", "-", "$e_x$"), ("err_y", "--", "$e_y$")), "(a) object position error (m)"),
+                  (axes[1], (("err_theta", "-", r"$e_\theta$"),), "(b) object angle error (rad)"),
+                  (axes[2], (("fc_x", "-", "$f_{cx}$"), ("fc_y", "--", "$f_{cy}$")), "(c) contact force (N)"))
+        runs = self._runs_of(scenario)
+        for ax, series, title in panels:
+            ok_values, all_values = [], []
+            for j, r in enumerate(runs):
+                s = r.signals
+                note = "" if r.status == "ok" else f" ({_short(r.message or r.status)})"
+                for name, style, label in series:
+                    if name not in s or not len(s["t"]):
+                        ax.plot([], [], style, color=f"C{j}", label=f"{r.controller}: {label}{note}")
+                        continue
+                    ax.plot(s["t"], s[name], style, color=f"C{j}", lw=1.2, label=f"{r.controller}: {label}{note}")
+                    all_values.append(s[name])
+                    if r.status == "ok":
+                        ok_values.append(s[name])
+                    else:
+                        ax.plot(s["t"][-1:], s[name][-1:], "x", color=f"C{j}", ms=8)
+            if ok_values and len(ok_values) < len(all_values):
+                # keep a diverging run from hiding the others: scale to the ok runs when it would
+                lo, hi = min(float(np.min(v)) for v in ok_values), max(float(np.max(v)) for v in ok_values)
+                lo_all, hi_all = min(float(np.min(v)) for v in all_values), max(float(np.max(v)) for v in all_values)
+                if hi > lo and (hi_all - lo_all) > 3 * (hi - lo):
+                    pad = 0.1 * (hi - lo)
+                    ax.set_ylim(lo - pad, hi + pad)
+            ax.set_title(title)
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="best", fontsize=7)
+        axes[-1].set_xlabel("t (s)")
+        fig.suptitle(f"{scenario}: {' vs '.join(self.controllers)}")
+        return fig
+
+    def paths(self, out_dir="results/compare"):
+        """The files :meth:`write` writes (figures first), as a dict of kind -> Path or list of Path."""
+        out = Path(out_dir)
+        stem = _stem(self.controllers)
+        return {"figures": [out / f"{safe_name(s)}_{stem}.png" for s in self.scenarios],
+                "csv": out / f"{stem}.csv", "md": out / f"{stem}.md", "json": out / f"{stem}.json"}
+
+    def write(self, out_dir="results/compare", *, plot=True):
+        """Write the CSV, Markdown and JSON tables and (unless ``plot`` is false) the figures, each atomically.
+
+        Returns
+        -------
+        list of Path
+        """
+        from .report import atomic_write_bytes, atomic_write_text
+
+        p = self.paths(out_dir)
+        written = []
+        if plot:
+            for s, path in zip(self.scenarios, p["figures"]):
+                fig = self.figure(s)
+                buf = io.BytesIO()
+                fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+                atomic_write_bytes(path, buf.getvalue())
+                written.append(path)
+        for kind, text in (("csv", self.to_csv()), ("md", self.to_markdown()), ("json", self.to_json())):
+            atomic_write_text(p[kind], text)
+            written.append(p[kind])
+        return written
