@@ -42,7 +42,7 @@ def run(
     controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
                                    help="Override a scenario field (repeatable), e.g. --set object.mass=6; values are YAML."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder [default: results/<scenario>/<controller>/]."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: results/SCENARIO/CONTROLLER/)."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip figure.png (faster)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
 ):
@@ -103,6 +103,65 @@ def run(
     if result.status != "ok":
         console.print(f"[bold red]{result.message}[/]")
     console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
+
+
+@app.command("list")
+def list_():
+    """List the controllers (name, summary, source) and the scenarios under scenarios/."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from .controllers import describe_controllers
+
+    console = Console()
+    table = Table(title="controllers")
+    for col in ("name", "summary", "source"):
+        table.add_column(col)
+    for row in describe_controllers():
+        table.add_row(*row)
+    console.print(table)
+    import yaml
+
+    table = Table(title="scenarios (scenarios/)")
+    table.add_column("file")
+    table.add_column("description")
+    for path in sorted(Path("scenarios").glob("*.yaml")):
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+            desc = str(data.get("description", "")) if isinstance(data, dict) else "(not a mapping)"
+        except yaml.YAMLError:
+            desc = "(not valid YAML)"
+        table.add_row(str(path), desc)
+    console.print(table)
+
+
+@app.command("check-controller")
+def check_controller(
+    controller: str = typer.Argument(..., help="Registered name or 'package.module:Class'."),
+    scenario: Path = typer.Option(Path("scenarios/impact.yaml"), "--scenario", help="Scenario to step on."),
+):
+    """Run the conformance checks every controller must pass (exit 1 if any fails).
+
+    Gains are a frozen dataclass with defaults; the controller builds on the
+    scenario; its command has the plant's shape and is finite; its state is a
+    flat array; its step is pure in (t, measurement, state); the closed loop
+    runs and is deterministic.
+    """
+    from rich.console import Console
+    from rich.table import Table
+
+    from .conformance import check_controller as run_checks
+
+    checks = run_checks(controller, str(scenario))
+    table = Table(title=f"check-controller {controller}")
+    table.add_column("check")
+    table.add_column("result")
+    table.add_column("detail")
+    for c in checks:
+        table.add_row(c.name, "[green]pass[/]" if c.passed else "[bold red]FAIL[/]", c.detail)
+    Console().print(table)
+    if not all(c.passed for c in checks):
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -177,26 +236,26 @@ def main(argv=None):
     from .errors import MicbenchError
 
     try:
-        app(args=argv, standalone_mode=False)
+        # typer >= 0.20 vendors click; its exceptions live there
+        from typer._click.exceptions import ClickException
+    except ImportError:  # pragma: no cover - older typer with a separate click
+        from click.exceptions import ClickException
+
+    try:
+        code = app(args=argv, standalone_mode=False)
     except MicbenchError as exc:
         typer.echo(f"micbench: error: {exc}", err=True)
         sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except typer.Abort:
-        typer.echo("micbench: aborted", err=True)
-        sys.exit(130)
-    except KeyboardInterrupt:
-        typer.echo("micbench: interrupted; no partial table was written", err=True)
-        sys.exit(130)
-    except Exception as exc:  # click's usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
-    sys.exit(0)
+    except (typer.Abort, KeyboardInterrupt):
+        code = 130
+    except ClickException as exc:  # usage errors: unknown option, missing argument
+        exc.show()
+        sys.exit(exc.exit_code)
+    if code == 130:  # click turns Ctrl-C into an abort and returns its exit code
+        typer.echo("micbench: interrupted; files already written are complete, none is half-written", err=True)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -86,3 +86,24 @@ def test_gain_of_wrong_size_is_a_load_error():
     p = _micbench("run", "scenarios/impact.yaml", "--set", "controllers.mic.W=[1,1,1]")
     assert p.returncode == 2
     assert "controllers.mic.W: must have 4 entries" in p.stderr
+
+
+def test_list_shows_controllers_and_scenarios():
+    p = _micbench("list")
+    assert p.returncode == 0
+    for word in ("ic", "oic", "mic", "Multiple Impedance", "scenarios/impact.yaml"):
+        assert word in p.stdout
+
+
+def test_check_controller_passes_the_example_and_fails_a_broken_one(tmp_path):
+    p = _micbench("check-controller", "examples.jt_pd_example:JacobianTransposePD")
+    assert p.returncode == 0 and "FAIL" not in p.stdout
+    p = _micbench("check-controller", "tests.test_conformance:ThirdPartyHold", "--scenario", "scenarios/rigid_impact.yaml")
+    assert p.returncode == 0
+    p = _micbench("check-controller", "nope")
+    assert p.returncode == 2 and "unknown controller" in p.stderr
+
+
+def test_check_controller_exit_1_on_a_failing_check():
+    p = _micbench("check-controller", "tests.test_conformance:WrongShape")
+    assert p.returncode == 1 and "FAIL" in p.stdout

@@ -67,3 +67,17 @@ def test_register_then_use_by_name():
         assert all(c.passed for c in check_controller("test_registered_hold"))
     finally:
         unregister("test_registered_hold")
+
+
+class WrongShape(ThirdPartyHold):
+    """Returns one command too many (for the CLI's failing case)."""
+
+    def step(self, t, m, state):
+        u, s, info = super().step(t, m, state)
+        return np.append(u, 0.0), s, info
+
+
+def test_wrong_shape_is_caught():
+    checks = {c.name: c.passed for c in check_controller(WrongShape)}
+    assert checks["command has the plant's shape"] is False
+    assert checks["closed loop runs"] is False
