@@ -803,7 +803,7 @@ class ComparisonResult:
         for s in self.scenarios:
             table = Table(title=escape(f"{s} -- {' vs '.join(self.controllers)}"),
                           caption=f"* better (where a direction is better; ok runs only; ties within {TIE_TOLERANCE:.1%})")
-            table.add_column("metric")
+            table.add_column("metric", overflow="fold")
             table.add_column("unit")
             for c in self.controllers:
                 table.add_column(escape(c), justify="right")
