@@ -81,3 +81,17 @@ def test_wrong_shape_is_caught():
     checks = {c.name: c.passed for c in check_controller(WrongShape)}
     assert checks["command has the plant's shape"] is False
     assert checks["closed loop runs"] is False
+
+
+def test_plugin_options_by_module_string_in_yaml(tmp_path):
+    import yaml
+
+    from micbench.scenario import scenario_from_dict
+
+    raw = yaml.safe_load(open("scenarios/impact.yaml"))
+    raw["controllers"][EXAMPLE] = {"K_p": 123.0}
+    ctrl = get_controller(EXAMPLE)(scenario_from_dict(raw))
+    assert ctrl.gains.K_p == 123.0
+    raw["controllers"][EXAMPLE] = {"K_q": 1.0}
+    with pytest.raises(Exception, match=r"controllers\.examples\.jt_pd_example:JacobianTransposePD\.K_q"):
+        get_controller(EXAMPLE)(scenario_from_dict(raw))

@@ -159,8 +159,12 @@ class Controller:
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
         self.scenario = scenario
         if gains is None:
-            gains = parse_gains(self.Gains, scenario.controllers.get(self.name, {}), source=source or scenario.name,
-                                prefix=f"controllers.{self.name}")
+            # options live under the registered name or the "module:Class" string
+            key = f"{type(self).__module__}:{type(self).__qualname__}"
+            if key not in scenario.controllers:
+                key = self.name
+            gains = parse_gains(self.Gains, scenario.controllers.get(key, {}), source=source or scenario.name,
+                                prefix=f"controllers.{key}")
         self.gains = gains
         self.robot = robot_model or RobotModel(scenario)
         self.object = object_model or ObjectModel(scenario)
