@@ -114,17 +114,9 @@ def _rms_ee(r):
 
 
 def _intervals(t, mask):
-    out, start = [], None
-    for ti, m in zip(t, mask):
-        if m and start is None:
-            start = ti
-        elif not m and start is not None:
-            out.append([float(start), float(prev)])
-            start = None
-        prev = ti
-    if start is not None:
-        out.append([float(start), float(t[-1])])
-    return out
+    """[[t_first, t_last], ...] of each run of True samples."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask, int), [0]])))
+    return [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
 
 
 @_metric("saturation_fraction_<joint> / saturation_intervals_<joint>", "-, s",

@@ -9,7 +9,6 @@ trajectories integrated with the simulator's own fixed step (sim._rk_step).
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 import numpy as np

@@ -25,7 +25,7 @@ from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_
 from ..task import desired_ee_motion, grasp_offsets, make_trajectory
 from .estimators import make_estimator
 
-__all__ = ["Measurement", "Controller", "ImpedanceGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
+__all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
 
 
 @dataclass(frozen=True)
@@ -131,6 +131,30 @@ class ImpedanceGains:
             if any((v <= 0) if strict else (v < 0) for v in value):
                 raise ValueError(f"{name} must be positive {'definite' if strict else 'semi-definite'} (diagonal entries "
                                  f"{'> 0' if strict else '>= 0'}), got {list(value)}")
+
+
+@dataclass(frozen=True)
+class ObjectLevelGains(ImpedanceGains):
+    """Options of a controller with an object level (OIC, MIC).
+
+    Attributes
+    ----------
+    M_d, K_d, K_p : tuple of float or None
+        This controller's own target impedance (default: the scenario's).
+    W : tuple of float or None
+        Diagonal of the grasp-matrix weighting W of Eq. 12, one entry per
+        end-effector force component (default: identity).
+    F_int : tuple of float or None
+        Internal force F_int of Eq. 15, same size (default: zero).
+    """
+
+    W: tuple | None = None
+    F_int: tuple | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.W is not None and any(w <= 0 for w in self.W):
+            raise ValueError("W must be a positive diagonal (all entries > 0)")
 
 
 class Controller:
@@ -353,3 +377,57 @@ class Controller:
         if self.robot.base_actuated:
             return Q
         return Q[len(L.base):]
+
+
+class ObjectLevelController(Controller):
+    """A controller with the object level shared by OIC and MIC (Eq. 11-15).
+
+    ``Gains`` must derive from :class:`ObjectLevelGains`; their W and F_int
+    are checked against the grasps at construction.
+    """
+
+    Gains = ObjectLevelGains
+
+    def __init__(self, scenario, **kwargs):
+        super().__init__(scenario, **kwargs)
+        k = sum(3 if t == "rigid" else 2 for t in self.grasp_types)
+        source = kwargs.get("source") or scenario.name
+        for name in ("W", "F_int"):
+            value = getattr(self.gains, name)
+            if value is not None and len(value) != k:
+                raise ScenarioError(f"must have {k} entries (one per end-effector force component), got {len(value)}",
+                                    source=source, field=f"controllers.{self.name}.{name}")
+        self._W = np.asarray(self.gains.W, float) if self.gains.W is not None else np.ones(k)
+        F_int = self.gains.F_int
+        # a zero internal force adds nothing (Eq. 15): skip its projection
+        self._F_int = np.asarray(F_int, float) if F_int is not None and any(F_int) else None
+
+    def object_level(self, t, m, state):
+        """The object's commanded acceleration and the required end-effector forces.
+
+        a_cmd = xdd_des + M_d^-1 (K_d ed + K_p e + Fc_hat), and (Eq. 11, 15)
+        F_e,req = G# [M a_cmd + F_omega - (Fc_hat + F_o)] + (1 - G# G) F_int,
+        which is Eq. 11's G# {M M_d^-1 (M_d xdd_des + K_d ed + K_p e + Fc_hat)
+        + F_omega - (Fc_hat + F_o)} written with a_cmd.
+
+        Returns
+        -------
+        desired : tuple of ndarray
+            (x_des, xd_des, xdd_des), each shape (3,).
+        a_cmd : ndarray, shape (3,)
+        Fc_hat : ndarray, shape (3,)
+        F_e_req : ndarray, shape (sum k_i,)
+        state : ndarray
+            The estimator's new state.
+        """
+        x_des, xd_des, xdd_des, e, ed = self.object_errors(t, m)
+        G = grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
+        Fc_hat, state = self.contact_estimate(m, state, G)
+        a_cmd = xdd_des + (self.K_d * ed + self.K_p * e + Fc_hat) / self.M_d
+        M = self.object.mass_matrix(m.x)
+        F_w = self.object.nonlinear_terms(m.x, m.xd)
+        G_pinv = weighted_pseudoinverse(G, self._W)
+        F_e_req = G_pinv @ (M @ a_cmd + F_w - (Fc_hat + self.F_o))
+        if self._F_int is not None:  # Eq. 15
+            F_e_req = F_e_req + self._F_int - G_pinv @ (G @ self._F_int)
+        return (x_des, xd_des, xdd_des), a_cmd, Fc_hat, F_e_req, state

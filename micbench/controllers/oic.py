@@ -6,39 +6,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ScenarioError
 from ..task import rigid_point_motion
-from .base import Controller, ImpedanceGains, grasp_matrix, weighted_pseudoinverse
+from .base import ObjectLevelController, ObjectLevelGains
 from .registry import register
 
 __all__ = ["OICGains", "ObjectImpedanceController"]
 
 
 @dataclass(frozen=True)
-class OICGains(ImpedanceGains):
-    """OIC options beyond the scenario's target impedance.
-
-    Attributes
-    ----------
-    M_d, K_d, K_p : tuple of float or None
-        This controller's own object impedance (default: the scenario's);
-        raising M_d is Meer & Rock's remedy for flexible objects.
-    W, F_int : tuple of float or None
-        Grasp weighting (Eq. 12, default identity) and internal force
-        (Eq. 15, default zero), one entry per end-effector force component.
-    """
-
-    W: tuple | None = None
-    F_int: tuple | None = None
-
-    def __post_init__(self):
-        super().__post_init__()
-        if self.W is not None and any(w <= 0 for w in self.W):
-            raise ValueError("W must be a positive diagonal (all entries > 0)")
+class OICGains(ObjectLevelGains):
+    """OIC options beyond the scenario's target impedance: M_d, K_d, K_p (own object impedance;
+    raising M_d is Meer & Rock's remedy for flexible objects), W (Eq. 12), F_int (Eq. 15)."""
 
 
 @register("oic")
-class ObjectImpedanceController(Controller):
+class ObjectImpedanceController(ObjectLevelController):
     r"""Object Impedance Control: the impedance is enforced at the object only.
 
     Object level (as MIC)::
@@ -65,30 +47,8 @@ class ObjectImpedanceController(Controller):
     summary = "Object Impedance Control (Schneider & Cannon): impedance at the object only"
     Gains = OICGains
 
-    def __init__(self, scenario, **kwargs):
-        super().__init__(scenario, **kwargs)
-        k = sum(3 if t == "rigid" else 2 for t in self.grasp_types)
-        source = kwargs.get("source") or scenario.name
-        for name in ("W", "F_int"):
-            value = getattr(self.gains, name)
-            if value is not None and len(value) != k:
-                raise ScenarioError(f"must have {k} entries (one per end-effector force component), got {len(value)}",
-                                    source=source, field=f"controllers.{self.name}.{name}")
-        self._W = np.asarray(self.gains.W, float) if self.gains.W is not None else np.ones(k)
-        F_int = self.gains.F_int
-        self._F_int = np.asarray(F_int, float) if F_int is not None and any(F_int) else None
-
     def step(self, t, m, state):
-        x_des, xd_des, xdd_des, e, ed = self.object_errors(t, m)
-        G = grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
-        Fc_hat, state = self.contact_estimate(m, state, G)
-        a_cmd = xdd_des + (self.K_d * ed + self.K_p * e + Fc_hat) / self.M_d
-        M = self.object.mass_matrix(m.x)
-        F_w = self.object.nonlinear_terms(m.x, m.xd)
-        G_pinv = weighted_pseudoinverse(G, self._W)
-        F_e_req = G_pinv @ (M @ a_cmd + F_w - Fc_hat - self.F_o)
-        if self._F_int is not None:  # Eq. 15
-            F_e_req = F_e_req + self._F_int - G_pinv @ (G @ self._F_int)
+        _, a_cmd, Fc_hat, F_e_req, state = self.object_level(t, m, state)
 
         rob = self.robot
         rob.update(m.q, m.v)
