@@ -38,6 +38,8 @@ __all__ = [
     "TrajectorySpec",
     "ImpedanceSpec",
     "EstimatorSpec",
+    "SensorSpec",
+    "ModelErrorSpec",
     "SimulationSpec",
     "Scenario",
     "load_scenario",
@@ -279,6 +281,7 @@ class BaseSpec:
     velocity: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial base velocity (vx, vy, omega)", unit="m/s, rad/s")
     force_limit: float = _f(positive, default=200.0, doc="free_flying: thruster force limit per axis", unit="N")
     torque_limit: float = _f(positive, default=100.0, doc="free_flying: base torque limit", unit="N m")
+    desired_pose: tuple | None = _f(optional(vector(3)), default=None, doc="free_flying: the pose the controllers hold (default: the initial pose)", unit="m, rad")
 
 
 @dataclass(frozen=True)
@@ -412,6 +415,38 @@ class EstimatorSpec:
 
 
 @dataclass(frozen=True)
+class SensorSpec:
+    """Measurement realism, drawn from the scenario's seed; every entry defaults to an ideal sensor.
+
+    Noise is zero-mean Gaussian (the value is its standard deviation), added
+    each sample to the object pose and rate (a vision system) and to each
+    wrist's force components; biases are constant offsets. Joint encoders are
+    exact. A delay hands the controller the measurement taken that long ago.
+    """
+
+    pose_noise: tuple = _f(vector(3, nonnegative), default=(0.0, 0.0, 0.0), doc="object pose noise std (x, y, theta)", unit="m, m, rad")
+    pose_bias: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="object pose bias", unit="m, m, rad")
+    rate_noise: tuple = _f(vector(3, nonnegative), default=(0.0, 0.0, 0.0), doc="object rate noise std", unit="m/s, m/s, rad/s")
+    wrench_noise: float = _f(nonnegative, default=0.0, doc="wrist force noise std, each component", unit="N (N m for moments)")
+    wrench_bias: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="wrist force bias (f_x, f_y, n_z; n_z for rigid grasps only)", unit="N, N, N m")
+    delay: float = _f(nonnegative, default=0.0, doc="measurement delay, a whole number of control periods", unit="s")
+
+
+@dataclass(frozen=True)
+class ModelErrorSpec:
+    """How far the controllers' model is from the plant: factors on the modelled inertias (1 = exact)."""
+
+    object_mass: float = _f(positive, default=1.0, doc="factor on the object mass in the controllers' model")
+    object_inertia: float = _f(positive, default=1.0, doc="factor on the object moment of inertia")
+    link_mass: float = _f(positive, default=1.0, doc="factor on every arm link's mass")
+    link_inertia: float = _f(positive, default=1.0, doc="factor on every arm link's moment of inertia")
+
+    @property
+    def exact(self):
+        return (self.object_mass, self.object_inertia, self.link_mass, self.link_inertia) == (1.0, 1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
 class SimulationSpec:
     """Sampling, integration and stop conditions."""
 
@@ -468,6 +503,8 @@ class Scenario:
     walls: tuple = _f(list_of(WallSpec), default=(), doc="penalty walls")
     external_wrench: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="F_o: other constant wrench on the object", unit="N, N m")
     controllers: dict = _f(mapping, default={}, doc="per-controller options, keyed by controller name")
+    sensors: SensorSpec = _f(nested(SensorSpec), default=SensorSpec(), doc="measurement noise, bias and delay")
+    model_error: ModelErrorSpec = _f(nested(ModelErrorSpec), default=ModelErrorSpec(), doc="the controllers' model error")
 
     def __post_init__(self):
         n_arms = len(self.arms)
@@ -493,6 +530,9 @@ class Scenario:
             if ag not in types or types[ag] == "rcc":
                 exact = sorted(p for p, t in types.items() if t != "rcc")
                 raise _invalid("object.initial.at_grasp", f"must be a point held by a pivot or rigid grasp ({exact}), got {ag}")
+        d = self.sensors.delay * self.simulation.control_rate
+        if abs(d - round(d)) > 1e-6:
+            raise _invalid("sensors.delay", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.sensors.delay:g} s")
         if self.estimator.type != "exact":
             ratio = self.estimator.dt * self.simulation.control_rate
             if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
@@ -504,6 +544,16 @@ class Scenario:
         """``grasp_of_arm[i]`` is the :class:`GraspSpec` of arm ``i`` (0-based)."""
         by_arm = {g.arm: g for g in self.grasps}
         return tuple(by_arm[i + 1] for i in range(len(self.arms)))
+
+    def controller_model_scenario(self):
+        """This scenario as the controllers believe it: the inertias scaled by ``model_error``."""
+        me = self.model_error
+        if me.exact:
+            return self
+        arms = tuple(dataclasses.replace(a, links=tuple(dataclasses.replace(k, mass=k.mass * me.link_mass, inertia=k.inertia * me.link_inertia)
+                                                          for k in a.links)) for a in self.arms)
+        obj = dataclasses.replace(self.object, mass=self.object.mass * me.object_mass, inertia=self.object.inertia * me.object_inertia)
+        return dataclasses.replace(self, arms=arms, object=obj)
 
     def to_dict(self) -> dict:
         """Plain-data form (lists and floats), as it would be written to YAML."""

@@ -25,7 +25,8 @@ import pinocchio as pin
 from .controllers import make_controller
 from .controllers.base import Measurement
 from .errors import ControllerError
-from .plant.model import TASK_ROWS, Plant, _LWA, wrap_angle
+from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
+from .sensors import SensorModel
 from .task import desired_ee_motion, grasp_offsets, make_trajectory
 
 __all__ = ["SimulationResult", "simulate"]
@@ -122,7 +123,13 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     """
     plant = Plant(scenario)
     plant.check_initial_grasps()
-    ctrl = controller_obj or make_controller(controller, scenario, source=source)
+    if controller_obj is None:
+        believed = scenario.controller_model_scenario()
+        models = {} if believed is scenario else {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
+        ctrl = make_controller(controller, scenario, source=source, **models)
+    else:
+        ctrl = controller_obj
+    sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     name = getattr(ctrl, "name", controller)
     sim = scenario.simulation
     T, h, nsub, N = sim.control_period, sim.step, sim.substeps, sim.samples
@@ -166,7 +173,8 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         t = k / sim.control_rate  # exact decimal sample times (k * T accumulates 1e-16 noise)
         prepared = plant.prepare(q, v)
         sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
-        meas = Measurement(t, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(sensed.grasp_forces), sensed.contact_force)
+        meas = sensors.read(Measurement(t, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(sensed.grasp_forces),
+                                        sensed.contact_force))
         try:
             if state is None:
                 state = ctrl.initial_state(meas)
@@ -221,5 +229,5 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     sig = {c: record[: k_done + 1, i].copy() for i, c in enumerate(columns)}
     return SimulationResult(scenario=scenario, controller=name, status=status, message=message, signals=sig,
                             wall_time=wall_time, simulated_time=max(k_done, 0) * T,
-                            extras={"tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
+                            extras={"final_state": (q.copy(), v.copy()), "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
                                     "n_arms": n_arms})

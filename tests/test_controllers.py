@@ -95,10 +95,15 @@ def test_mic_on_free_flying_base_runs_and_holds_the_base():
     assert "f_base_x" in r.signals
 
 
-def test_free_floating_base_is_a_clear_failure_not_garbage():
-    r = simulate(load_scenario("scenarios/impact.yaml", ["base.mode=free_floating", "simulation.duration=0.1"]))
+def test_a_non_square_task_jacobian_is_a_clear_failure_not_garbage():
+    # a pivot grasp controls 2 coordinates; a 3-joint arm has 3: MIC cannot invert J_C
+    ov = ["arms.0.links=[{length: 0.5, com: 0.25, mass: 5.0, inertia: 0.5, torque_limit: 100.0},"
+          " {length: 0.5, com: 0.25, mass: 5.0, inertia: 0.5, torque_limit: 100.0},"
+          " {length: 0.3, com: 0.15, mass: 2.0, inertia: 0.1, torque_limit: 100.0}]",
+          "arms.0.q0=[2.0, -1.5, -0.5]", "arms.0.qd0=[0.0, 0.0, 0.0]", "simulation.duration=0.1"]
+    r = simulate(load_scenario("scenarios/impact.yaml", ov))
     assert r.status == "failed"
-    assert "free_floating" in r.message and "at t = 0.000 s" in r.message
+    assert "not square" in r.message and "at t = 0.000 s" in r.message
 
 
 def test_divergence_is_a_result():

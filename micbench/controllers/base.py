@@ -226,7 +226,8 @@ class Controller:
         self.robot.update(m.q, m.v)
         ee = np.array([self.robot.ee_pose(i) for i in range(self.robot.n_arms)])
         self.offsets = grasp_offsets(self.scenario, ee, m.x)
-        self.base_hold = m.q[self.robot.layout.base].copy()
+        desired = self.scenario.base.desired_pose
+        self.base_hold = np.asarray(desired, float) if desired is not None and self.robot.base_moves else m.q[self.robot.layout.base].copy()
         self._task_layout()
         return self.estimator.initial_state(m.x, m.xd) if self.uses_estimator else np.zeros(0)
 
@@ -269,10 +270,9 @@ class Controller:
         block-diagonal impedance diagonals and U_fc's selection of Fc_hat.
         """
         rob = self.robot
-        if rob.base_moves and not rob.base_actuated:
-            raise ControllerError(
-                f"{self.name}: the base is free_floating (unactuated); J_C needs the generalised Jacobian, "
-                "which this controller does not implement yet. Use base.mode: fixed or free_flying.")
+        # free-floating: the base is not controlled; the arms' joints act
+        # through the generalised Jacobian (see task_acceleration_to_command)
+        self._floating = rob.base_moves and not rob.base_actuated
         ee_index, coord = [], []
         for a, rows in enumerate(self.ee_rows):
             k = len(rows)
@@ -314,10 +314,11 @@ class Controller:
             x = np.concatenate([q[rob.layout.base], x])
             J = np.vstack([Jb, J])
             Jdv = np.concatenate([np.zeros(3), Jdv])
-        if J.shape[0] != J.shape[1]:
+        n_act = J.shape[1] - (3 if self._floating else 0)
+        if J.shape[0] != n_act:
             raise ControllerError(
-                f"{self.name}: J_C is {J.shape[0]}x{J.shape[1]}, not square: the grasps control {J.shape[0]} "
-                f"coordinates but the robot has {J.shape[1]} actuated coordinates")
+                f"{self.name}: J_C is {J.shape[0]}x{n_act}, not square: the grasps control {J.shape[0]} "
+                f"coordinates but the robot has {n_act} actuated coordinates")
         return x, J, Jdv
 
     def solve_task(self, t, J, rhs):
@@ -362,14 +363,36 @@ class Controller:
         return stacked
 
     def task_acceleration_to_command(self, t, J, Jdv, a_task, wrench_task, m):
-        """Q = J_C^T (Ht a~ + Ct + wrench) for the actuated coordinates (Eq. 5b).
+        """The command that gives x~ the acceleration ``a_task`` while the end-effectors apply ``wrench_task``.
 
+        Fixed or actuated base (Eq. 5b): Q = J_C^T (Ht a~ + Ct + wrench), and
         J_C^T Ht a~ + J_C^T Ct = H J_C^-1 (a~ - Jdot_C qdot) + C: the
         task-space law computed with one solve and no explicit inverse.
+
+        Free-floating base (unactuated, b; joints, m): the base row
+        H_b qdd_b + H_bm qdd_m + C_b = -J_b^T F gives qdd_b, so
+        H* qdd_m + C* = tau - J*^T F with H* = H_m - H_mb H_b^-1 H_bm,
+        C* = C_m - H_mb H_b^-1 C_b and the generalised Jacobian
+        J* = J_m - J_b H_b^-1 H_bm; and xdd~ = J* qdd_m + Jdot qdot
+        - J_b H_b^-1 (C_b + J_b^T F). The base's reaction is accounted for
+        with the end-effector forces the law itself commands (F = wrench).
         """
         rob = self.robot
-        Q = rob.H @ self.solve_task(t, J, a_task - Jdv) + rob.C + J.T @ wrench_task
-        return self.actuated(Q)
+        if not self._floating:
+            Q = rob.H @ self.solve_task(t, J, a_task - Jdv) + rob.C + J.T @ wrench_task
+            return self.actuated(Q)
+        b, j = rob.layout.base, rob.layout.robot[3:]
+        H, C = rob.H, rob.C
+        Hb_inv_Hbm = solve(H[np.ix_(b, b)], np.column_stack([H[np.ix_(b, j)], C[b], J[:, b].T]))
+        nj = len(j)
+        Hbm_part, Cb_part, Jb_part = Hb_inv_Hbm[:, :nj], Hb_inv_Hbm[:, nj], Hb_inv_Hbm[:, nj + 1:]
+        H_star = H[np.ix_(j, j)] - H[np.ix_(j, b)] @ Hbm_part
+        C_star = C[j] - H[np.ix_(j, b)] @ Cb_part
+        J_b = J[:, b]
+        J_star = J[:, j] - J_b @ Hbm_part
+        base_bias = J_b @ (Cb_part + Jb_part @ wrench_task)
+        qdd_m = self.solve_task(t, J_star, a_task - Jdv + base_bias)
+        return H_star @ qdd_m + C_star + J_star.T @ wrench_task
 
     def actuated(self, Q):
         """Select the commanded coordinates from a full robot generalised force."""

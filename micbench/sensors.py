@@ -1,0 +1,61 @@
+"""Sensors between plant and controller: noise, bias and delay (seeded).
+
+The plant's truth goes in, the controller's :class:`Measurement` comes out.
+All randomness is drawn from one ``numpy.random.Generator`` made from the
+scenario's seed, in a fixed order, so the same scenario and seed give the
+same numbers.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+__all__ = ["SensorModel"]
+
+
+class SensorModel:
+    """Applies a :class:`~micbench.scenario.SensorSpec` to each true measurement.
+
+    Parameters
+    ----------
+    spec : SensorSpec
+    control_rate : float
+        Hz; the delay is ``round(spec.delay * control_rate)`` samples.
+    seed : int
+    """
+
+    def __init__(self, spec, control_rate, seed):
+        self.spec = spec
+        self.rng = np.random.default_rng(seed)
+        self.delay = int(round(spec.delay * control_rate))
+        self.pose_noise = np.asarray(spec.pose_noise, float)
+        self.pose_bias = np.asarray(spec.pose_bias, float)
+        self.rate_noise = np.asarray(spec.rate_noise, float)
+        self.wrench_bias = np.asarray(spec.wrench_bias, float)
+        self.ideal = (not self.pose_noise.any() and not self.pose_bias.any() and not self.rate_noise.any()
+                      and spec.wrench_noise == 0 and not self.wrench_bias.any() and self.delay == 0)
+        self._queue = deque()
+
+    def read(self, truth):
+        """The controller's measurement for this sample, from the plant's truth (a Measurement)."""
+        if self.ideal:
+            return truth
+        rng = self.rng
+        x = truth.x + self.pose_bias + self.pose_noise * rng.standard_normal(3)
+        xd = truth.xd + self.rate_noise * rng.standard_normal(3)
+        forces = []
+        for f in truth.grasp_forces:
+            k = len(f)
+            forces.append(f + self.wrench_bias[:k] + self.spec.wrench_noise * rng.standard_normal(k))
+        seen = replace(truth, x=x, xd=xd, grasp_forces=tuple(forces))
+        if self.delay == 0:
+            return seen
+        # the sensor's own pipeline: before enough samples exist, the first one is repeated
+        if not self._queue:
+            self._queue.extend([seen] * self.delay)
+        self._queue.append(seen)
+        old = self._queue.popleft()
+        return replace(old, t=truth.t)

@@ -1,0 +1,95 @@
+# free_flyer_impact.yaml -- the paper's impact on a free-flying base.
+#
+# Tests: the seed's space setting. The base (500 kg, 100 kg m^2) is actuated
+# by thrusters (200 N per axis, 100 N m) and held at its initial pose; MIC
+# gives the base the same impedance as the object and the end-effectors
+# (Eq. 18-19), OIC and IC hold it with the target impedance. Predicts: the
+# object results of impact.yaml (contact ~1 s, f_cx -> -10 N) with a small
+# base motion that returns.
+name: free_flyer_impact
+description: "The paper's impact on a free-flying base (thrusters hold its pose)"
+seed: 0
+gravity: [0.0, 0.0]                # microgravity
+
+base:
+  mode: free_flying                # thrusters and a reaction wheel act on the base
+  mass: 500.0
+  inertia: 100.0
+  pose: [0.0, 0.0, 0.0]            # the base's CM at the inertial origin, arm 1's mount on it
+  velocity: [0.0, 0.0, 0.0]
+  force_limit: 200.0               # N per axis
+  torque_limit: 100.0              # N m
+
+arms:                              # Table 1; q1 from +x, q2 relative to link 1
+  - name: arm1
+    mount: [0.0, 0.0, 0.0]
+    q0: [2.7, -2.7]
+    qd0: [0.0, 0.0]
+    links:
+      - {length: 1.0, com: 0.5, mass: 10.0, inertia: 1.50, torque_limit: 100.0}
+      - {length: 1.0, com: 0.5, mass: 6.0, inertia: 0.80, torque_limit: 100.0}
+  - name: arm2
+    mount: [1.2, 0.0, 0.0]
+    q0: [1.0, 2.5]
+    qd0: [0.0, 0.0]
+    links:
+      - {length: 1.0, com: 0.5, mass: 10.0, inertia: 1.50, torque_limit: 100.0}
+      - {length: 1.0, com: 0.5, mass: 8.0, inertia: 0.80, torque_limit: 100.0}
+
+object:
+  mass: 3.0
+  inertia: 0.5
+  grasp_points: [[-0.3, 0.0], [0.3, 0.0]]   # r_e1, r_e2 in the object frame
+  initial:
+    at_grasp: 1                    # x_G(0) = p_E1(0) - r_e1 = (0.39603, 0.42737) m
+    theta: 0.0
+    velocity: [0.0, 0.0, 0.0]
+
+grasps:
+  - {arm: 1, point: 1, type: pivot}                      # ideal revolute joint, exact constraint
+  - arm: 2
+    point: 2
+    type: rcc                                            # Remote Centre Compliance, force only
+    stiffness: [2.0e4, 2.0e4]                            # K_e, N/m
+    damping: [500.0, 500.0]                              # B_e, N s/m
+    rest_offset: initial                                 # d0 = p_E2(0) - p_g2(0) = (0.107918, 0.063308) m: tension-free at t = 0
+    compliance_frame: inertial                           # the spec's f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2), d0 fixed in the inertial frame
+
+walls:
+  - name: wall
+    point: [1.2, 0.0]              # x_w = 1.2 m
+    normal: [-1.0, 0.0]            # free space is x < 1.2
+    stiffness: 1.0e5               # k_w, N/m
+    damping: 0.0
+    contact_points: [[0.3, 0.0]]   # the object's right end (grasp point 2)
+
+external_wrench: [0.0, 0.0, 0.0]   # F_o = 0
+
+trajectory:                        # x_Gdes = 1 - exp(-t), y_Gdes = 0.5, theta_des = theta(0)
+  type: exponential
+  start: [0.0, 0.5, 0.0]
+  final: [1.0, 0.5, 0.0]
+  time_constant: 1.0
+
+impedance:                         # same at the object and at each end-effector
+  M_d: [10.0, 10.0, 10.0]          # rotational entry: assumption A1
+  K_d: [300.0, 300.0, 300.0]
+  K_p: [100.0, 100.0, 100.0]
+
+estimator:                         # Eq. 13 with Eq. 14b
+  type: finite_difference
+  formula: second_difference
+  dt: 0.010
+
+controllers:
+  mic:
+    W: [1.0, 1.0, 1.0, 1.0]        # grasp-matrix weighting (diagonal), W = I
+    F_int: [0.0, 0.0, 0.0, 0.0]    # internal force, F_int = 0
+
+simulation:
+  duration: 10.0
+  control_rate: 1000.0             # assumption A2: 1 kHz, zero-order hold
+  integrator: rk4
+  step: 0.001
+  baumgarte_frequency: 50.0
+  divergence_speed: 1000.0

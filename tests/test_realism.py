@@ -1,0 +1,113 @@
+"""Measurement realism, model error, free-floating and free-flying bases."""
+
+import numpy as np
+import pytest
+
+from micbench.controllers.base import Measurement
+from micbench.plant import Plant
+from micbench.scenario import load_scenario
+from micbench.sensors import SensorModel
+from micbench.sim import simulate
+
+
+def _truth(t=0.0):
+    return Measurement(t, np.zeros(4), np.zeros(4), np.array([0.4, 0.4, 0.0]), np.zeros(3),
+                       (np.array([1.0, 2.0]), np.array([3.0, 4.0])), np.zeros(3))
+
+
+def test_sensor_noise_has_the_stated_statistics_and_is_seeded():
+    spec = load_scenario("scenarios/sensor_noise.yaml").sensors
+    spec = type(spec)(pose_noise=(1e-3, 2e-3, 0.0), pose_bias=(0.01, 0.0, 0.0), wrench_noise=0.5,
+                      wrench_bias=(0.2, -0.1, 0.0))
+    a, b = SensorModel(spec, 1000.0, seed=7), SensorModel(spec, 1000.0, seed=7)
+    xs, fs = [], []
+    for _ in range(4000):
+        ma, mb = a.read(_truth()), b.read(_truth())
+        assert np.array_equal(ma.x, mb.x) and np.array_equal(ma.grasp_forces[1], mb.grasp_forces[1])
+        xs.append(ma.x)
+        fs.append(ma.grasp_forces[0])
+    xs, fs = np.array(xs), np.array(fs)
+    assert xs[:, 0].mean() == pytest.approx(0.41, abs=1e-4)      # bias (std of the mean: 1.6e-5)
+    assert xs[:, 1].std() == pytest.approx(2e-3, rel=0.05)
+    assert np.all(xs[:, 2] == 0.0)
+    assert fs.mean(axis=0) == pytest.approx([1.2, 1.9], abs=0.03)
+    assert fs.std(axis=0) == pytest.approx([0.5, 0.5], rel=0.05)
+    c = SensorModel(spec, 1000.0, seed=8).read(_truth())
+    assert not np.array_equal(c.x, xs[0])
+
+
+def test_delay_hands_over_the_measurement_of_k_samples_ago():
+    spec = load_scenario("scenarios/impact.yaml", ["sensors.delay=0.003"]).sensors
+    s = SensorModel(spec, 1000.0, seed=0)
+    seen = []
+    for k in range(6):
+        m = _truth(k / 1000)
+        m = Measurement(m.t, m.q, m.v, m.x + k, m.xd, m.grasp_forces, m.true_contact_force)
+        seen.append(s.read(m).x[0] - 0.4)
+    assert seen == pytest.approx([0, 0, 0, 0, 1, 2])  # the t = 0 sample until 3 samples exist
+
+
+def test_delay_must_be_whole_control_periods():
+    with pytest.raises(Exception, match="sensors.delay"):
+        load_scenario("scenarios/impact.yaml", ["sensors.delay=0.0015"])
+
+
+def test_same_seed_same_numbers_with_noise():
+    ov = ["simulation.duration=0.5"]
+    a = simulate(load_scenario("scenarios/sensor_noise.yaml", ov))
+    b = simulate(load_scenario("scenarios/sensor_noise.yaml", ov))
+    c = simulate(load_scenario("scenarios/sensor_noise.yaml", ov + ["seed=1"]))
+    assert np.array_equal(a.signals["tau_1_1"], b.signals["tau_1_1"])
+    assert not np.array_equal(a.signals["tau_1_1"], c.signals["tau_1_1"])
+
+
+def test_model_error_changes_the_controller_not_the_plant():
+    s = load_scenario("scenarios/model_error.yaml")
+    believed = s.controller_model_scenario()
+    assert believed.object.mass == pytest.approx(4.5) and s.object.mass == 3.0
+    assert believed.arms[1].links[1].mass == pytest.approx(8.8)
+    assert Plant(s).initial_state()[0] == pytest.approx(Plant(load_scenario("scenarios/impact.yaml")).initial_state()[0])
+    exact = simulate(load_scenario("scenarios/impact.yaml", ["simulation.duration=0.5"]))
+    wrong = simulate(load_scenario("scenarios/model_error.yaml", ["simulation.duration=0.5"]))
+    assert not np.allclose(exact.signals["tau_1_2"], wrong.signals["tau_1_2"])
+    assert wrong.status == "ok"
+
+
+def _floating(*extra):
+    return load_scenario("scenarios/rigid_impact.yaml", ["base.mode=free_floating", "base.mass=200.0", "base.inertia=50.0",
+                                                         "walls=[]", "estimator.type=exact", "simulation.duration=4", *extra])
+
+
+@pytest.mark.parametrize("controller", ["mic", "oic"])
+def test_generalised_jacobian_gives_the_exact_impedance_on_a_floating_base(controller):
+    # exact model and force, rigid grasps, no saturation: Eq. 22 at the object and end-effectors
+    r = simulate(_floating(), controller)
+    m = r.metrics()
+    assert r.status == "ok"
+    scale = float(np.sqrt(np.mean(r.signals["err_x"] ** 2))) * r.scenario.impedance.K_p[0]  # RMS K_p e, N
+    for key in ("impedance_residual_rms_object", "impedance_residual_rms_ee1", "impedance_residual_rms_ee2"):
+        assert m[key] < 1e-6 * scale, (key, m[key])
+
+
+def test_free_floating_closed_loop_conserves_momentum():
+    # no external force: the joints' torques are internal, the base absorbs them, momentum stays zero
+    s = _floating("simulation.duration=2")
+    plant = Plant(s)
+    q0, v0 = plant.initial_state()
+    assert np.allclose(plant.momentum(q0, v0), 0.0)
+    r = simulate(s, "mic")
+    assert r.status == "ok"
+    q, v = r.extras["final_state"]
+    assert np.linalg.norm(q[plant.layout.base] - q0[plant.layout.base]) > 1e-3  # the base moved in reaction
+    # scale: total mass x the object's peak speed (kg m/s)
+    mass = s.base.mass + s.object.mass + sum(k.mass for a in s.arms for k in a.links)
+    scale = mass * np.max(np.abs(np.gradient(r.signals["obj_x"], r.signals["t"])))
+    assert np.max(np.abs(plant.momentum(q, v))) < 1e-8 * scale
+
+
+def test_free_flyer_holds_a_desired_base_pose():
+    s = load_scenario("scenarios/free_flyer_impact.yaml", ["walls=[]", "base.desired_pose=[0.0, 0.0, 0.0]",
+                                                           "simulation.duration=2"])
+    r = simulate(s, "mic")
+    assert r.status == "ok"
+    assert np.max(np.abs(r.signals["f_base_x"])) > 0.0
