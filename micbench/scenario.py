@@ -306,6 +306,8 @@ class ObjectSpec:
     inertia: float = _f(positive, doc="moment of inertia I_G about the centre of mass", unit="kg m^2")
     grasp_points: tuple = _f(vector(None, vector(2), "points [x, y]"), doc="grasp points r_e^0 in the object frame", unit="m")
     initial: ObjectInitialSpec = _f(nested(ObjectInitialSpec), doc="initial placement")
+    rotor_momentum: tuple = _f(vector(3), default=(0.0, 0.0, 0.0),
+                               doc="spin angular momentum h of an internal rotor, object frame (x, y, z)", unit="N m s")
 
     def __post_init__(self):
         if not self.grasp_points:

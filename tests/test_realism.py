@@ -111,3 +111,16 @@ def test_free_flyer_holds_a_desired_base_pose():
     r = simulate(s, "mic")
     assert r.status == "ok"
     assert np.max(np.abs(r.signals["f_base_x"])) > 0.0
+
+
+def test_planar_rotor_changes_nothing_in_the_plane():
+    from micbench.plant.model import gyroscopic_moment
+
+    # the 3-D gyroscopic moment is real, but out of the plane
+    g = gyroscopic_moment(0.3, 1.5, (0.0, 2.0, 0.0))
+    assert g[2] == 0.0 and np.hypot(g[0], g[1]) == pytest.approx(3.0)
+    ov = ["simulation.duration=1.5"]
+    a = simulate(load_scenario("scenarios/impact.yaml", ov))
+    b = simulate(load_scenario("scenarios/momentum_source.yaml", ov))
+    for key in ("err_x", "err_theta", "fc_x", "fc_est_x", "tau_1_1", "tau_2_2"):
+        assert np.array_equal(a.signals[key], b.signals[key])

@@ -45,6 +45,7 @@ __all__ = [
     "ObjectModel",
     "rotation",
     "wrap_angle",
+    "gyroscopic_moment",
 ]
 
 #: rows of Pinocchio's 6-D (linear; angular) vectors that a planar task uses
@@ -280,6 +281,8 @@ class Plant:
         # object's generalised coordinates (x_G, y_G, theta) directly
         self._tau_external = np.zeros(self.nq)
         self._tau_external[self.layout.object] = scenario.external_wrench
+        self._rotor = np.asarray(scenario.object.rotor_momentum, float)
+        self._has_rotor = bool(self._rotor.any())
 
     # -- construction helpers ------------------------------------------------
     def _limits(self, scenario):
@@ -368,6 +371,9 @@ class Plant:
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         tau_ext = self._tau_external.copy()
+        if self._has_rotor:  # Eq. 7's F_omega of the rotor: its planar (z) row
+            i_theta = self.layout.object[2]
+            tau_ext[i_theta] -= gyroscopic_moment(q[i_theta], v[i_theta], self._rotor)[2]
         grasp_forces = [None] * len(self.grasps)
         Jc = np.empty((self._n_lambda, self.nq))
         gamma = np.empty(self._n_lambda)
@@ -518,6 +524,7 @@ class Plant:
             h = oMi.act(Y * self.data.v[j])  # body momentum, world frame, about the origin
             p += h.linear[:2]
             L += h.angular[2]
+        L += self._rotor[2]  # the rotor's spin about z (its in-plane part is not a planar quantity)
         return np.array([p[0], p[1], L])
 
     def constraint_error(self, q):
@@ -529,6 +536,21 @@ class Plant:
             d = self.data.oMf[self.frames["ee"][i]].translation[:2] - self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2]
             err += d @ d
         return float(np.sqrt(err))
+
+
+def gyroscopic_moment(theta, omega, rotor_momentum):
+    """omega x (R(theta) h) for a planar body spinning at omega about z, shape (3,) (moments about x, y, z).
+
+    A rotor's spin momentum h (object frame) adds R h to the body's angular
+    momentum; Euler's equation gains omega x (R h) (the seed's F_omega,
+    Eq. 7). With omega along z its z component is zero: in the plane the
+    rotor changes nothing, and its x, y moments are carried by whatever keeps
+    the motion planar.
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    h = np.asarray(rotor_momentum, float)
+    h_world = np.array([c * h[0] - s * h[1], s * h[0] + c * h[1], h[2]])
+    return np.cross([0.0, 0.0, omega], h_world)
 
 
 def _angle(R):
@@ -648,11 +670,20 @@ class ObjectModel:
         self.inertia = obj.inertia
         self.grasp_points = np.array(obj.grasp_points, dtype=float)
         self.M = np.diag([obj.mass, obj.mass, obj.inertia])
+        self.rotor_momentum = np.asarray(obj.rotor_momentum, float)
 
     def mass_matrix(self, x):
         """M of Eq. 7, shape (3, 3)."""
         return self.M
 
     def nonlinear_terms(self, x, xdot):
-        """F_omega of Eq. 7, shape (3,): zero for a planar rigid body with no rotor."""
-        return np.zeros(3)
+        """F_omega of Eq. 7, shape (3,): the rotor's gyroscopic moment in the planar row.
+
+        Planar rigid body: no velocity terms in (x_G, y_G); the rotation row
+        gets (omega x R h)_z, which is zero for omega along z (see
+        :func:`gyroscopic_moment`).
+        """
+        F = np.zeros(3)
+        if self.rotor_momentum.any():
+            F[2] = gyroscopic_moment(x[2], xdot[2], self.rotor_momentum)[2]
+        return F
