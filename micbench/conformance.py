@@ -81,7 +81,8 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     v = v + 0.05 * np.random.default_rng(0).standard_normal(len(v))
     L = plant.layout
     ev = plant.evaluate(q, v, np.zeros(plant.nu))
-    m = Measurement(0.0, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(ev.grasp_forces), ev.contact_force)
+    x, xd = plant.object_pose(q, v)
+    m = Measurement(0.0, q[L.robot], v[L.robot], x, xd, tuple(ev.grasp_forces), ev.contact_force)
     try:
         state = np.asarray(ctrl.initial_state(m))
         u1, s1, info1 = ctrl.step(0.0, m, state.copy())

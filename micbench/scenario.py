@@ -32,6 +32,9 @@ __all__ = [
     "ArmSpec",
     "BaseSpec",
     "ObjectSpec",
+    "SegmentSpec",
+    "BushingSpec",
+    "FlexibleSpec",
     "ObjectInitialSpec",
     "GraspSpec",
     "WallSpec",
@@ -299,6 +302,52 @@ class ObjectInitialSpec:
 
 
 @dataclass(frozen=True)
+class SegmentSpec:
+    """One rigid segment of a flexible object."""
+
+    mass: float = _f(positive, doc="segment mass", unit="kg")
+    inertia: float = _f(positive, doc="moment of inertia about the segment's CM", unit="kg m^2")
+    com: tuple = _f(vector(2), doc="the segment's CM in the object frame, at rest", unit="m")
+
+
+@dataclass(frozen=True)
+class BushingSpec:
+    """A planar bushing joining segment i to segment i + 1 (in list order).
+
+    Its translational spring acts on the separation of the two attachment
+    points (coincident at rest), expressed in segment i's frame (axial: its
+    x axis, lateral: its y axis); the bending spring on the relative angle.
+    """
+
+    point: tuple = _f(vector(2), doc="the joint in the object frame, at rest", unit="m")
+    stiffness: tuple = _f(vector(3, nonnegative), doc="axial, lateral, bending", unit="N/m, N/m, N m/rad")
+    damping: tuple = _f(vector(3, nonnegative), default=(0.0, 0.0, 0.0), doc="axial, lateral, bending", unit="N s/m, N s/m, N m s/rad")
+
+
+@dataclass(frozen=True)
+class FlexibleSpec:
+    """A flexible object: rigid segments joined by bushings; the controllers keep the rigid model."""
+
+    segments: tuple = _f(list_of(SegmentSpec, 2), doc="the segments, in order")
+    bushings: tuple = _f(list_of(BushingSpec, 1), doc="one per consecutive pair of segments")
+    grasp_segments: tuple = _f(vector(None, integer, "segment numbers"), doc="the segment (1-based) each grasp point is on")
+    measured_pose: str = _f(choice("composite", "segment"), default="composite",
+                            doc="what the controllers' sensors see: composite (the composite CM and the angle of the line "
+                                "through the first and last grasp points, as a marker-tracking camera would) or segment")
+    measured_segment: int = _f(integer, default=1, doc="segment: which segment's pose is measured (1-based)")
+
+    def __post_init__(self):
+        n = len(self.segments)
+        if len(self.bushings) != n - 1:
+            raise _invalid("bushings", f"must have {n - 1} entries (one per consecutive pair of {n} segments), got {len(self.bushings)}")
+        for i, k in enumerate(self.grasp_segments):
+            if not 1 <= k <= n:
+                raise _invalid(f"grasp_segments.{i}", f"must be a segment number 1..{n}, got {k}")
+        if not 1 <= self.measured_segment <= n:
+            raise _invalid("measured_segment", f"must be a segment number 1..{n}, got {self.measured_segment}")
+
+
+@dataclass(frozen=True)
 class ObjectSpec:
     """The held object: a rigid body with grasp points in its own frame."""
 
@@ -308,10 +357,29 @@ class ObjectSpec:
     initial: ObjectInitialSpec = _f(nested(ObjectInitialSpec), doc="initial placement")
     rotor_momentum: tuple = _f(vector(3), default=(0.0, 0.0, 0.0),
                                doc="spin angular momentum h of an internal rotor, object frame (x, y, z)", unit="N m s")
+    flexible: FlexibleSpec | None = _f(optional(nested(FlexibleSpec)), default=None,
+                                       doc="segments and bushings (default: one rigid body)")
 
     def __post_init__(self):
         if not self.grasp_points:
             raise _invalid("grasp_points", "must list at least one point [x, y]")
+        flex = self.flexible
+        if flex is None:
+            return
+        if len(flex.grasp_segments) != len(self.grasp_points):
+            raise _invalid("flexible.grasp_segments", f"must give a segment for each of the {len(self.grasp_points)} grasp points")
+        if any(self.rotor_momentum):
+            raise _invalid("rotor_momentum", "is not supported on a flexible object (put the rotor in a rigid one)")
+        # the controllers' rigid model is the composite body: it must be this one
+        m = sum(sg.mass for sg in flex.segments)
+        cx = sum(sg.mass * sg.com[0] for sg in flex.segments) / m
+        cy = sum(sg.mass * sg.com[1] for sg in flex.segments) / m
+        inertia = sum(sg.inertia + sg.mass * ((sg.com[0] - cx) ** 2 + (sg.com[1] - cy) ** 2) for sg in flex.segments)
+        if math.hypot(cx, cy) > 1e-9:
+            raise _invalid("flexible.segments", f"the composite CM must be the object frame's origin; it is at ({cx:.6g}, {cy:.6g})")
+        if abs(m - self.mass) > 1e-9 * m or abs(inertia - self.inertia) > 1e-9 * inertia:
+            raise _invalid("mass", f"mass and inertia must be the segments' composite values (the controllers' rigid model): "
+                                   f"mass {m:.10g} kg, inertia {inertia:.10g} kg m^2; got {self.mass:g} and {self.inertia:g}")
 
 
 @dataclass(frozen=True)

@@ -173,7 +173,8 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         t = k / sim.control_rate  # exact decimal sample times (k * T accumulates 1e-16 noise)
         prepared = plant.prepare(q, v)
         sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
-        meas = sensors.read(Measurement(t, q[L.robot], v[L.robot], q[L.object], v[L.object], tuple(sensed.grasp_forces),
+        x_obj, xd_obj = plant.object_pose(q, v)
+        meas = sensors.read(Measurement(t, q[L.robot], v[L.robot], x_obj, xd_obj, tuple(sensed.grasp_forces),
                                         sensed.contact_force))
         try:
             if state is None:
@@ -199,13 +200,13 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             ee_v[a] = J @ v
             ee_a[a] = J @ after.qdd + pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
         if offsets is None:
-            offsets = grasp_offsets(scenario, ee_p, q[L.object])
+            offsets = grasp_offsets(scenario, ee_p, x_obj)
         x_des, xd_des, xdd_des = traj(t)
         p_des, v_des, a_des = desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)
         ee_err = p_des - ee_p
         ee_err[:, 2] = wrap_angle(ee_err[:, 2])
         record[k] = np.concatenate([
-            (t,), q[L.object], x_des - q[L.object], xd_des - v[L.object], xdd_des - after.qdd[L.object],
+            (t,), x_obj, x_des - x_obj, xd_des - xd_obj, xdd_des - plant.object_pose(q, v, after.qdd)[2],
             sensed.contact_force, info["contact_force_estimate"], (sensed.constraint_error,), u, u_cmd,
             ee_p.ravel(), ee_err.ravel(), (v_des - ee_v).ravel(), (a_des - ee_a).ravel(),
             *[f[:2] for f in sensed.grasp_forces], sensed.contact_points.ravel()])

@@ -124,3 +124,68 @@ def test_planar_rotor_changes_nothing_in_the_plane():
     b = simulate(load_scenario("scenarios/momentum_source.yaml", ov))
     for key in ("err_x", "err_theta", "fc_x", "fc_est_x", "tau_1_1", "tau_2_2"):
         assert np.array_equal(a.signals[key], b.signals[key])
+
+
+def _flexible_raw():
+    import yaml
+
+    raw = yaml.safe_load(open("scenarios/flexible_object.yaml"))
+    raw["walls"] = []
+    return raw
+
+
+def test_flexible_object_conserves_energy_and_momentum_with_its_bushing():
+    from micbench.scenario import scenario_from_dict
+    from micbench.sim import _rk_step
+
+    raw = _flexible_raw()
+    raw["grasps"][1]["damping"] = [0.0, 0.0]
+    raw["object"]["flexible"]["bushings"][0]["damping"] = [0.0, 0.0, 0.0]
+    raw["object"]["flexible"]["bushings"][0]["stiffness"] = [2.0e4, 8.0e3, 500.0]  # anisotropic: the frame term matters
+    raw["base"].update(mode="free_floating", mass=50.0, inertia=10.0)
+    raw["grasps"][1]["compliance_frame"] = "end_effector"
+    raw["arms"][1]["qd0"] = [0.4, -0.7]  # arm 2 only touches the object through the RCC: any rate is consistent
+    plant = Plant(scenario_from_dict(raw))
+    q, v = plant.initial_state()
+    seg2 = plant.layout.segments[1]
+    v[seg2] += [0.0, 0.05, 0.3]  # the free half moves (bends the bushing); grasp 2 is on an RCC
+    u = np.zeros(plant.nu)
+
+    def energy(q, v):
+        return plant.kinetic_energy(q, v) + plant.potential_energy(q)
+
+    e0, p0 = energy(q, v), plant.momentum(q, v)
+    for _ in range(2000):  # 0.5 s at h = 2.5e-4
+        q, v = _rk_step(plant, q, v, u, 2.5e-4, plant.acceleration(q, v, u), "rk4")
+    assert abs(q[seg2[2]] - q[plant.layout.segments[0][2]]) > 1e-4  # it did bend
+    assert abs(energy(q, v) - e0) / e0 < 1e-6
+    assert np.max(np.abs(plant.momentum(q, v) - p0)) < 1e-8 * max(np.linalg.norm(p0), 1.0)
+
+
+def test_flexible_object_measured_pose_is_the_composite_at_rest():
+    from micbench.scenario import scenario_from_dict
+
+    plant = Plant(scenario_from_dict(_flexible_raw()))
+    q, v = plant.initial_state()
+    plant.prepare(q, v)
+    x, xd = plant.object_pose(q, v)
+    rigid = Plant(load_scenario("scenarios/impact.yaml"))
+    assert x == pytest.approx(rigid.object_pose(*rigid.initial_state())[0], abs=1e-12)
+    assert xd == pytest.approx(np.zeros(3), abs=1e-12)
+
+
+def test_flexible_object_mass_must_be_the_composite():
+    from micbench.scenario import scenario_from_dict
+
+    raw = _flexible_raw()
+    raw["object"]["mass"] = 3.5
+    with pytest.raises(Exception, match=r"object\.mass: mass and inertia must be the segments' composite values .*: mass 3 kg, inertia 0.5 kg m\^2"):
+        scenario_from_dict(raw)
+
+
+@pytest.mark.parametrize("controller", ["ic", "oic", "mic"])
+def test_flexible_object_impact_runs(controller):
+    r = simulate(load_scenario("scenarios/flexible_object.yaml", ["simulation.duration=2"]), controller)
+    assert r.status == "ok", r.message
+    assert 0.9 < r.metrics()["first_contact_time"] < 1.2
+    assert r.metrics()["constraint_drift_max"] < 1e-6

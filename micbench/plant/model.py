@@ -85,12 +85,15 @@ class Layout:
         Indices of the base pose (x, y, theta) when the base moves.
     arms : tuple of ndarray of int
         Joint indices of each arm.
-    object : ndarray of int, shape (3,) or (0,)
-        Indices of the object pose (x_G, y_G, theta).
+    object : ndarray of int, shape (3 n_segments,) or (0,)
+        Indices of the object's coordinates: its pose (x_G, y_G, theta) for a
+        rigid object, each segment's pose in turn for a flexible one.
     robot : ndarray of int
         Base then arm indices (the robot's own coordinates, in order).
     actuated : ndarray of int
         The coordinates the command ``u`` drives, in ``u``'s order.
+    segments : tuple of ndarray of int
+        The pose indices of each object segment (one for a rigid object).
     """
 
     nq: int
@@ -99,6 +102,7 @@ class Layout:
     object: np.ndarray
     robot: np.ndarray
     actuated: np.ndarray
+    segments: tuple = ()
 
 
 def build_model(scenario, *, include_object=True, link_scale=None):
@@ -155,36 +159,55 @@ def build_model(scenario, *, include_object=True, link_scale=None):
         ee_frames.append(model.addFrame(pin.Frame(f"ee{a + 1}", parent, 0, placement, pin.FrameType.OP_FRAME)))
         arm_idx.append(np.arange(start, idx))
 
-    grasp_frames, contact_frames, obj_frame = (), (), -1
+    grasp_frames, contact_frames, obj_frame, bushing_frames = (), (), -1, ()
     obj_idx = np.array([], dtype=int)
+    segments = ()
     if include_object:
         obj = scenario.object
-        jx = model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "object_x")
-        jy = model.addJoint(jx, pin.JointModelPY(), pin.SE3.Identity(), "object_y")
-        jt = model.addJoint(jy, pin.JointModelRZ(), pin.SE3.Identity(), "object_theta")
-        model.appendBodyToJoint(jt, _inertia(obj.mass, 0.0, obj.inertia), pin.SE3.Identity())
-        obj_frame = model.addFrame(pin.Frame("object", jt, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
-        grasp_frames = tuple(
-            model.addFrame(pin.Frame(f"grasp{i + 1}", jt, 0, _se2(*r), pin.FrameType.OP_FRAME))
-            for i, r in enumerate(obj.grasp_points)
-        )
-        contact_frames = tuple(
-            tuple(
-                model.addFrame(pin.Frame(f"{w.name}_point{k + 1}", jt, 0, _se2(*p), pin.FrameType.OP_FRAME))
-                for k, p in enumerate(w.contact_points)
-            )
-            for w in scenario.walls
-        )
-        obj_idx = np.arange(idx, idx + 3)
-        idx += 3
+        flex = obj.flexible
+        # a rigid object is one segment at the object frame's origin
+        parts = [(obj.mass, obj.inertia, (0.0, 0.0))] if flex is None else [(sg.mass, sg.inertia, sg.com) for sg in flex.segments]
+        seg_joints, seg_idx = [], []
+        for k, (mass, inertia, _) in enumerate(parts):
+            tag = "object" if flex is None else f"segment{k + 1}"
+            jx = model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), f"{tag}_x")
+            jy = model.addJoint(jx, pin.JointModelPY(), pin.SE3.Identity(), f"{tag}_y")
+            jt = model.addJoint(jy, pin.JointModelRZ(), pin.SE3.Identity(), f"{tag}_theta")
+            model.appendBodyToJoint(jt, _inertia(mass, 0.0, inertia), pin.SE3.Identity())
+            seg_joints.append(jt)
+            seg_idx.append(np.arange(idx, idx + 3))
+            idx += 3
+        segments = tuple(seg_idx)
+        com = [np.asarray(c, float) for _, _, c in parts]
+
+        def on_segment(k, name, point):
+            # a point given in the object frame, attached to segment k (frames aligned at rest)
+            p = np.asarray(point, float) - com[k]
+            return model.addFrame(pin.Frame(name, seg_joints[k], 0, _se2(*p), pin.FrameType.OP_FRAME))
+
+        def nearest(point):
+            return int(np.argmin([np.hypot(*(np.asarray(point) - c)) for c in com]))
+
+        obj_frame = model.addFrame(pin.Frame("object", seg_joints[0], 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+        grasp_seg = [0] * len(obj.grasp_points) if flex is None else [k - 1 for k in flex.grasp_segments]
+        grasp_frames = tuple(on_segment(grasp_seg[i], f"grasp{i + 1}", r) for i, r in enumerate(obj.grasp_points))
+        # wall contact points belong to the segment whose CM is nearest at rest
+        contact_frames = tuple(tuple(on_segment(nearest(p), f"{w.name}_point{k + 1}", p) for k, p in enumerate(w.contact_points))
+                               for w in scenario.walls)
+        if flex is not None:
+            bushing_frames = tuple((on_segment(j, f"bushing{j + 1}_a", b.point), on_segment(j + 1, f"bushing{j + 1}_b", b.point))
+                                   for j, b in enumerate(flex.bushings))
+        obj_idx = np.concatenate(seg_idx)
 
     robot = np.concatenate([base_idx, *arm_idx]).astype(int)
     if base.mode == "free_flying":
         actuated = robot
     else:
         actuated = np.concatenate(arm_idx).astype(int)
-    layout = Layout(nq=idx, base=base_idx, arms=tuple(arm_idx), object=obj_idx, robot=robot, actuated=actuated)
-    frames = {"ee": tuple(ee_frames), "grasp": grasp_frames, "contact": contact_frames, "object": obj_frame, "base": base_frame}
+    layout = Layout(nq=idx, base=base_idx, arms=tuple(arm_idx), object=obj_idx, robot=robot, actuated=actuated,
+                    segments=segments)
+    frames = {"ee": tuple(ee_frames), "grasp": grasp_frames, "contact": contact_frames, "object": obj_frame, "base": base_frame,
+              "bushing": bushing_frames}
     assert model.nq == model.nv == idx
     return model, layout, frames
 
@@ -262,6 +285,19 @@ class Plant:
         self._n_lambda = sum(2 if self.grasps[i].type == "pivot" else 3 for i in self._exact)
         self._zero_lambda = np.zeros(0)
         self.walls = scenario.walls
+        flex = scenario.object.flexible
+        self._segment_com = [np.zeros(2)] if flex is None else [np.asarray(sg.com, float) for sg in flex.segments]
+        self._segment_mass = np.array([scenario.object.mass] if flex is None else [sg.mass for sg in flex.segments])
+        self._bushing_terms = [] if flex is None else [
+            (fa, fb, self.layout.segments[j], self.layout.segments[j + 1], np.asarray(b.stiffness, float), np.asarray(b.damping, float))
+            for j, ((fa, fb), b) in enumerate(zip(self.frames["bushing"], flex.bushings))]
+        self._measure_segment = None
+        if flex is not None and flex.measured_pose == "segment":
+            self._measure_segment = self.layout.segments[flex.measured_segment - 1]
+        # the measured angle's reference line: from the first to the last grasp point
+        gp = np.asarray(scenario.object.grasp_points, float)
+        self._line_frames = (self.frames["grasp"][0], self.frames["grasp"][-1])
+        self._line_angle0 = float(np.arctan2(*(gp[-1] - gp[0])[::-1])) if len(gp) > 1 else 0.0
         q0, v0 = self._initial_state(scenario)
         self.q0, self.v0 = q0, v0
         self._rest = self._rest_offsets(scenario, q0)
@@ -280,7 +316,8 @@ class Plant:
         # F_o of Eq. 7: a constant wrench on the object about its CM, in the
         # object's generalised coordinates (x_G, y_G, theta) directly
         self._tau_external = np.zeros(self.nq)
-        self._tau_external[self.layout.object] = scenario.external_wrench
+        # (a flexible object takes F_o on its first segment, about that segment's CM)
+        self._tau_external[self.layout.segments[0]] = scenario.external_wrench
         self._rotor = np.asarray(scenario.object.rotor_momentum, float)
         self._has_rotor = bool(self._rotor.any())
 
@@ -306,7 +343,7 @@ class Plant:
             v[L.arms[a]] = arm.qd0
         init = scenario.object.initial
         if init.pose is not None:
-            q[L.object] = init.pose
+            pose = np.asarray(init.pose, float)
         else:
             # Place the object so that the chosen grasp closes exactly:
             # x_G = p_E - R(theta) r_e (spec: "x_G(0) = p_E1(0) - r_e1").
@@ -315,8 +352,14 @@ class Plant:
             pin.framesForwardKinematics(self.model, self.data, q)
             p_e = self.data.oMf[self.frames["ee"][arm]].translation[:2]
             r = rotation(init.theta) @ np.asarray(scenario.object.grasp_points[point])
-            q[L.object] = [*(p_e - r), init.theta]
-        v[L.object] = init.velocity
+            pose = np.array([*(p_e - r), init.theta])
+        # every segment at rest in the object frame (a rigid object: one, at the origin)
+        R = rotation(pose[2])
+        w = np.asarray(init.velocity, float)
+        for k, idx in enumerate(L.segments):
+            c = R @ self._segment_com[k]
+            q[idx] = [*(pose[:2] + c), pose[2]]
+            v[idx] = [w[0] - w[2] * c[1], w[1] + w[2] * c[0], w[2]]
         return q, v
 
     def _rest_offsets(self, scenario, q0):
@@ -372,7 +415,7 @@ class Plant:
         pin.updateFramePlacements(model, data)
         tau_ext = self._tau_external.copy()
         if self._has_rotor:  # Eq. 7's F_omega of the rotor: its planar (z) row
-            i_theta = self.layout.object[2]
+            i_theta = self.layout.segments[0][2]
             tau_ext[i_theta] -= gyroscopic_moment(q[i_theta], v[i_theta], self._rotor)[2]
         grasp_forces = [None] * len(self.grasps)
         Jc = np.empty((self._n_lambda, self.nq))
@@ -438,11 +481,69 @@ class Plant:
                     if fn > 0.0:
                         f = fn * n
                         tau_ext += J.T @ f
-                        r = p - oMf[fr["object"]].translation[:2]
+                        r = p - self._composite_cm(q)
                         contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
                         fns[c] = fn
                 c += 1
+        for fa, fb, ia, ib, K, B in self._bushing_terms:
+            Ja = pin.getFrameJacobian(model, data, fa, _LWA)[:2]
+            Jb = pin.getFrameJacobian(model, data, fb, _LWA)[:2]
+            Ra = oMf[fa].rotation[:2, :2]  # segment a's frame (frames are aligned with their segment)
+            d = Ra.T @ (oMf[fb].translation[:2] - oMf[fa].translation[:2])
+            dd = Ra.T @ ((Jb - Ja) @ v)
+            f = Ra @ (K[:2] * d + B[:2] * dd)  # pulls b back toward a
+            tau_ext += (Ja - Jb).T @ f
+            bend = K[2] * (q[ib[2]] - q[ia[2]]) + B[2] * (v[ib[2]] - v[ia[2]])
+            tau_ext[ib[2]] -= bend
+            # -dV/dtheta_a through segment a's frame: zero for equal axial and lateral stiffness
+            tau_ext[ia[2]] += bend + d[0] * d[1] * (K[1] - K[0])
         return (tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, np.sqrt(err2))
+
+    # -- the object as the controllers' sensors see it -------------------------
+    def _composite_cm(self, q):
+        m = self._segment_mass
+        if len(m) == 1:
+            return q[self.layout.segments[0][:2]]
+        return sum(mk * q[idx[:2]] for mk, idx in zip(m, self.layout.segments)) / m.sum()
+
+    def object_pose(self, q, v, qdd=None):
+        """The object's measured pose, rate (and acceleration, if ``qdd``), each shape (3,).
+
+        Rigid: its coordinates. Flexible (``object.flexible.measured_pose``):
+        ``composite`` -- the composite CM and the angle of the line from the
+        first to the last grasp point (minus its angle at rest), as a
+        marker-tracking camera would see it; ``segment`` -- one segment's
+        pose. Requires :meth:`prepare` at ``(q, v)`` for the flexible
+        composite angle (frame kinematics).
+        """
+        L = self.layout
+        if len(L.segments) == 1 or self._measure_segment is not None:
+            idx = L.segments[0] if self._measure_segment is None else self._measure_segment
+            return (q[idx], v[idx]) if qdd is None else (q[idx], v[idx], qdd[idx])
+        m = self._segment_mass / self._segment_mass.sum()
+        seg = L.segments
+        c = sum(mk * q[i[:2]] for mk, i in zip(m, seg))
+        cd = sum(mk * v[i[:2]] for mk, i in zip(m, seg))
+        model, data = self.model, self.data
+        fa, fb = self._line_frames
+        oMf = data.oMf
+        d = oMf[fb].translation[:2] - oMf[fa].translation[:2]
+        J = (pin.getFrameJacobian(model, data, fb, _LWA) - pin.getFrameJacobian(model, data, fa, _LWA))[:2]
+        dd = J @ v
+        n2 = d @ d
+        cross = d[0] * dd[1] - d[1] * dd[0]
+        # a continuous angle: the first segment's, plus the line's small offset from it
+        theta0 = q[seg[0][2]]
+        theta = theta0 + _wrap(np.arctan2(d[1], d[0]) - self._line_angle0 - theta0)
+        x, xd = np.array([c[0], c[1], theta]), np.array([cd[0], cd[1], cross / n2])
+        if qdd is None:
+            return x, xd
+        bias = (pin.getFrameClassicalAcceleration(model, data, fb, _LWA).linear[:2]
+                - pin.getFrameClassicalAcceleration(model, data, fa, _LWA).linear[:2])
+        ddd = J @ qdd + bias
+        cdd = sum(mk * qdd[i[:2]] for mk, i in zip(m, seg))
+        thdd = (d[0] * ddd[1] - d[1] * ddd[0]) / n2 - 2.0 * (d @ dd) * cross / n2**2
+        return x, xd, np.array([cdd[0], cdd[1], thdd])
 
     def _qdd(self, tau_ext, Jc, gamma, u):
         tau = tau_ext
@@ -507,6 +608,10 @@ class Plant:
                 depth = (np.asarray(wall.point) - self.data.oMf[fid].translation[:2]) @ np.asarray(wall.normal)
                 if depth > 0:
                     energy += 0.5 * wall.stiffness * depth**2
+        for fa, fb, ia, ib, K, B in self._bushing_terms:
+            Ra = self.data.oMf[fa].rotation[:2, :2]
+            d = Ra.T @ (self.data.oMf[fb].translation[:2] - self.data.oMf[fa].translation[:2])
+            energy += 0.5 * (K[0] * d[0] ** 2 + K[1] * d[1] ** 2 + K[2] * (q[ib[2]] - q[ia[2]]) ** 2)
         if np.any(self.model.gravity.linear):
             energy += pin.computePotentialEnergy(self.model, self.data, q)
         return energy
