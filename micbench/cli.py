@@ -105,6 +105,25 @@ def run(
     console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
 
 
+@app.command()
+def summary(
+    controllers: List[str] = typer.Argument(None, metavar="[CONTROLLER]...", help="Controllers (default: ic oic mic)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: Path = typer.Option(Path("results/summary.md"), "--out", "-o", help="The Markdown file (a .csv is written beside it)."),
+):
+    """Regenerate results/summary.md: every scenario in scenarios/ x every controller, the key metrics.
+
+    The file is a product of this command, never edited by hand.
+    """
+    from .compare import compare as run_compare
+    from .compare import scenario_files
+    from .summary import write_summary
+
+    result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs)
+    for p in write_summary(result, out):
+        typer.echo(str(p))
+
+
 @app.command("list")
 def list_():
     """List the controllers (name, summary, source) and the scenarios under scenarios/."""

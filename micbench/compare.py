@@ -88,6 +88,7 @@ BETTER = {
     "torque_settling_after_contact_<arm>": "lower",
     "settling_time_position": "lower",
     "control_effort": "lower",
+    "torque_variation_after_impact": "lower",
     "estimate_error_rms": "lower",
     "estimate_error_max_after_impact": "lower",
     "estimate_error_relative_after_impact": "lower",

@@ -157,6 +157,19 @@ def _settling(r):
     return out
 
 
+@_metric("torque_variation_after_impact", "N m",
+         f"total variation of the applied joint torques, sum over joints of sum |tau_k - tau_(k-1)|, in the {IMPACT_WINDOW} s "
+         "after first contact (smoothness through impact; none: no contact)")
+def _variation(r):
+    s = r.signals
+    i = _first_contact_index(s)
+    if i is None:
+        return {"torque_variation_after_impact": None}
+    w = (s["t"] >= s["t"][i]) & (s["t"] <= s["t"][i] + IMPACT_WINDOW)
+    names = [n for n in r.extras["tau_names"] if n.startswith("tau_")]
+    return {"torque_variation_after_impact": float(sum(np.sum(np.abs(np.diff(s[n][w]))) for n in names))}
+
+
 @_metric("control_effort", "N^2 m^2 s", "integral over the run of the sum of squared applied commands")
 def _effort(r):
     s = r.signals
