@@ -94,6 +94,7 @@ BETTER = {
     "estimate_error_relative_after_impact": "lower",
     "impedance_residual_rms_object": "lower",
     "impedance_residual_rms_ee<arm>": "lower",
+    "impedance_residual_rms_base": "lower",
     "constraint_drift_max": "lower",
     "wall_time": "lower",
     "real_time_factor": "higher",

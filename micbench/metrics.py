@@ -197,9 +197,10 @@ def _est_impact(r):
             "estimate_error_relative_after_impact": float(np.max(err) / peak) if peak > 0 else None}
 
 
-@_metric("impedance_residual_rms_object / impedance_residual_rms_ee<arm>", "N (N m in rotational rows)",
+@_metric("impedance_residual_rms_object / impedance_residual_rms_ee<arm> / impedance_residual_rms_base", "N (N m in rotational rows)",
          "RMS over samples of |M_d edd + K_d ed + K_p e + F_c| (Eq. 8/22) with the true F_c and the plant's "
-         "acceleration just after each new command; end-effectors use their controlled coordinates and the force part of F_c")
+         "acceleration just after each new command; end-effectors use their controlled coordinates and the force part of F_c; "
+         "the base (when it moves) its pose error from the held pose and the full F_c (Eq. 18)")
 def _residual(r):
     s = r.signals
     M_d, K_d, K_p = _impedance(r)
@@ -209,6 +210,9 @@ def _residual(r):
     ed = np.stack([s[f"derr_{c}"] for c in ("x", "y", "theta")], axis=1)
     edd = np.stack([s[f"dderr_{c}"] for c in ("x", "y", "theta")], axis=1)
     out["impedance_residual_rms_object"] = _rms(np.linalg.norm(M_d * edd + K_d * ed + K_p * e + Fc, axis=1))
+    if "base_err_x" in s:  # Eq. 18's base block: the full contact wrench (U_fc)
+        e, ed, edd = (np.stack([s[f"base_{pre}{c}"] for c in ("x", "y", "theta")], axis=1) for pre in ("err_", "derr_", "dderr_"))
+        out["impedance_residual_rms_base"] = _rms(np.linalg.norm(M_d * edd + K_d * ed + K_p * e + Fc, axis=1))
     for a, g in enumerate(r.scenario.grasp_of_arm):
         cs = ("x", "y", "phi") if g.type == "rigid" else ("x", "y")
         k = len(cs)

@@ -153,6 +153,10 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     for pre in ("ee{}_", "ee{}_err_", "ee{}_derr_", "ee{}_dderr_"):
         columns += [pre.format(a + 1) + c for a in range(n_arms) for c in ("x", "y", "phi")]
     columns += [f"fe{a + 1}_{c}" for a in range(n_arms) for c in ("x", "y")]
+    base_moves = len(L.base) > 0
+    if base_moves:  # the base's pose and its error from the pose the controllers hold (desired or initial)
+        columns += [f"base_{pre}{c}" for pre in ("", "err_", "derr_", "dderr_") for c in ("x", "y", "theta")]
+        base_hold = np.asarray(scenario.base.desired_pose if scenario.base.desired_pose is not None else scenario.base.pose, float)
     columns += [f"contact{w + 1}_{kk + 1}_{c}" for w, wall in enumerate(plant.walls)
                 for kk in range(len(wall.contact_points)) for c in ("x", "y")]
     record = np.full((n, len(columns)), np.nan)
@@ -209,7 +213,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             (t,), x_obj, x_des - x_obj, xd_des - xd_obj, xdd_des - plant.object_pose(q, v, after.qdd)[2],
             sensed.contact_force, info["contact_force_estimate"], (sensed.constraint_error,), u, u_cmd,
             ee_p.ravel(), ee_err.ravel(), (v_des - ee_v).ravel(), (a_des - ee_a).ravel(),
-            *[f[:2] for f in sensed.grasp_forces], sensed.contact_points.ravel()])
+            *[f[:2] for f in sensed.grasp_forces],
+            *((q[L.base], base_hold - q[L.base], -v[L.base], -after.qdd[L.base]) if base_moves else ()),
+            sensed.contact_points.ravel()])  # the same order as ``columns``
         k_done = k
         if progress is not None and k % 100 == 0:
             progress(k, n)

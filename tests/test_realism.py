@@ -189,3 +189,19 @@ def test_flexible_object_impact_runs(controller):
     assert r.status == "ok", r.message
     assert 0.9 < r.metrics()["first_contact_time"] < 1.2
     assert r.metrics()["constraint_drift_max"] < 1e-6
+
+
+def test_mic_gives_the_free_flying_base_the_same_impedance():
+    # Eq. 18-19 with the base rows: exact model and force, no saturation -> Eq. 22 holds at the base too
+    ov = ["base.mode=free_flying", "base.mass=200.0", "base.inertia=50.0", "base.force_limit=1e5", "base.torque_limit=1e5",
+          "estimator.type=exact", "simulation.duration=4"] + [f"arms.{a}.links.{k}.torque_limit=1e4" for a in (0, 1) for k in (0, 1, 2)]
+    scenario = load_scenario("scenarios/rigid_impact.yaml", ov)
+    mic, oic = simulate(scenario, "mic"), simulate(scenario, "oic")
+    fc_rms = float(np.sqrt(np.mean(mic.signals["fc_x"] ** 2)))
+    assert fc_rms > 1.0
+    assert mic.metrics()["impedance_residual_rms_base"] < 1e-6 * fc_rms
+    assert np.ptp(mic.signals["base_x"]) > 0.01          # the base yields like the object
+    # OIC holds the base with an impedance that has no contact term: its residual is the contact force itself
+    assert oic.metrics()["impedance_residual_rms_base"] == pytest.approx(float(np.sqrt(np.mean(
+        oic.signals["fc_x"] ** 2 + oic.signals["fc_y"] ** 2 + oic.signals["fc_n"] ** 2))), rel=1e-3)
+    assert np.ptp(oic.signals["base_x"]) < 1e-5
