@@ -56,6 +56,12 @@ def _first_contact_index(s):
     return int(np.argmax(mask)) if mask.any() else None
 
 
+def _last_time_outside(t, outside):
+    """The last sample time at which ``outside`` holds (the first sample's time if it never does)."""
+    idx = np.flatnonzero(outside)
+    return float(t[idx[-1]] if len(idx) else t[0])
+
+
 def _impedance(r):
     imp = r.scenario.impedance
     return np.asarray(imp.M_d), np.asarray(imp.K_d), np.asarray(imp.K_p)
@@ -151,9 +157,7 @@ def _settling(r):
         outside = np.zeros(len(s["t"]), bool)
         for n, lim in names:
             outside |= np.abs(s[n] - s[n][-1]) > SETTLING_BAND * lim
-        last = np.nonzero(outside)[0]
-        t_last = s["t"][last[-1]] if len(last) else s["t"][0]
-        out[f"torque_settling_after_contact_{a + 1}"] = float(max(t_last - s["t"][i], 0.0))
+        out[f"torque_settling_after_contact_{a + 1}"] = max(_last_time_outside(s["t"], outside) - float(s["t"][i]), 0.0)
     return out
 
 
@@ -287,5 +291,4 @@ def _settling_position(r):
         return {"settling_time_position": None}
     e = np.hypot(s["err_x"], s["err_y"])
     dev = np.abs(e - e[-1])
-    outside = np.nonzero(dev > POSITION_SETTLING_FRACTION * np.max(dev))[0]
-    return {"settling_time_position": float(t[outside[-1]] if len(outside) else t[0])}
+    return {"settling_time_position": _last_time_outside(t, dev > POSITION_SETTLING_FRACTION * np.max(dev))}
