@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Metric", "METRICS", "compute_metrics", "metric_table", "metrics_markdown", "HEADLINE_METRICS", "IMPACT_WINDOW"]
+__all__ = ["Metric", "METRICS", "compute_metrics", "metrics_markdown", "HEADLINE_METRICS", "IMPACT_WINDOW"]
 
 #: window after first contact for the post-impact estimate error (s)
 IMPACT_WINDOW = 0.5
@@ -270,11 +270,6 @@ def metrics_markdown():
         definition = m.definition.replace("|", "\\|")  # GFM: a literal bar inside a cell
         rows.append(f"| `{m.name}` | {m.unit} | {definition} |")
     return "\n".join(rows) + "\n"
-
-
-def metric_table(metrics):
-    """Rows ``(name, value)`` of the scalar metrics, for printing."""
-    return [(k, v) for k, v in metrics.items() if not isinstance(v, list)]
 
 
 #: band for the position settling time, as a fraction of the largest deviation from the final error

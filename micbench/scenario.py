@@ -753,11 +753,3 @@ def load_scenario(path, overrides=()) -> Scenario:
     if overrides:
         source = f"{source} (with --set)"
     return scenario_from_dict(data, source=source)
-
-
-def field_docs(cls=Scenario, prefix="") -> list[tuple[str, str, str]]:
-    """``(dotted name, unit, meaning)`` for every field, for documentation."""
-    rows = []
-    for f in dataclasses.fields(cls):
-        rows.append((prefix + f.name, f.metadata.get("unit", ""), f.metadata.get("doc", "")))
-    return rows

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ExponentialTrajectory", "QuadraticTrajectory", "make_trajectory", "rigid_point_motion", "grasp_offsets", "desired_ee_motion", "cross_z"]
+__all__ = ["ExponentialTrajectory", "QuadraticTrajectory", "make_trajectory", "rigid_point_motion", "grasp_offsets", "desired_ee_motion"]
 
 
 class ExponentialTrajectory:
@@ -60,12 +60,6 @@ def make_trajectory(spec):
     if spec.type == "quadratic":
         return QuadraticTrajectory(spec.start, spec.velocity, spec.acceleration)
     raise ValueError(f"unknown trajectory type {spec.type!r}")  # the loader rejects it first
-
-
-def cross_z(w, r):
-    """omega (scalar, about z) x r (shape (..., 2)) in the plane."""
-    r = np.asarray(r)
-    return w * np.stack([-r[..., 1], r[..., 0]], axis=-1)
 
 
 def grasp_offsets(scenario, ee_poses, object_pose):

@@ -224,7 +224,7 @@ class Controller:
         """
         m = measurement
         self.robot.update(m.q, m.v)
-        ee = np.array([self.robot.ee_pose(i) for i in range(self.robot.n_arms)])
+        ee = self.robot.ee_terms()[0]
         self.offsets = grasp_offsets(self.scenario, ee, m.x)
         desired = self.scenario.base.desired_pose
         self.base_hold = np.asarray(desired, float) if desired is not None and self.robot.base_moves else m.q[self.robot.layout.base].copy()

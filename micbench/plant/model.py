@@ -410,7 +410,7 @@ class Plant:
         Returns an opaque tuple for :meth:`solve`; two solves at the same
         state (the held and the new command) share one call.
         """
-        model, data, fr = self.model, self.data, self.frames
+        model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         tau_ext = self._tau_external.copy()
@@ -719,20 +719,6 @@ class RobotModel:
         """Nonlinear velocity terms C(q, qdot), shape (n,) (Eq. 2)."""
         return self.data.nle.copy()
 
-    def ee_pose(self, arm):
-        """End-effector pose (x, y, phi), shape (3,)."""
-        M = self.data.oMf[self.frames["ee"][arm]]
-        return np.array([M.translation[0], M.translation[1], _angle(M.rotation)])
-
-    def ee_jacobian(self, arm, rows=TASK_ROWS):
-        """End-effector Jacobian (world-aligned), shape (len(rows), n)."""
-        return pin.getFrameJacobian(self.model, self.data, self.frames["ee"][arm], _LWA)[rows]
-
-    def ee_bias_acceleration(self, arm, rows=TASK_ROWS):
-        """Jdot qdot of the end-effector (classical acceleration at zero qdd), shape (len(rows),)."""
-        a = pin.getFrameClassicalAcceleration(self.model, self.data, self.frames["ee"][arm], _LWA)
-        return a.vector[rows]
-
     def ee_terms(self):
         """Every end-effector's pose, Jacobian and Jdot qdot at once.
 
@@ -755,10 +741,6 @@ class RobotModel:
             J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS]
             bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
         return poses, J, bias
-
-    def base_pose(self, q):
-        """Base pose (x, y, theta), shape (3,) (only when the base moves)."""
-        return q[self.layout.base]
 
 
 class ObjectModel:
