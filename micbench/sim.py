@@ -29,7 +29,7 @@ from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_a
 from .sensors import SensorModel
 from .task import desired_ee_motion, grasp_offsets, make_trajectory
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample"]
 
 
 @dataclass
@@ -104,6 +104,64 @@ def _rk_step(plant, q, v, u, h, k1, method):
     return q_new, v_new
 
 
+@dataclass
+class ControlSample:
+    """What one control sample computed (see :func:`control_sample`)."""
+
+    sensed: object  # PlantEvaluation under the held command (what the sensors read)
+    after: object   # PlantEvaluation under the new command (its qdd is RK's first stage)
+    measurement: Measurement
+    x: np.ndarray
+    xd: np.ndarray
+    u_cmd: np.ndarray
+    u: np.ndarray
+    state: np.ndarray
+    info: dict
+
+
+def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
+    """One sample of the loop (assumption A3): sense under the held command, compute, clip.
+
+    ``state`` None asks the controller for its initial state first.
+
+    Raises
+    ------
+    ControllerError
+        When the command is not of the plant's shape or not finite (or the
+        controller raises it).
+    """
+    L = plant.layout
+    prepared = plant.prepare(q, v)
+    sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
+    x_obj, xd_obj = plant.object_pose(q, v)
+    meas = sensors.read(Measurement(t, q[L.robot], v[L.robot], x_obj, xd_obj, tuple(sensed.grasp_forces),
+                                    sensed.contact_force))
+    if state is None:
+        state = ctrl.initial_state(meas)
+    u_cmd, state, info = ctrl.step(t, meas, state)
+    u_cmd = np.asarray(u_cmd, float)
+    if u_cmd.shape != (plant.nu,) or not np.all(np.isfinite(u_cmd)):
+        name = getattr(ctrl, "name", type(ctrl).__name__)
+        raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} "
+                              f"{'with non-finite entries ' if u_cmd.shape == (plant.nu,) else ''}(expected ({plant.nu},) finite)")
+    u = plant.clip(u_cmd)
+    after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
+    return ControlSample(sensed, after, meas, x_obj, xd_obj, u_cmd, u, np.asarray(state), info)
+
+
+def integrate_sample(plant, sim, q, v, u, qdd0):
+    """Integrate the plant over one control period under the held command ``u``.
+
+    ``qdd0`` is the acceleration at ``(q, v, u)`` (the first stage).
+    """
+    k1 = qdd0
+    for s in range(sim.substeps):
+        if s:
+            k1 = plant.acceleration(q, v, u)
+        q, v = _rk_step(plant, q, v, u, sim.step, k1, sim.integrator)
+    return q, v
+
+
 def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
     """Run one scenario with one controller.
 
@@ -132,7 +190,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     name = getattr(ctrl, "name", controller)
     sim = scenario.simulation
-    T, h, nsub, N = sim.control_period, sim.step, sim.substeps, sim.samples
+    T, N = sim.control_period, sim.samples
     L = plant.layout
     n_arms = len(L.arms)
     ncmd = plant.nu
@@ -163,7 +221,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
 
     q, v = plant.initial_state()
     u_held = np.zeros(ncmd)  # before t = 0 nothing is commanded
-    state = None
+    state = state_in = None
     offsets = None
     status, message = "ok", ""
     model, data = plant.model, plant.data
@@ -175,24 +233,14 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     k_done = -1
     for k in range(n):
         t = k / sim.control_rate  # exact decimal sample times (k * T accumulates 1e-16 noise)
-        prepared = plant.prepare(q, v)
-        sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
-        x_obj, xd_obj = plant.object_pose(q, v)
-        meas = sensors.read(Measurement(t, q[L.robot], v[L.robot], x_obj, xd_obj, tuple(sensed.grasp_forces),
-                                        sensed.contact_force))
+        state_in = state  # the loop's state at t_k: (q, v, controller state, held command)
         try:
-            if state is None:
-                state = ctrl.initial_state(meas)
-            u_cmd, state, info = ctrl.step(t, meas, state)
-            u_cmd = np.asarray(u_cmd, float)
-            if u_cmd.shape != (ncmd,) or not np.all(np.isfinite(u_cmd)):
-                raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} "
-                                      f"{'with non-finite entries ' if u_cmd.shape == (ncmd,) else ''}(expected ({ncmd},) finite)")
+            step = control_sample(plant, ctrl, sensors, t, q, v, state, u_held)
         except (ControllerError, np.linalg.LinAlgError, ValueError) as exc:
             status, message = "failed", f"controller failed at t = {t:.3f} s: {exc}"
             break
-        u = plant.clip(u_cmd)
-        after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
+        sensed, after, info, u, u_cmd, state = step.sensed, step.after, step.info, step.u, step.u_cmd, step.state
+        x_obj, xd_obj = step.x, step.xd
 
         # -- log: the plant's truth at t_k (world frame) ---------------------------
         for a in range(n_arms):
@@ -223,11 +271,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             break
 
         # -- integrate to the next sample under the held command -----------------
-        k1 = after.qdd
-        for s in range(nsub):
-            if s:
-                k1 = plant.acceleration(q, v, u)
-            q, v = _rk_step(plant, q, v, u, h, k1, sim.integrator)
+        q, v = integrate_sample(plant, sim, q, v, u, after.qdd)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or np.max(np.abs(v)) > sim.divergence_speed:
             status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
             break
@@ -236,5 +280,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     sig = {c: record[: k_done + 1, i].copy() for i, c in enumerate(columns)}
     return SimulationResult(scenario=scenario, controller=name, status=status, message=message, signals=sig,
                             wall_time=wall_time, simulated_time=max(k_done, 0) * T,
-                            extras={"final_state": (q.copy(), v.copy()), "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
+                            extras={"final_state": (q.copy(), v.copy()),
+                                    "loop_state": {"t": k_done / sim.control_rate, "q": q.copy(), "v": v.copy(),
+                                                   "controller_state": None if state_in is None else np.array(state_in),
+                                                   "u_held": u_held.copy()},
+                                    "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
                                     "n_arms": n_arms})
