@@ -124,6 +124,43 @@ def summary(
         typer.echo(str(p))
 
 
+@app.command()
+def stability(
+    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
+    at: Optional[float] = typer.Option(None, "--at", help="Operating point: the state a run reaches at this time, s (default: its end)."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field (repeatable)."),
+    poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
+):
+    """Linearise the sampled closed loop and report its stability.
+
+    The loop is the controller's sample-to-sample map (plant state,
+    controller state and held command), differentiated by central finite
+    differences in the tangent space of the grasp constraints. Prints the
+    spectral radius, the verdict, the slowest and least damped modes, and
+    the largest poles with their continuous-time equivalents.
+    """
+    from rich.console import Console
+    from rich.table import Table
+
+    from .scenario import load_scenario
+    from .stability import closed_loop, linearize, stability_report
+
+    scn = load_scenario(scenario, set_)
+    loop = closed_loop(scn, controller, at=at, source=str(scenario))
+    sys_d, T = linearize(loop)
+    rep = stability_report(sys_d, T, loop)
+    console = Console()
+    console.print(rep.to_text())
+    table = Table(title=f"largest poles of {len(rep.modes)} (dt = {loop.period:g} s)")
+    for col in ("pole", "|pole|", "rate (1/s)", "frequency (rad/s)", "damping", "moves most"):
+        table.add_column(col, justify="right" if col != "moves most" else "left", overflow="fold")
+    for m in rep.modes[:poles]:
+        table.add_row(f"{m.pole.real:.6f}{m.pole.imag:+.6f}j", f"{m.magnitude:.6f}", f"{m.rate:.4g}", f"{m.frequency:.4g}",
+                      f"{m.damping:.3g}", m.label)
+    console.print(table)
+
+
 @app.command("list")
 def list_():
     """List the controllers (name, summary, source) and the scenarios under scenarios/."""

@@ -107,3 +107,11 @@ def test_check_controller_passes_the_example_and_fails_a_broken_one(tmp_path):
 def test_check_controller_exit_1_on_a_failing_check():
     p = _micbench("check-controller", "tests.test_conformance:WrongShape")
     assert p.returncode == 1 and "FAIL" in p.stdout
+
+
+def test_stability_command_reports_a_verdict():
+    p = _micbench("stability", "scenarios/impact.yaml", "--at", "8", "--poles", "3")
+    assert p.returncode == 0, p.stderr
+    assert "stable (spectral radius 0.9996" in p.stdout and "slowest mode" in p.stdout
+    p = _micbench("stability", "scenarios/impact.yaml", "--at", "20")
+    assert p.returncode == 2 and "--at: must be within the run" in p.stderr

@@ -1,0 +1,245 @@
+"""Linearised stability of any controller on any scenario, with python-control.
+
+The closed loop is the controller's sample-to-sample map (the zero-order
+hold of :mod:`micbench.sim`, assumption A3)::
+
+    z_k = (q_k, v_k, s_k, u_(k-1))  ->  z_(k+1)
+
+with q, v the plant's coordinates and rates, s the controller's explicit
+state (estimator ring, filter states) and u_(k-1) the held command the
+sensors read under. :func:`linearize` differentiates that map by central
+finite differences around an operating point and returns a discrete
+``control.StateSpace`` with ``dt`` equal to the control period. Nothing here
+knows a particular controller: a user's plug-in is analysed the same way.
+
+Constraints. Exact grasps remove directions from (q, v): c(q) = 0 and
+J_c(q) v = 0. Perturbations off that manifold are pulled back by Baumgarte
+stabilisation, which would show as spurious fast modes, and its neutral
+directions would masquerade as marginal ones. The analysis therefore works
+in the manifold's tangent space: an orthonormal basis T of the null space of
+[[J_c, 0], [d(J_c v)/dq, J_c]] (the position and velocity constraints,
+linearised), and A_reduced = T^T A T.
+
+Finite-difference step (scale-aware): along each basis direction the step
+is ``delta`` times the direction's scale: 1 (m, rad, m/s, rad/s) for the
+plant and the controller state, the actuator limit for the held command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE"]
+
+#: |spectral radius - 1| below this is "marginal"
+DEFAULT_TOLERANCE = 1e-4
+
+
+class ClosedLoop:
+    """The sampled closed loop of one controller on one scenario, frozen at one sample time.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : str
+    at : float, optional
+        Operating point: the loop's state reached at this time of a run
+        (default: the end of the scenario's run).
+    """
+
+    def __init__(self, scenario, controller="mic", *, at=None, source=None):
+        import dataclasses
+
+        from .controllers import make_controller
+        from .errors import ScenarioError
+        from .plant import Plant
+        from .sensors import SensorModel
+        from .sim import simulate
+
+        sim = scenario.simulation
+        at = sim.duration if at is None else float(at)
+        if not 0.0 <= at <= sim.duration + 1e-12:
+            raise ScenarioError(f"must be within the run, 0..{sim.duration:g} s; got {at:g}", source=source or scenario.name, field="--at")
+        if scenario.sensors.delay:
+            raise ScenarioError("a sensor delay is state the linearisation does not carry yet; set sensors.delay: 0",
+                                source=source or scenario.name, field="sensors.delay")
+        run_scn = dataclasses.replace(scenario, simulation=dataclasses.replace(sim, duration=max(at, sim.control_period)))
+        # noise-free sensors: the linearisation is of the deterministic loop
+        quiet = dataclasses.replace(run_scn, sensors=type(scenario.sensors)())
+        result = simulate(quiet, controller, source=source)
+        if result.status != "ok":
+            raise ScenarioError(f"the run to the operating point did not finish: {result.message}", source=source or scenario.name)
+        loop = result.extras["loop_state"] if at > 0 else None
+        self.scenario = quiet
+        self.plant = Plant(quiet)
+        self.controller_name = controller
+        believed = quiet.controller_model_scenario()
+        if believed is quiet:
+            self.ctrl = make_controller(controller, quiet, source=source)
+        else:
+            from .plant import ObjectModel, RobotModel
+
+            self.ctrl = make_controller(controller, quiet, source=source, robot_model=RobotModel(believed),
+                                        object_model=ObjectModel(believed))
+        self.sensors = SensorModel(quiet.sensors, sim.control_rate, quiet.seed)
+        q0, v0 = self.plant.initial_state()
+        from .sim import control_sample
+
+        # initial_state fixes the task's grasp offsets from the t = 0 measurement
+        first = control_sample(self.plant, self.ctrl, self.sensors, 0.0, q0, v0, None, np.zeros(self.plant.nu))
+        if loop is None:
+            self.t0 = 0.0
+            q, v, s, u = q0, v0, self.ctrl.initial_state(first.measurement), np.zeros(self.plant.nu)
+        else:
+            self.t0 = loop["t"]
+            q, v, s, u = loop["q"], loop["v"], loop["controller_state"], loop["u_held"]
+        self.nq, self.ns, self.nu = len(q), len(s), len(u)
+        self.z0 = np.concatenate([q, v, s, u])
+        self.period = sim.control_period
+        names = [n.replace("_", " ") for n in list(self.plant.model.names)[1:]]  # joint names, in coordinate order
+        self.labels = (names + [f"{n} rate" for n in names]
+                       + [f"controller state {i}" for i in range(self.ns)] + [f"held command {i}" for i in range(self.nu)])
+        self.scales = np.concatenate([np.ones(2 * self.nq + self.ns), self.plant.command_limit])
+
+    def split(self, z):
+        nq, ns = self.nq, self.ns
+        return z[:nq], z[nq:2 * nq], z[2 * nq:2 * nq + ns], z[2 * nq + ns:]
+
+    def step(self, z):
+        """z_(k+1) = F(z_k) at the frozen sample time, shape (n,)."""
+        from .sim import control_sample, integrate_sample
+
+        q, v, s, u_held = self.split(z)
+        cs = control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held)
+        q1, v1 = integrate_sample(self.plant, self.scenario.simulation, q, v, cs.u, cs.after.qdd)
+        return np.concatenate([q1, v1, cs.state, cs.u])
+
+    def tangent_basis(self, z=None, delta=1e-6):
+        """Orthonormal basis T (n x r) of the constraint manifold's tangent space at ``z``."""
+        from scipy.linalg import block_diag, null_space
+
+        z = self.z0 if z is None else z
+        q, v, _, _ = self.split(z)
+        Jc = self.plant.prepare(q, v)[1]
+        m, nq = Jc.shape
+        if m == 0:
+            return np.eye(len(z))
+        dg = np.empty((m, nq))
+        for i in range(nq):
+            e = np.zeros(nq)
+            e[i] = delta
+            dg[:, i] = (self.plant.prepare(q + e, v)[1] @ v - self.plant.prepare(q - e, v)[1] @ v) / (2 * delta)
+        C = np.block([[Jc, np.zeros((m, nq))], [dg, Jc]])
+        return block_diag(null_space(C), np.eye(self.ns + self.nu))
+
+
+def closed_loop(scenario, controller="mic", *, at=None, source=None):
+    """The :class:`ClosedLoop` of ``controller`` on ``scenario`` at time ``at``."""
+    return ClosedLoop(scenario, controller, at=at, source=source)
+
+
+def linearize(loop, *, delta=1e-6, reduce=True):
+    """The linearised sample-to-sample map, as a discrete ``control.StateSpace``.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    delta : float
+        Relative finite-difference step (times each direction's scale).
+    reduce : bool
+        Work in the constraint manifold's tangent space (see the module notes).
+
+    Returns
+    -------
+    sys : control.StateSpace
+        ``x[k+1] = A x[k]`` (a zero input column, outputs the states),
+        ``dt`` = the control period.
+    T : ndarray, shape (n, r)
+        The basis: full perturbation = T @ reduced state.
+    """
+    import control
+
+    T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
+    scale = np.abs(T.T) @ loop.scales  # each direction's scale
+    r = T.shape[1]
+    A = np.empty((r, r))
+    for j in range(r):
+        h = delta * max(scale[j], 1e-12)
+        plus = loop.step(loop.z0 + h * T[:, j])
+        minus = loop.step(loop.z0 - h * T[:, j])
+        A[:, j] = T.T @ (plus - minus) / (2 * h)
+    sys = control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1)), dt=loop.period)
+    return sys, T
+
+
+@dataclass
+class Mode:
+    """One pole of the sampled loop and its continuous equivalent."""
+
+    pole: complex
+    magnitude: float
+    frequency: float  # rad/s, |s| with s = ln(pole) / T (inf for a deadbeat pole)
+    damping: float  # -Re(s) / |s|
+    rate: float  # -Re(s), 1/s: decay (> 0) or growth (< 0) rate
+    label: str  # the state component that dominates its eigenvector
+
+
+@dataclass
+class StabilityReport:
+    """The verdict on one linearised closed loop."""
+
+    scenario: str
+    controller: str
+    at: float
+    spectral_radius: float
+    verdict: str
+    tolerance: float
+    modes: list = field(default_factory=list)
+
+    @property
+    def slowest(self):
+        """The non-deadbeat mode with the smallest decay rate (or largest growth)."""
+        live = [m for m in self.modes if math.isfinite(m.rate)]
+        return min(live, key=lambda m: m.rate) if live else None
+
+    @property
+    def least_damped(self):
+        live = [m for m in self.modes if math.isfinite(m.rate) and m.frequency > 0]
+        return min(live, key=lambda m: m.damping) if live else None
+
+    def to_text(self):
+        lines = [f"{self.scenario} / {self.controller} at t = {self.at:g} s: {self.verdict} "
+                 f"(spectral radius {self.spectral_radius:.6f}, tolerance {self.tolerance:g})"]
+        for what, m in (("slowest mode", self.slowest), ("least damped mode", self.least_damped)):
+            if m is not None:
+                lines.append(f"{what}: {m.label} mode, {m.rate:.4g} 1/s ({m.frequency:.4g} rad/s, damping ratio "
+                             f"{m.damping:.3g}, |pole| = {m.magnitude:.6f})")
+        return "\n".join(lines)
+
+
+def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
+    """Poles, their continuous equivalents, the verdict and the notable modes in words."""
+    A = np.asarray(sys.A)
+    w, V = np.linalg.eig(A)
+    full = T @ V  # eigenvectors in the full state
+    modes = []
+    for k, lam in enumerate(w):
+        mag = abs(lam)
+        if mag < 1e-12:
+            s = complex(-math.inf, 0.0)
+        else:
+            s = np.log(complex(lam)) / loop.period
+        freq = abs(s) if math.isfinite(s.real) else math.inf
+        damping = -s.real / freq if freq and math.isfinite(freq) else 1.0
+        weight = np.abs(full[:, k]) / loop.scales
+        # name a mode after the plant coordinate it moves most, unless the plant hardly moves in it
+        plant = weight[:2 * loop.nq]
+        pick = int(np.argmax(plant)) if plant.max() >= 1e-3 * weight.max() else int(np.argmax(weight))
+        modes.append(Mode(complex(lam), mag, freq, damping, -s.real, loop.labels[pick]))
+    rho = float(max(abs(w))) if len(w) else 0.0
+    verdict = "unstable" if rho > 1 + tolerance else "marginal" if rho >= 1 - tolerance else "stable"
+    return StabilityReport(loop.scenario.name, loop.controller_name, loop.t0, rho, verdict, tolerance,
+                           sorted(modes, key=lambda m: -m.magnitude))
