@@ -72,6 +72,7 @@ __all__ = [
 #: ``<joint>`` stand for any suffix. A metric missing here is not marked.
 BETTER = {
     "status": None,
+    "stable": None,
     "first_contact_time": None,
     "final_contact_force_x": None,
     "final_contact_force_y": None,
@@ -88,6 +89,7 @@ BETTER = {
     "torque_settling_after_contact_<arm>": "lower",
     "settling_time_position": "lower",
     "control_effort": "lower",
+    "spectral_radius": "lower",
     "torque_variation_after_impact": "lower",
     "estimate_error_rms": "lower",
     "estimate_error_max_after_impact": "lower",
@@ -303,11 +305,26 @@ def _execute(task):
         metrics = res.metrics()
     except Exception as exc:  # noqa: BLE001
         return _failed(exc, "the metrics")
+    metrics.update(_stability_metrics(res, spec))
     import numpy as np
 
     signals = {k: np.asarray(res.signals[k]) for k in PLOT_SIGNALS if k in res.signals}
     return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals,
             "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time), "traceback": ""}
+
+
+def _stability_metrics(res, spec):
+    """``stable`` (the verdict) and ``spectral_radius`` of the loop linearised at the run's last sample."""
+    if res.status != "ok":
+        return {"stable": res.status, "spectral_radius": None}
+    try:
+        from .stability import ClosedLoop, linearize, stability_report
+
+        loop = ClosedLoop.from_result(res, spec)
+        rep = stability_report(*linearize(loop), loop)
+        return {"stable": rep.verdict, "spectral_radius": rep.spectral_radius}
+    except Exception as exc:  # noqa: BLE001 -- an analysis that cannot run is reported, not fatal
+        return {"stable": f"not analysed: {str(exc).splitlines()[0][:60]}", "spectral_radius": None}
 
 
 def _init_worker(sys_path):
@@ -651,7 +668,8 @@ class ComparisonResult:
             ``impedance_residual_rms_object`` (in contact, the target
             impedance asks for a position error, so the lowest error is not
             always the intended behaviour); ``unstable``: runs that
-            diverged; ``failed``: runs that failed. Each a list of
+            diverged or whose loop, linearised at the last sample, is
+            unstable (``stable`` metric); ``failed``: runs that failed. Each a list of
             controller names (ties within :data:`TIE_TOLERANCE`: all of
             them; a single ok run wins alone), plus the best values
             under ``<key>_value``.
@@ -661,8 +679,10 @@ class ComparisonResult:
         for row, metric in _VERDICTS:
             key = row.replace(" ", "_")
             if metric is None:
-                status = "diverged" if row == "unstable" else "failed"
-                out[key] = [r.controller for r in runs if r.status == status]
+                if row == "unstable":  # diverged, or the loop linearised at the run's end is unstable
+                    out[key] = [r.controller for r in runs if r.status == "diverged" or r.metrics.get("stable") == "unstable"]
+                else:
+                    out[key] = [r.controller for r in runs if r.status == "failed"]
                 continue
             vals = {r.controller: _round(float(r.metrics[metric])) for r in runs
                     if r.status == "ok" and _number(r.metrics.get(metric))}

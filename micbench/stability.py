@@ -50,59 +50,48 @@ class ClosedLoop:
         (default: the end of the scenario's run).
     """
 
-    def __init__(self, scenario, controller="mic", *, at=None, source=None):
+    def __init__(self, scenario, controller="mic", *, loop_state=None, source=None):
         import dataclasses
 
         from .controllers import make_controller
         from .errors import ScenarioError
-        from .plant import Plant
+        from .plant import ObjectModel, Plant, RobotModel
         from .sensors import SensorModel
-        from .sim import simulate
+        from .sim import control_sample
 
-        sim = scenario.simulation
-        at = sim.duration if at is None else float(at)
-        if not 0.0 <= at <= sim.duration + 1e-12:
-            raise ScenarioError(f"must be within the run, 0..{sim.duration:g} s; got {at:g}", source=source or scenario.name, field="--at")
         if scenario.sensors.delay:
             raise ScenarioError("a sensor delay is state the linearisation does not carry yet; set sensors.delay: 0",
                                 source=source or scenario.name, field="sensors.delay")
-        run_scn = dataclasses.replace(scenario, simulation=dataclasses.replace(sim, duration=max(at, sim.control_period)))
         # noise-free sensors: the linearisation is of the deterministic loop
-        quiet = dataclasses.replace(run_scn, sensors=type(scenario.sensors)())
-        result = simulate(quiet, controller, source=source)
-        if result.status != "ok":
-            raise ScenarioError(f"the run to the operating point did not finish: {result.message}", source=source or scenario.name)
-        loop = result.extras["loop_state"] if at > 0 else None
+        quiet = dataclasses.replace(scenario, sensors=type(scenario.sensors)())
         self.scenario = quiet
         self.plant = Plant(quiet)
         self.controller_name = controller
         believed = quiet.controller_model_scenario()
-        if believed is quiet:
-            self.ctrl = make_controller(controller, quiet, source=source)
-        else:
-            from .plant import ObjectModel, RobotModel
-
-            self.ctrl = make_controller(controller, quiet, source=source, robot_model=RobotModel(believed),
-                                        object_model=ObjectModel(believed))
-        self.sensors = SensorModel(quiet.sensors, sim.control_rate, quiet.seed)
+        models = {} if believed is quiet else {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
+        self.ctrl = make_controller(controller, quiet, source=source, **models)
+        self.sensors = SensorModel(quiet.sensors, quiet.simulation.control_rate, quiet.seed)
         q0, v0 = self.plant.initial_state()
-        from .sim import control_sample
-
         # initial_state fixes the task's grasp offsets from the t = 0 measurement
         first = control_sample(self.plant, self.ctrl, self.sensors, 0.0, q0, v0, None, np.zeros(self.plant.nu))
-        if loop is None:
+        if loop_state is None:
             self.t0 = 0.0
             q, v, s, u = q0, v0, self.ctrl.initial_state(first.measurement), np.zeros(self.plant.nu)
         else:
-            self.t0 = loop["t"]
-            q, v, s, u = loop["q"], loop["v"], loop["controller_state"], loop["u_held"]
+            self.t0 = loop_state["t"]
+            q, v, s, u = loop_state["q"], loop_state["v"], loop_state["controller_state"], loop_state["u_held"]
         self.nq, self.ns, self.nu = len(q), len(s), len(u)
         self.z0 = np.concatenate([q, v, s, u])
-        self.period = sim.control_period
+        self.period = quiet.simulation.control_period
         names = [n.replace("_", " ") for n in list(self.plant.model.names)[1:]]  # joint names, in coordinate order
         self.labels = (names + [f"{n} rate" for n in names]
                        + [f"controller state {i}" for i in range(self.ns)] + [f"held command {i}" for i in range(self.nu)])
         self.scales = np.concatenate([np.ones(2 * self.nq + self.ns), self.plant.command_limit])
+
+    @classmethod
+    def from_result(cls, result, controller=None):
+        """The loop at the last sample of a finished run (no second simulation)."""
+        return cls(result.scenario, controller or result.controller, loop_state=result.extras["loop_state"])
 
     def split(self, z):
         nq, ns = self.nq, self.ns
@@ -137,8 +126,26 @@ class ClosedLoop:
 
 
 def closed_loop(scenario, controller="mic", *, at=None, source=None):
-    """The :class:`ClosedLoop` of ``controller`` on ``scenario`` at time ``at``."""
-    return ClosedLoop(scenario, controller, at=at, source=source)
+    """The :class:`ClosedLoop` of ``controller`` on ``scenario`` at the state a run reaches at ``at`` s.
+
+    ``at`` defaults to the end of the scenario's run; ``at = 0`` is the initial state.
+    """
+    import dataclasses
+
+    from .errors import ScenarioError
+    from .sim import simulate
+
+    sim = scenario.simulation
+    at = sim.duration if at is None else float(at)
+    if not 0.0 <= at <= sim.duration + 1e-12:
+        raise ScenarioError(f"must be within the run, 0..{sim.duration:g} s; got {at:g}", source=source or scenario.name, field="--at")
+    if at == 0.0:
+        return ClosedLoop(scenario, controller, source=source)
+    run_scn = dataclasses.replace(scenario, simulation=dataclasses.replace(sim, duration=at))
+    result = simulate(run_scn, controller, source=source)
+    if result.status != "ok":
+        raise ScenarioError(f"the run to the operating point did not finish: {result.message}", source=source or scenario.name)
+    return ClosedLoop(scenario, controller, loop_state=result.extras["loop_state"], source=source)
 
 
 def linearize(loop, *, delta=1e-6, reduce=True):

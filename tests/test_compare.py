@@ -134,7 +134,7 @@ def _check_marks(df, controllers):
     checked = 0
     for _, row in df.iterrows():
         m, better = row["metric"], row["better"]
-        if m.startswith("verdict: ") or m in ("status", "message"):
+        if m.startswith("verdict: ") or m in ("status", "message", "stable"):
             continue
         direction = better_direction(m)
         vals = {c: float(row[c]) for c in controllers if row[c] not in ("", None) and row[c] == row[c]}
