@@ -131,6 +131,9 @@ def stability(
     at: Optional[float] = typer.Option(None, "--at", help="Operating point: the state a run reaches at this time, s (default: its end)."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field (repeatable)."),
     poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
+    sweep: List[str] = typer.Option([], "--sweep", metavar="KEY=START:STOP:COUNT",
+                                    help="Sweep one or two keys (KEY[n]=... broadcasts to an n-vector, e.g. impedance.M_d[3]=5:30:6)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for the sweep's files (default: results/stability/SCENARIO_CONTROLLER/)."),
 ):
     """Linearise the sampled closed loop and report its stability.
 
@@ -147,6 +150,25 @@ def stability(
     from .stability import closed_loop, linearize, stability_report
 
     scn = load_scenario(scenario, set_)
+    if sweep:
+        from .report import atomic_write_bytes, atomic_write_text, default_out_dir
+        from .stability import parse_sweep, plot_stability_map, stability_sweep
+
+        table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_)
+        folder = out or Path("results") / "stability" / f"{scn.name}_{default_out_dir('x', controller).name}"
+        atomic_write_text(folder / "sweep.csv", table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
+        atomic_write_text(folder / "sweep.md", table.to_markdown(index=False, floatfmt=".6g") + "\n")
+        typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+        written = [folder / "sweep.csv", folder / "sweep.md"]
+        if len(sweep) == 2:
+            import io
+
+            buf = io.BytesIO()
+            plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep]).savefig(buf, format="png", dpi=110, metadata={"Software": None})
+            atomic_write_bytes(folder / "map.png", buf.getvalue())
+            written.append(folder / "map.png")
+        typer.echo("wrote " + ", ".join(str(p) for p in written))
+        return
     loop = closed_loop(scn, controller, at=at, source=str(scenario))
     sys_d, T = linearize(loop)
     rep = stability_report(sys_d, T, loop)

@@ -32,7 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE"]
+__all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
+           "parse_sweep", "stability_sweep", "plot_stability_map"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -250,3 +251,103 @@ def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
     verdict = "unstable" if rho > 1 + tolerance else "marginal" if rho >= 1 - tolerance else "stable"
     return StabilityReport(loop.scenario.name, loop.controller_name, loop.t0, rho, verdict, tolerance,
                            sorted(modes, key=lambda m: -m.magnitude))
+
+
+def parse_sweep(text):
+    """``"key=start:stop:count"`` (or ``"key[n]=..."`` to broadcast each value to an n-vector).
+
+    Returns
+    -------
+    key : str
+    values : ndarray
+    template : callable
+        value -> the ``--set`` override string.
+    """
+    from .errors import ScenarioError
+
+    key, sep, rng = text.partition("=")
+    parts = rng.split(":")
+    if not sep or len(parts) != 3:
+        raise ScenarioError("a sweep must look like key=start:stop:count (e.g. impedance.M_d[3]=5:30:6)", source="--sweep", field=text)
+    try:
+        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise ScenarioError("start and stop must be numbers and count an integer", source="--sweep", field=text) from None
+    if count < 2:
+        raise ScenarioError(f"count must be at least 2, got {count}", source="--sweep", field=text)
+    n = None
+    if key.endswith("]") and "[" in key:
+        key, _, dim = key[:-1].partition("[")
+        n = int(dim)
+
+    def template(value):
+        return f"{key}={[float(value)] * n}" if n else f"{key}={float(value)!r}"
+
+    return key, np.linspace(start, stop, count), template
+
+
+def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(), progress=None):
+    """Spectral radius and verdict over a grid of one or two swept keys.
+
+    Parameters
+    ----------
+    scenario_path : str
+    controller : str
+    sweeps : sequence of str
+        One or two ``key=start:stop:count`` specs (see :func:`parse_sweep`).
+    at : float, optional
+        Operating point time for every grid point (default: the run's end).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per grid point: the swept values, ``spectral_radius``, ``verdict``.
+    """
+    import itertools
+
+    import pandas as pd
+
+    from .errors import MicbenchError, ScenarioError
+    from .scenario import load_scenario
+
+    if not 1 <= len(sweeps) <= 2:
+        raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")
+    parsed = [parse_sweep(s) for s in sweeps]
+    grid = list(itertools.product(*[p[1] for p in parsed]))
+    rows = []
+    for i, point in enumerate(grid):
+        sets = list(overrides) + [p[2](v) for p, v in zip(parsed, point)]
+        row = {p[0]: float(v) for p, v in zip(parsed, point)}
+        try:
+            loop = closed_loop(load_scenario(scenario_path, sets), controller, at=at, source=str(scenario_path))
+            rep = stability_report(*linearize(loop), loop)
+            row.update(spectral_radius=rep.spectral_radius, verdict=rep.verdict)
+        except MicbenchError as exc:
+            if isinstance(exc, ScenarioError) and "did not finish" not in str(exc):
+                raise
+            row.update(spectral_radius=float("nan"), verdict=f"run failed: {str(exc).split(': ')[-1][:60]}")
+        rows.append(row)
+        if progress is not None:
+            progress(i + 1, len(grid))
+    return pd.DataFrame(rows)
+
+
+def plot_stability_map(table, keys):
+    """Spectral radius over two swept keys, with the boundary (spectral radius 1) drawn. Returns a Figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    x, y = keys
+    piv = table.pivot(index=y, columns=x, values="spectral_radius")
+    fig = Figure(figsize=(7, 5.5), layout="constrained")
+    ax = fig.subplots()
+    mesh = ax.pcolormesh(piv.columns.values, piv.index.values, piv.values, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="spectral radius")
+    if np.nanmin(piv.values) < 1 < np.nanmax(piv.values):
+        ax.contour(piv.columns.values, piv.index.values, piv.values, levels=[1.0], colors="red", linewidths=2)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title("stability map (red: spectral radius 1)")
+    return fig

@@ -63,3 +63,35 @@ def test_nonlinear_growth_agrees_with_the_dominant_pole(case, steps, request):
         a, b = loop.step(a), loop.step(b)
     growth = np.linalg.norm(T.T @ (b - a)) / np.linalg.norm(eps * d)
     assert growth == pytest.approx(abs(w[k]) ** steps, rel=0.05)
+
+
+def test_sweep_finds_the_sampling_boundary_along_M_d(tmp_path):
+    # massive object (30 kg), Eq. 14b at 10 ms: unstable at M_d = 10 kg, stable at 25 kg
+    from micbench.cli import main
+
+    ov = [f"trajectory.start={REST}", f"trajectory.final={REST}", "walls=[]"] + UNSAT
+    args = ["stability", "scenarios/massive_object.yaml", "--at", "0", "--sweep", "impedance.M_d[3]=10:25:2", "--out", str(tmp_path)]
+    for o in ov:
+        args += ["--set", o]
+    try:
+        main(args)
+    except SystemExit as exc:
+        assert exc.code == 0
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "sweep.csv")
+    assert list(table["verdict"]) == ["unstable", "stable"]
+    assert table["spectral_radius"].iloc[0] > 1.5 > 1.0 > table["spectral_radius"].iloc[1]
+
+
+def test_two_key_sweep_draws_a_map(tmp_path):
+    from micbench.stability import parse_sweep, plot_stability_map, stability_sweep
+
+    ov = [f"trajectory.start={REST}", f"trajectory.final={REST}", "walls=[]"] + UNSAT
+    table = stability_sweep("scenarios/massive_object.yaml", "mic", ["impedance.M_d[3]=10:25:2", "object.mass=20:30:2"], at=0.0,
+                            overrides=ov)
+    assert len(table) == 4 and set(table.columns) == {"impedance.M_d", "object.mass", "spectral_radius", "verdict"}
+    fig = plot_stability_map(table, ["impedance.M_d", "object.mass"])
+    assert fig.axes
+    key, values, template = parse_sweep("impedance.K_p[3]=1:2:3")
+    assert key == "impedance.K_p" and list(values) == [1.0, 1.5, 2.0] and template(1.5) == "impedance.K_p=[1.5, 1.5, 1.5]"
