@@ -29,7 +29,7 @@ from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_a
 from .sensors import SensorModel
 from .task import desired_ee_motion, grasp_offsets, make_trajectory
 
-__all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample"]
+__all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample", "build_controller"]
 
 
 @dataclass
@@ -119,6 +119,13 @@ class ControlSample:
     info: dict
 
 
+def build_controller(scenario, controller, *, source=None):
+    """The controller ``controller`` for ``scenario``, its models built from what it believes (``model_error``)."""
+    believed = scenario.controller_model_scenario()
+    models = {} if believed is scenario else {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
+    return make_controller(controller, scenario, source=source, **models)
+
+
 def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
     """One sample of the loop (assumption A3): sense under the held command, compute, clip.
 
@@ -182,9 +189,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     plant = Plant(scenario)
     plant.check_initial_grasps()
     if controller_obj is None:
-        believed = scenario.controller_model_scenario()
-        models = {} if believed is scenario else {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
-        ctrl = make_controller(controller, scenario, source=source, **models)
+        ctrl = build_controller(scenario, controller, source=source)
     else:
         ctrl = controller_obj
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)

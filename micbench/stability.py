@@ -54,11 +54,10 @@ class ClosedLoop:
     def __init__(self, scenario, controller="mic", *, loop_state=None, source=None):
         import dataclasses
 
-        from .controllers import make_controller
         from .errors import ScenarioError
-        from .plant import ObjectModel, Plant, RobotModel
+        from .plant import Plant
         from .sensors import SensorModel
-        from .sim import control_sample
+        from .sim import build_controller, control_sample
 
         if scenario.sensors.delay:
             raise ScenarioError("a sensor delay is state the linearisation does not carry yet; set sensors.delay: 0",
@@ -68,9 +67,7 @@ class ClosedLoop:
         self.scenario = quiet
         self.plant = Plant(quiet)
         self.controller_name = controller
-        believed = quiet.controller_model_scenario()
-        models = {} if believed is quiet else {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
-        self.ctrl = make_controller(controller, quiet, source=source, **models)
+        self.ctrl = build_controller(quiet, controller, source=source)
         self.sensors = SensorModel(quiet.sensors, quiet.simulation.control_rate, quiet.seed)
         q0, v0 = self.plant.initial_state()
         # initial_state fixes the task's grasp offsets from the t = 0 measurement
