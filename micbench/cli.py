@@ -23,8 +23,11 @@ app = typer.Typer(
 )
 
 
-class _UserError(Exception):
-    pass
+from .errors import MicbenchError  # noqa: E402  (light: no heavy imports)
+
+
+class _UserError(MicbenchError):
+    """A wrong combination of command-line options (one line, exit 2)."""
 
 
 @app.callback()
@@ -126,7 +129,11 @@ def summary(
 
 @app.command()
 def stability(
-    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    scenario: Optional[Path] = typer.Argument(None, help="Scenario YAML file (not with --model two-mass)."),
+    model: str = typer.Option("planar", "--model", "-m",
+                              help="planar: the scenario's full closed loop; two-mass: the 1-D flexible object of "
+                                   "controllers.md, its parameters set with --set (m1, m2, k, b, m_e, measured, M_d, K_d, "
+                                   "K_p, acceleration, dt, cutoff, period)."),
     controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
     at: Optional[float] = typer.Option(None, "--at", help="Operating point: the state a run reaches at this time, s (default: its end)."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field (repeatable)."),
@@ -142,45 +149,100 @@ def stability(
     differences in the tangent space of the grasp constraints. Prints the
     spectral radius, the verdict, the slowest and least damped modes, and
     the largest poles with their continuous-time equivalents.
-    """
-    from rich.console import Console
-    from rich.table import Table
 
+    With --model two-mass it analyses the one-dimensional flexible object of
+    controllers.md instead (continuous, or sampled with --set period=0.001),
+    exactly (the loop is linear), and a one-key sweep prints where the
+    verdict changes.
+    """
     from .scenario import load_scenario
     from .stability import closed_loop, linearize, stability_report
 
+    if model not in ("planar", "two-mass"):
+        raise _UserError(f"--model: must be planar or two-mass, got {model!r}")
+    if model == "two-mass":
+        if scenario is not None:
+            raise _UserError(f"{scenario}: --model two-mass takes no scenario file; set its parameters with --set "
+                             "(e.g. --set m2=2 --set period=0.001)")
+        _two_mass(controller, set_, sweep, out, poles)
+        return
+    if scenario is None:
+        raise _UserError("give a scenario file (e.g. scenarios/impact.yaml), or --model two-mass")
     scn = load_scenario(scenario, set_)
     if sweep:
-        from .report import atomic_write_bytes, atomic_write_text, default_out_dir
-        from .stability import parse_sweep, plot_stability_map, stability_sweep
+        from .report import default_out_dir
+        from .stability import stability_sweep
 
         table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_)
         folder = out or Path("results") / "stability" / f"{scn.name}_{default_out_dir('x', controller).name}"
-        atomic_write_text(folder / "sweep.csv", table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
-        atomic_write_text(folder / "sweep.md", table.to_markdown(index=False, floatfmt=".6g") + "\n")
         typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
-        written = [folder / "sweep.csv", folder / "sweep.md"]
-        if len(sweep) == 2:
-            import io
-
-            buf = io.BytesIO()
-            plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep]).savefig(buf, format="png", dpi=110, metadata={"Software": None})
-            atomic_write_bytes(folder / "map.png", buf.getvalue())
-            written.append(folder / "map.png")
+        written = _write_sweep(table, sweep, folder)
         typer.echo("wrote " + ", ".join(str(p) for p in written))
         return
     loop = closed_loop(scn, controller, at=at, source=str(scenario))
     sys_d, T = linearize(loop)
     rep = stability_report(sys_d, T, loop)
+    _print_poles(rep, poles, loop.period)
+
+
+def _write_sweep(table, sweep, folder, *, value="spectral_radius"):
+    """The sweep's CSV and Markdown tables, and for two keys the map, written atomically; returns the paths."""
+    import io
+
+    from .report import atomic_write_bytes, atomic_write_text
+    from .stability import parse_sweep, plot_stability_map
+
+    atomic_write_text(folder / "sweep.csv", table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
+    atomic_write_text(folder / "sweep.md", table.to_markdown(index=False, floatfmt=".6g") + "\n")
+    written = [folder / "sweep.csv", folder / "sweep.md"]
+    if len(sweep) == 2:
+        buf = io.BytesIO()
+        plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep], value=value).savefig(
+            buf, format="png", dpi=110, metadata={"Software": None})
+        atomic_write_bytes(folder / "map.png", buf.getvalue())
+        written.append(folder / "map.png")
+    return written
+
+
+def _print_poles(rep, poles, dt):
+    from rich.console import Console
+    from rich.table import Table
+
     console = Console()
     console.print(rep.to_text())
-    table = Table(title=f"largest poles of {len(rep.modes)} (dt = {loop.period:g} s)")
-    for col in ("pole", "|pole|", "rate (1/s)", "frequency (rad/s)", "damping", "moves most"):
+    title = f"largest poles of {len(rep.modes)} " + ("(continuous time)" if rep.continuous else f"(dt = {dt:g} s)")
+    table = Table(title=title)
+    for col in ("pole", "|pole|" if not rep.continuous else "|s|", "rate (1/s)", "frequency (rad/s)", "damping", "moves most"):
         table.add_column(col, justify="right" if col != "moves most" else "left", overflow="fold")
     for m in rep.modes[:poles]:
         table.add_row(f"{m.pole.real:.6f}{m.pole.imag:+.6f}j", f"{m.magnitude:.6f}", f"{m.rate:.4g}", f"{m.frequency:.4g}",
                       f"{m.damping:.3g}", m.label)
     console.print(table)
+
+
+def _two_mass(controller, set_, sweep, out, poles):
+    from .twomass import CONTROLLERS, stability_boundary, two_mass_model, two_mass_report, two_mass_sweep
+
+    if controller not in CONTROLLERS:
+        raise _UserError(f"--controller: the two-mass model knows {', '.join(CONTROLLERS)}, not {controller!r}")
+    sets = [f"controller={controller}"] + list(set_)
+    p = two_mass_model(sets)
+    if not sweep:
+        _print_poles(two_mass_report(p), poles, p.period)
+        return
+    table = two_mass_sweep(sweep, sets)
+    typer.echo(p.describe())
+    typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+    if len(sweep) == 1:
+        key = table.columns[0]
+        changes = stability_boundary(table, key)
+        for lo, hi, before, after in changes:
+            typer.echo(f"boundary: {before} at {key} = {lo:g}, {after} at {hi:g}")
+        if not changes:
+            typer.echo(f"no change of verdict over the sweep of {key}")
+    folder = out or Path("results") / "stability" / f"two-mass_{controller}"
+    written = _write_sweep(table, sweep, folder, value="spectral_radius" if not p.continuous else "spectral_abscissa")
+    typer.echo("wrote " + ", ".join(str(p_) for p_ in written))
 
 
 @app.command("list")

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
-           "parse_sweep", "stability_sweep", "plot_stability_map"]
+           "parse_sweep", "stability_sweep", "plot_stability_map", "modes_report", "CONTINUOUS_TOLERANCE", "Mode"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -182,10 +182,10 @@ def linearize(loop, *, delta=1e-6, reduce=True):
 
 @dataclass
 class Mode:
-    """One pole of the sampled loop and its continuous equivalent."""
+    """One pole of the loop and its continuous equivalent."""
 
     pole: complex
-    magnitude: float
+    magnitude: float  # |pole| (sampled); |s| (continuous)
     frequency: float  # rad/s, |s| with s = ln(pole) / T (inf for a deadbeat pole)
     damping: float  # -Re(s) / |s|
     rate: float  # -Re(s), 1/s: decay (> 0) or growth (< 0) rate
@@ -194,7 +194,14 @@ class Mode:
 
 @dataclass
 class StabilityReport:
-    """The verdict on one linearised closed loop."""
+    """The verdict on one linearised closed loop.
+
+    ``spectral_radius`` (max |z|) decides a sampled loop: unstable above
+    1 + tolerance, marginal within tolerance of 1. A continuous one is decided
+    by ``spectral_abscissa`` (max Re s, 1/s) against
+    :data:`CONTINUOUS_TOLERANCE`; its ``spectral_radius`` is exp(abscissa x 1 ms)
+    for comparison only.
+    """
 
     scenario: str
     controller: str
@@ -203,6 +210,9 @@ class StabilityReport:
     verdict: str
     tolerance: float
     modes: list = field(default_factory=list)
+    spectral_abscissa: float = float("nan")
+    continuous: bool = False
+    description: str = ""
 
     @property
     def slowest(self):
@@ -216,38 +226,81 @@ class StabilityReport:
         return min(live, key=lambda m: m.damping) if live else None
 
     def to_text(self):
-        lines = [f"{self.scenario} / {self.controller} at t = {self.at:g} s: {self.verdict} "
-                 f"(spectral radius {self.spectral_radius:.6f}, tolerance {self.tolerance:g})"]
+        where = f" at t = {self.at:g} s" if self.scenario != "two-mass" else ""
+        if self.continuous:
+            head = f"spectral abscissa {self.spectral_abscissa:.6g} 1/s, tolerance {self.tolerance:g} 1/s, continuous time"
+        else:
+            head = f"spectral radius {self.spectral_radius:.6f}, tolerance {self.tolerance:g}"
+        lines = [f"{self.scenario} / {self.controller}{where}: {self.verdict} ({head})"]
+        if self.description:
+            lines.append(self.description)
         for what, m in (("slowest mode", self.slowest), ("least damped mode", self.least_damped)):
             if m is not None:
+                size = f"|s| = {m.magnitude:.6g}" if self.continuous else f"|pole| = {m.magnitude:.6f}"
                 lines.append(f"{what}: {m.label} mode, {m.rate:.4g} 1/s ({m.frequency:.4g} rad/s, damping ratio "
-                             f"{m.damping:.3g}, |pole| = {m.magnitude:.6f})")
+                             f"{m.damping:.3g}, {size})")
         return "\n".join(lines)
+
+
+#: |max Re s| (1/s) below this is "marginal" for a continuous-time model
+CONTINUOUS_TOLERANCE = 1e-6
+
+
+def modes_report(A, dt, basis, scales, labels, n_plant, *, name, controller, at, tolerance=DEFAULT_TOLERANCE,
+                 description=""):
+    """Poles of ``A``, their continuous equivalents, the verdict and each mode's dominant state.
+
+    Parameters
+    ----------
+    A : ndarray, shape (r, r)
+        Sampled (``dt`` > 0) or continuous (``dt`` None or 0) state matrix.
+    basis : ndarray, shape (n, r)
+        Full state = basis @ reduced state (identity when not reduced).
+    scales : ndarray, shape (n,)
+        Each full-state component's scale, to compare eigenvector entries.
+    labels : sequence of str, length n
+    n_plant : int
+        The first ``n_plant`` components are the plant's: a mode is named
+        after the plant component it moves most, unless the plant hardly
+        moves in it (below 1e-3 of its largest component).
+    """
+    continuous = not dt
+    if continuous and tolerance == DEFAULT_TOLERANCE:
+        tolerance = CONTINUOUS_TOLERANCE
+    w, V = np.linalg.eig(A)
+    full = basis @ V
+    modes = []
+    for k, lam in enumerate(w):
+        if continuous:
+            s = complex(lam)
+            mag = abs(s)
+        else:
+            mag = abs(lam)
+            s = complex(-math.inf, 0.0) if mag < 1e-12 else np.log(complex(lam)) / dt
+        freq = abs(s) if math.isfinite(s.real) else math.inf
+        damping = -s.real / freq if freq and math.isfinite(freq) else 1.0
+        weight = np.abs(full[:, k]) / scales
+        plant = weight[:n_plant]
+        pick = int(np.argmax(plant)) if plant.max() >= 1e-3 * weight.max() else int(np.argmax(weight))
+        modes.append(Mode(complex(lam), mag, freq, damping, -s.real, labels[pick]))
+    if continuous:
+        abscissa = float(max(w.real)) if len(w) else -math.inf
+        rho = math.exp(abscissa * 1e-3)
+        verdict = "unstable" if abscissa > tolerance else "marginal" if abscissa >= -tolerance else "stable"
+        order = sorted(modes, key=lambda m: m.pole.real, reverse=True)
+    else:
+        rho = float(max(abs(w))) if len(w) else 0.0
+        abscissa = math.log(rho) / dt if rho > 0 else -math.inf
+        verdict = "unstable" if rho > 1 + tolerance else "marginal" if rho >= 1 - tolerance else "stable"
+        order = sorted(modes, key=lambda m: -m.magnitude)
+    return StabilityReport(name, controller, at, rho, verdict, tolerance, order, spectral_abscissa=abscissa,
+                           continuous=continuous, description=description)
 
 
 def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
     """Poles, their continuous equivalents, the verdict and the notable modes in words."""
-    A = np.asarray(sys.A)
-    w, V = np.linalg.eig(A)
-    full = T @ V  # eigenvectors in the full state
-    modes = []
-    for k, lam in enumerate(w):
-        mag = abs(lam)
-        if mag < 1e-12:
-            s = complex(-math.inf, 0.0)
-        else:
-            s = np.log(complex(lam)) / loop.period
-        freq = abs(s) if math.isfinite(s.real) else math.inf
-        damping = -s.real / freq if freq and math.isfinite(freq) else 1.0
-        weight = np.abs(full[:, k]) / loop.scales
-        # name a mode after the plant coordinate it moves most, unless the plant hardly moves in it
-        plant = weight[:2 * loop.nq]
-        pick = int(np.argmax(plant)) if plant.max() >= 1e-3 * weight.max() else int(np.argmax(weight))
-        modes.append(Mode(complex(lam), mag, freq, damping, -s.real, loop.labels[pick]))
-    rho = float(max(abs(w))) if len(w) else 0.0
-    verdict = "unstable" if rho > 1 + tolerance else "marginal" if rho >= 1 - tolerance else "stable"
-    return StabilityReport(loop.scenario.name, loop.controller_name, loop.t0, rho, verdict, tolerance,
-                           sorted(modes, key=lambda m: -m.magnitude))
+    return modes_report(np.asarray(sys.A), sys.dt if sys.dt else None, T, loop.scales, loop.labels, 2 * loop.nq,
+                        name=loop.scenario.name, controller=loop.controller_name, at=loop.t0, tolerance=tolerance)
 
 
 def parse_sweep(text):
@@ -329,22 +382,28 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     return pd.DataFrame(rows)
 
 
-def plot_stability_map(table, keys):
-    """Spectral radius over two swept keys, with the boundary (spectral radius 1) drawn. Returns a Figure."""
+def plot_stability_map(table, keys, *, value="spectral_radius"):
+    """``value`` over two swept keys, with the stability boundary drawn. Returns a Figure.
+
+    ``value`` is ``spectral_radius`` (sampled loops: boundary at 1) or
+    ``spectral_abscissa`` (continuous, 1/s: boundary at 0).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
     x, y = keys
-    piv = table.pivot(index=y, columns=x, values="spectral_radius")
+    level = 1.0 if value == "spectral_radius" else 0.0
+    piv = table.pivot(index=y, columns=x, values=value)
+    values = np.where(np.isfinite(piv.values), piv.values, np.nan)
     fig = Figure(figsize=(7, 5.5), layout="constrained")
     ax = fig.subplots()
-    mesh = ax.pcolormesh(piv.columns.values, piv.index.values, piv.values, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="spectral radius")
-    if np.nanmin(piv.values) < 1 < np.nanmax(piv.values):
-        ax.contour(piv.columns.values, piv.index.values, piv.values, levels=[1.0], colors="red", linewidths=2)
+    mesh = ax.pcolormesh(piv.columns.values, piv.index.values, values, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label=value.replace("_", " ") + (" (1/s)" if level == 0 else ""))
+    if np.nanmin(values) < level < np.nanmax(values):
+        ax.contour(piv.columns.values, piv.index.values, values, levels=[level], colors="red", linewidths=2)
     ax.set_xlabel(x)
     ax.set_ylabel(y)
-    ax.set_title("stability map (red: spectral radius 1)")
+    ax.set_title(f"stability map (red: {value.replace('_', ' ')} {level:g})")
     return fig
