@@ -137,6 +137,12 @@ def stability(
     controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
     at: Optional[float] = typer.Option(None, "--at", help="Operating point: the state a run reaches at this time, s (default: its end)."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field (repeatable)."),
+    at_equilibrium: bool = typer.Option(False, "--equilibrium",
+                                        help="Linearise at the equilibrium Newton's method finds from the --at state "
+                                             "(desired motion frozen there); in a sweep, from the unswept scenario's state."),
+    continuous: bool = typer.Option(False, "--continuous",
+                                    help="Also the continuous-time model (controller evaluated continuously; needs a "
+                                         "controller without sampled memory, e.g. --set estimator.type=exact)."),
     poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
     sweep: List[str] = typer.Option([], "--sweep", metavar="KEY=START:STOP:COUNT",
                                     help="Sweep one or two keys (KEY[n]=... broadcasts to an n-vector, e.g. impedance.M_d[3]=5:30:6)."),
@@ -173,16 +179,31 @@ def stability(
         from .report import default_out_dir
         from .stability import stability_sweep
 
-        table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_)
+        table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
         folder = out or Path("results") / "stability" / f"{scn.name}_{default_out_dir('x', controller).name}"
         typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
         written = _write_sweep(table, sweep, folder)
         typer.echo("wrote " + ", ".join(str(p) for p in written))
         return
+    from .stability import equilibrium, saturated_actuators
+
     loop = closed_loop(scn, controller, at=at, source=str(scenario))
+    if at_equilibrium:
+        residual = equilibrium(loop)
+        typer.echo(f"equilibrium at the desired motion of t = {loop.t0:g} s (scaled residual |F(z) - z| = {residual:.2g})")
+    clipped = saturated_actuators(loop)
+    if clipped:
+        typer.echo(f"note: {len(clipped)} of {loop.nu} commands are at their actuator limits at the operating point "
+                   f"(entries {', '.join(str(i + 1) for i in clipped)}); their loops are open in the linearisation")
     sys_d, T = linearize(loop)
     rep = stability_report(sys_d, T, loop)
     _print_poles(rep, poles, loop.period)
+    if continuous:
+        from .stability import linearize_continuous
+
+        sys_c, T_c = linearize_continuous(loop)
+        typer.echo("")
+        _print_poles(stability_report(sys_c, T_c, loop), poles, 0.0)
 
 
 def _write_sweep(table, sweep, folder, *, value="spectral_radius"):

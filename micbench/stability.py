@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
-           "parse_sweep", "stability_sweep", "plot_stability_map", "modes_report", "CONTINUOUS_TOLERANCE", "Mode"]
+           "parse_sweep", "stability_sweep", "plot_stability_map", "modes_report", "CONTINUOUS_TOLERANCE", "Mode",
+           "equilibrium", "saturated_actuators", "linearize_continuous"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -72,9 +73,11 @@ class ClosedLoop:
         q0, v0 = self.plant.initial_state()
         # initial_state fixes the task's grasp offsets from the t = 0 measurement
         first = control_sample(self.plant, self.ctrl, self.sensors, 0.0, q0, v0, None, np.zeros(self.plant.nu))
+        own_state = self.ctrl.initial_state(first.measurement)
+        self.native_state_size = len(own_state)
         if loop_state is None:
             self.t0 = 0.0
-            q, v, s, u = q0, v0, self.ctrl.initial_state(first.measurement), np.zeros(self.plant.nu)
+            q, v, s, u = q0, v0, own_state, np.zeros(self.plant.nu)
         else:
             self.t0 = loop_state["t"]
             q, v, s, u = loop_state["q"], loop_state["v"], loop_state["controller_state"], loop_state["u_held"]
@@ -103,6 +106,25 @@ class ClosedLoop:
         cs = control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held)
         q1, v1 = integrate_sample(self.plant, self.scenario.simulation, q, v, cs.u, cs.after.qdd)
         return np.concatenate([q1, v1, cs.state, cs.u])
+
+    def project(self, z):
+        """``z`` moved back onto the grasp constraints: c(q) = 0, then J_c v = 0 (least-norm changes).
+
+        A Newton step along the tangent space violates the constraints at
+        second order; left there, Baumgarte stabilisation would answer with a
+        residual no tangent step can remove.
+        """
+        q, v, s, u = self.split(z)
+        Jc = self.plant.prepare(q, v)[1]
+        if Jc.shape[0]:
+            for _ in range(5):  # Gauss-Newton on c(q) = 0 (least-norm steps)
+                c = self.plant.constraint_residual(q)
+                if np.max(np.abs(c)) < 1e-14:
+                    break
+                q = q - np.linalg.pinv(self.plant.prepare(q, v)[1]) @ c
+            Jc = self.plant.prepare(q, v)[1]
+            v = v - np.linalg.pinv(Jc) @ (Jc @ v)
+        return np.concatenate([q, v, s, u])
 
     def tangent_basis(self, z=None, delta=1e-6):
         """Orthonormal basis T (n x r) of the constraint manifold's tangent space at ``z``."""
@@ -178,6 +200,123 @@ def linearize(loop, *, delta=1e-6, reduce=True):
         A[:, j] = T.T @ (plus - minus) / (2 * h)
     sys = control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1)), dt=loop.period)
     return sys, T
+
+
+def linearize_continuous(loop, *, delta=1e-6, reduce=True, iterations=3):
+    """The continuous-time closed loop d(q, v)/dt = f(q, v), linearised, for a controller without memory.
+
+    The controller is evaluated continuously: at each state its command u
+    solves u = clip(step(measurement(q, v, u))) (the wrist forces read under
+    the command itself, not a held one), by Newton's method on u with a
+    finite-difference Jacobian (``iterations`` steps from the held command).
+
+    Returns
+    -------
+    sys : control.StateSpace
+        ``dx/dt = A x`` in the tangent space of the position and rate
+        constraints (``dt = 0``).
+    T : ndarray, shape (2 nq, r)
+
+    Raises
+    ------
+    ControllerError
+        When the controller carries sampled memory (its state is not empty,
+        e.g. a finite-difference estimator's ring): it has no continuous form.
+    """
+    import control
+
+    from .errors import ControllerError
+    from .sim import control_sample
+
+    if loop.ns:
+        raise ControllerError(f"{loop.controller_name} carries {loop.ns} states of sampled memory (e.g. an estimator's ring); "
+                              "the continuous-time model needs a memoryless controller: set estimator.type=exact")
+    nq, nu = loop.nq, loop.nu
+    q0, v0, s0, u0 = loop.split(loop.z0)
+
+    def command(q, v):
+        u = u0.copy()
+        for _ in range(iterations):
+            base = control_sample(loop.plant, loop.ctrl, loop.sensors, loop.t0, q, v, s0, u).u
+            r = base - u
+            if np.max(np.abs(r) / loop.plant.command_limit) < 1e-13:
+                break
+            J = np.empty((nu, nu))
+            for j in range(nu):
+                h = 1e-6 * loop.plant.command_limit[j]
+                du = np.zeros(nu)
+                du[j] = h
+                J[:, j] = (control_sample(loop.plant, loop.ctrl, loop.sensors, loop.t0, q, v, s0, u + du).u - base) / h
+            u = u + np.linalg.solve(np.eye(nu) - J, r)
+        return u
+
+    def rates(x):
+        q, v = x[:nq], x[nq:]
+        qdd = loop.plant.acceleration(q, v, command(q, v))
+        return np.concatenate([v, qdd])
+
+    if reduce:  # the plant block of the loop's basis (block-diagonal: plant, then the held command)
+        full = loop.tangent_basis()
+        T = full[:2 * nq, :full.shape[1] - nu]
+    else:
+        T = np.eye(2 * nq)
+    x0 = np.concatenate([q0, v0])
+    r = T.shape[1]
+    A = np.empty((r, r))
+    for j in range(r):
+        h = delta * max(float(np.abs(T[:, j]).sum()), 1e-12)
+        A[:, j] = T.T @ (rates(x0 + h * T[:, j]) - rates(x0 - h * T[:, j])) / (2 * h)
+    return control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1))), T
+
+
+def saturated_actuators(loop, z=None):
+    """Indices of the commands the actuator limits clip at ``z`` (default the operating point).
+
+    A clipped command does not respond to a small perturbation: its loop is
+    open there, and the linearisation says so rather than hiding it.
+    """
+    from .sim import control_sample
+
+    q, v, s, u_held = loop.split(loop.z0 if z is None else z)
+    cs = control_sample(loop.plant, loop.ctrl, loop.sensors, loop.t0, q, v, s, u_held)
+    return [i for i in range(loop.nu) if cs.u[i] != cs.u_cmd[i]]
+
+
+def equilibrium(loop, *, tol=1e-9, max_iter=12, delta=1e-6):
+    """Move ``loop``'s operating point to a fixed point of its sample map, z* = F(z*), by Newton's method.
+
+    Starts from ``loop.z0`` (e.g. the state a run reached) with the desired
+    motion frozen at ``loop.t0``; each step solves (I - A) dz = F(z) - z in
+    the constraint tangent space, A from :func:`linearize` at the current z,
+    so the iterate stays on the grasp manifold to first order. Converged when
+    the scaled residual max |F(z) - z| / scale is below ``tol``.
+
+    Returns
+    -------
+    residual : float
+        The final scaled residual (``loop.z0`` is updated in place).
+
+    Raises
+    ------
+    ScenarioError
+        When Newton's method does not converge (no equilibrium near the start,
+        e.g. a desired motion that is still moving at ``t0``).
+    """
+    from .errors import ScenarioError
+
+    residual = math.inf
+    for _ in range(max_iter):
+        r = loop.step(loop.z0) - loop.z0
+        residual = float(np.max(np.abs(r) / loop.scales))
+        if residual < tol:
+            return residual
+        sys, T = linearize(loop, delta=delta)
+        A = np.asarray(sys.A)
+        dz = np.linalg.lstsq(np.eye(A.shape[0]) - A, T.T @ r, rcond=None)[0]
+        loop.z0 = loop.project(loop.z0 + T @ dz)
+    raise ScenarioError(f"no equilibrium found near the state at t = {loop.t0:g} s (scaled residual {residual:.3g} after "
+                        f"{max_iter} Newton steps); use --at alone for the state a run reaches",
+                        source=loop.scenario.name, field="--equilibrium")
 
 
 @dataclass
@@ -299,7 +438,8 @@ def modes_report(A, dt, basis, scales, labels, n_plant, *, name, controller, at,
 
 def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
     """Poles, their continuous equivalents, the verdict and the notable modes in words."""
-    return modes_report(np.asarray(sys.A), sys.dt if sys.dt else None, T, loop.scales, loop.labels, 2 * loop.nq,
+    n = T.shape[0]  # a continuous model (linearize_continuous) has the plant's states only
+    return modes_report(np.asarray(sys.A), sys.dt if sys.dt else None, T, loop.scales[:n], loop.labels[:n], 2 * loop.nq,
                         name=loop.scenario.name, controller=loop.controller_name, at=loop.t0, tolerance=tolerance)
 
 
@@ -336,7 +476,7 @@ def parse_sweep(text):
     return key, np.linspace(start, stop, count), template
 
 
-def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(), progress=None):
+def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(), progress=None, at_equilibrium=False):
     """Spectral radius and verdict over a grid of one or two swept keys.
 
     Parameters
@@ -347,6 +487,11 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
         One or two ``key=start:stop:count`` specs (see :func:`parse_sweep`).
     at : float, optional
         Operating point time for every grid point (default: the run's end).
+    at_equilibrium : bool
+        Linearise each grid point at its equilibrium (:func:`equilibrium`),
+        Newton started from the state the unswept scenario reaches at ``at``:
+        one run in all, and points whose own run would diverge still get
+        their verdict.
 
     Returns
     -------
@@ -364,15 +509,33 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")
     parsed = [parse_sweep(s) for s in sweeps]
     grid = list(itertools.product(*[p[1] for p in parsed]))
+    start = None
+    if at_equilibrium:
+        nominal = closed_loop(load_scenario(scenario_path, overrides), controller, at=at, source=str(scenario_path))
+        q, v, s, u = nominal.split(nominal.z0)
+        start = {"t": nominal.t0, "q": q, "v": v, "controller_state": s, "u_held": u}
     rows = []
     for i, point in enumerate(grid):
         sets = list(overrides) + [p[2](v) for p, v in zip(parsed, point)]
         row = {p[0]: float(v) for p, v in zip(parsed, point)}
         try:
-            loop = closed_loop(load_scenario(scenario_path, sets), controller, at=at, source=str(scenario_path))
+            scn = load_scenario(scenario_path, sets)
+            if start is not None:
+                loop = ClosedLoop(scn, controller, loop_state=start, source=str(scenario_path))
+                if loop.native_state_size != loop.ns:  # the sweep changed the controller's state size
+                    loop = closed_loop(scn, controller, at=at, source=str(scenario_path))
+                equilibrium(loop)
+            else:
+                loop = closed_loop(scn, controller, at=at, source=str(scenario_path))
             rep = stability_report(*linearize(loop), loop)
             row.update(spectral_radius=rep.spectral_radius, verdict=rep.verdict)
         except MicbenchError as exc:
+            if isinstance(exc, ScenarioError) and getattr(exc, "field", None) == "--equilibrium":
+                row.update(spectral_radius=float("nan"), verdict="no equilibrium")
+                rows.append(row)
+                if progress is not None:
+                    progress(i + 1, len(grid))
+                continue
             if isinstance(exc, ScenarioError) and "did not finish" not in str(exc):
                 raise
             row.update(spectral_radius=float("nan"), verdict=f"run failed: {str(exc).split(': ')[-1][:60]}")

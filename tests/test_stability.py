@@ -95,3 +95,60 @@ def test_two_key_sweep_draws_a_map(tmp_path):
     assert fig.axes
     key, values, template = parse_sweep("impedance.K_p[3]=1:2:3")
     assert key == "impedance.K_p" and list(values) == [1.0, 1.5, 2.0] and template(1.5) == "impedance.K_p=[1.5, 1.5, 1.5]"
+
+
+def test_equilibrium_solver_finds_a_fixed_point_of_the_sample_map(stable):
+    import copy
+
+    from micbench.stability import equilibrium
+
+    loop = copy.copy(stable[0])  # shares the plant and controller; its own z0
+    start = loop.z0.copy()
+    before = np.max(np.abs(loop.step(start) - start) / loop.scales)
+    residual = equilibrium(loop)
+    after = np.max(np.abs(loop.step(loop.z0) - loop.z0) / loop.scales)
+    assert residual < 1e-9 and after == pytest.approx(residual)
+    assert before > 1e3 * after  # at t = 8 s the run is still settling: not a fixed point yet
+    q, v, _, _ = loop.split(loop.z0)
+    assert np.max(np.abs(loop.plant.constraint_residual(q))) < 1e-12
+    assert np.max(np.abs(loop.plant.prepare(q, v)[1] @ v)) < 1e-12
+    rep = stability_report(*linearize(loop), loop)
+    assert rep.verdict == "stable" and abs(rep.slowest.rate - stable[3].slowest.rate) < 0.01
+
+
+def test_continuous_model_matches_the_sampled_one_for_a_memoryless_controller():
+    from micbench.errors import ControllerError
+    from micbench.stability import linearize_continuous
+
+    loop = closed_loop(load_scenario("scenarios/rigid_impact.yaml", ["estimator.type=exact"]), "mic", at=2.0)
+    sys_c, T_c = linearize_continuous(loop)
+    assert sys_c.dt == 0 and T_c.shape[0] == 2 * loop.nq
+    cont = stability_report(sys_c, T_c, loop)
+    disc = stability_report(*linearize(loop), loop)
+    assert cont.continuous and cont.verdict == disc.verdict == "stable"
+    # the slow impedance poles: s = ln(z) / T within 0.1 %; every continuous pole has a sampled twin within 5 %
+    s_c = np.linalg.eigvals(np.asarray(sys_c.A))
+    z = np.linalg.eigvals(np.asarray(linearize(loop)[0].A))
+    s_d = np.log(z[np.abs(z) > 1e-6].astype(complex)) / loop.period
+    for s in s_c:
+        nearest = np.min(np.abs(s_d - s))
+        assert nearest < (1e-3 if abs(s) < 1 else 0.05) * abs(s)
+    with pytest.raises(ControllerError, match="sampled memory"):
+        linearize_continuous(closed_loop(load_scenario("scenarios/rigid_impact.yaml"), "mic", at=0.0))
+
+
+def test_stability_command_notes_saturation_and_prints_the_continuous_model(capsys):
+    from micbench.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["stability", "scenarios/impact.yaml", "--at", "0", "--poles", "2"])
+    assert exc.value.code == 0
+    assert "commands are at their actuator limits at the operating point" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["stability", "scenarios/rigid_impact.yaml", "--at", "0.5", "--set", "estimator.type=exact", "--continuous"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "continuous time" in out and "dt = 0.001 s" in out
+    with pytest.raises(SystemExit) as exc:  # a sampled estimator has no continuous form: one line, exit 2
+        main(["stability", "scenarios/rigid_impact.yaml", "--at", "0", "--continuous"])
+    assert exc.value.code == 2

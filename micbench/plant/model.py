@@ -632,6 +632,19 @@ class Plant:
         L += self._rotor[2]  # the rotor's spin about z (its in-plane part is not a planar quantity)
         return np.array([p[0], p[1], L])
 
+    def constraint_residual(self, q):
+        """The exact grasps' position violation c(q), in the rows of the constraint Jacobian J_c, shape (m,)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        oMf = self.data.oMf
+        out = []
+        for kind, fe, fg, K, B, rest in self._grasp_terms:
+            if kind in ("rcc", "rcc_inertial"):
+                continue
+            out.extend(oMf[fe].translation[:2] - oMf[fg].translation[:2])
+            if kind == "rigid":
+                out.append(_wrap(_angle(oMf[fe].rotation) - _angle(oMf[fg].rotation) - rest))
+        return np.array(out)
+
     def constraint_error(self, q):
         """Norm of the exact grasps' position violation at ``q`` (m)."""
         pin.framesForwardKinematics(self.model, self.data, q)
