@@ -140,6 +140,10 @@ def stability(
     at_equilibrium: bool = typer.Option(False, "--equilibrium",
                                         help="Linearise at the equilibrium Newton's method finds from the --at state "
                                              "(desired motion frozen there); in a sweep, from the unswept scenario's state."),
+    study: bool = typer.Option(False, "--study",
+                               help="With --model two-mass: the verdict along M_d for each standard case (IC, OIC, MIC; "
+                                    "ideal, filtered, sampled; measurement point; end-effector inertia), written to "
+                                    "results/stability/two_mass_study.md."),
     continuous: bool = typer.Option(False, "--continuous",
                                     help="Also the continuous-time model (controller evaluated continuously; needs a "
                                          "controller without sampled memory, e.g. --set estimator.type=exact)."),
@@ -170,6 +174,15 @@ def stability(
         if scenario is not None:
             raise _UserError(f"{scenario}: --model two-mass takes no scenario file; set its parameters with --set "
                              "(e.g. --set m2=2 --set period=0.001)")
+        if study:
+            from .report import atomic_write_text
+            from .twomass import two_mass_study
+
+            text = two_mass_study().to_markdown(index=False) + "\n"
+            path = (out or Path("results") / "stability") / "two_mass_study.md"
+            atomic_write_text(path, text)
+            typer.echo(text + f"wrote {path}")
+            return
         _two_mass(controller, set_, sweep, out, poles)
         return
     if scenario is None:

@@ -345,3 +345,58 @@ def stability_boundary(table, key):
     values, verdicts = rows[key].to_numpy(), rows["verdict"].to_numpy()
     return [(float(values[i]), float(values[i + 1]), str(verdicts[i]), str(verdicts[i + 1]))
             for i in range(len(values) - 1) if verdicts[i] != verdicts[i + 1]]
+
+
+#: the cases of :func:`two_mass_study`: (what it shows, overrides)
+STUDY_CASES = (
+    ("OIC, ideal estimate (controllers.md)", ["controller=oic"]),
+    ("OIC, ideal estimate, low-pass 200 Hz", ["controller=oic", "cutoff=200"]),
+    ("OIC, ideal estimate, low-pass 50 Hz", ["controller=oic", "cutoff=50"]),
+    ("OIC, ideal estimate, low-pass 20 Hz", ["controller=oic", "cutoff=20"]),
+    ("OIC, sampled 1 kHz, ideal acceleration, held force", ["controller=oic", "period=0.001"]),
+    ("OIC, sampled, Eq. 14b at 10 ms", ["controller=oic", "period=0.001", "acceleration=finite_difference"]),
+    ("OIC, sampled, Eq. 14b, nearly rigid (m2 = 1 g)",
+     ["controller=oic", "period=0.001", "acceleration=finite_difference", "m1=2.999", "m2=0.001", "b=5"]),
+    ("OIC, sampled, Eq. 14b, m_e = 3 kg", ["controller=oic", "period=0.001", "acceleration=finite_difference", "m_e=3"]),
+    ("OIC, ideal estimate, measured at the CM", ["controller=oic", "measured=cm"]),
+    ("OIC, ideal estimate, measured at the CM, m_e = 0.5 kg", ["controller=oic", "measured=cm", "m_e=0.5"]),
+    ("MIC, ideal estimate (measured at the grasp: OIC's law)", ["controller=mic"]),
+    ("MIC, ideal estimate, measured at the CM", ["controller=mic", "measured=cm"]),
+    ("MIC, ideal estimate, measured at the CM, m_e = 0.5 kg", ["controller=mic", "measured=cm", "m_e=0.5"]),
+    ("MIC, ideal estimate, measured at the CM, b = 5 N s/m", ["controller=mic", "measured=cm", "b=5"]),
+    ("MIC, sampled, Eq. 14b, measured at the CM", ["controller=mic", "period=0.001", "acceleration=finite_difference", "measured=cm"]),
+    ("MIC, sampled, Eq. 14b, measured at the CM, m_e = 3 kg",
+     ["controller=mic", "period=0.001", "acceleration=finite_difference", "measured=cm", "m_e=3"]),
+    ("IC, m_e = 0.5 kg", ["controller=ic", "m_e=0.5"]),
+    ("IC, sampled, m_e = 0.5 kg", ["controller=ic", "m_e=0.5", "period=0.001"]),
+)
+
+
+def verdict_ranges(table, key):
+    """``"unstable 0.25-1.5, stable 1.75-6.5, ..."``: the runs of equal verdict along ``key``."""
+    rows = table[table["verdict"] != ILL_POSED].sort_values(key)
+    runs = []
+    for value, verdict in zip(rows[key], rows["verdict"]):
+        if runs and runs[-1][0] == verdict:
+            runs[-1][2] = value
+        else:
+            runs.append([verdict, value, value])
+    return ", ".join(f"{v} {a:g}-{b:g}" if a != b else f"{v} {a:g}" for v, a, b in runs)
+
+
+def two_mass_study(sweep="M_d=0.25:30:120", cases=STUDY_CASES):
+    """The verdict along M_d for each of :data:`STUDY_CASES` (defaults: m1 = m2 = 1.5 kg, k = 2e4 N/m).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``case``, ``model`` (the overrides) and ``verdict along M_d (kg)``.
+    """
+    import pandas as pd
+
+    key = sweep.partition("=")[0]
+    rows = []
+    for what, sets in cases:
+        table = two_mass_sweep([sweep], sets)
+        rows.append({"case": what, "settings": " ".join(sets), f"verdict along {key} (kg)": verdict_ranges(table, key)})
+    return pd.DataFrame(rows)

@@ -24,3 +24,11 @@ def test_readme_example_controller_is_the_tested_file():
     start = text.index("```python\n", text.index("<!-- example: examples/jt_pd_example.py")) + len("```python\n")
     end = text.index("```\n<!-- end example -->")
     assert text[start:end] == root.joinpath("examples", "jt_pd_example.py").read_text()
+
+
+def test_readme_two_mass_study_table_is_the_generated_one():
+    from micbench.twomass import two_mass_study
+
+    table = two_mass_study().to_markdown(index=False)
+    readme = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()
+    assert table in readme, "regenerate with: micbench stability --model two-mass --study"

@@ -152,3 +152,23 @@ def test_stability_command_notes_saturation_and_prints_the_continuous_model(caps
     with pytest.raises(SystemExit) as exc:  # a sampled estimator has no continuous form: one line, exit 2
         main(["stability", "scenarios/rigid_impact.yaml", "--at", "0", "--continuous"])
     assert exc.value.code == 2
+
+
+def test_flexible_object_changes_verdict_along_M_d_at_the_sampling_boundary():
+    # full planar loop, OIC, Eq. 14b at 10 ms, each M_d at its equilibrium from the paper-gain run's state:
+    # unstable at 1.70 kg through a real pole beyond z = -1 (the Nyquist feedthrough), stable at 1.75 kg
+    from micbench.stability import ClosedLoop, equilibrium
+
+    nominal = closed_loop(load_scenario("scenarios/flexible_object.yaml"), "oic", at=10.0)
+    q, v, s, u = nominal.split(nominal.z0)
+    start = {"t": nominal.t0, "q": q, "v": v, "controller_state": s, "u_held": u}
+    verdicts = {}
+    for M_d in (1.70, 1.75):
+        loop = ClosedLoop(load_scenario("scenarios/flexible_object.yaml", [f"impedance.M_d={[M_d] * 3}"]), "oic",
+                          loop_state=start)
+        assert equilibrium(loop) < 1e-9
+        rep = stability_report(*linearize(loop), loop)
+        verdicts[M_d] = rep.verdict
+        if rep.verdict == "unstable":
+            assert rep.modes[0].pole.real < -1 and abs(rep.modes[0].pole.imag) < 1e-9
+    assert verdicts == {1.70: "unstable", 1.75: "stable"}
