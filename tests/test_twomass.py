@@ -31,7 +31,7 @@ def test_oic_polynomial_is_the_derived_one():
 @pytest.mark.parametrize("m1, m2", [(1.5, 1.5), (1.0, 2.0), (2.5, 0.5)])
 def test_oic_boundary_is_at_the_far_mass_with_an_ideal_estimate(m1, m2):
     step = 0.05
-    found = boundaries(f"M_d=0.05:4:80", ["controller=oic", f"m1={m1}", f"m2={m2}"])
+    found = boundaries("M_d=0.05:4:80", ["controller=oic", f"m1={m1}", f"m2={m2}"])
     assert len(found) == 1
     lo, hi, below, above = found[0]
     assert (below, above) == ("unstable", "stable")
