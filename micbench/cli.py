@@ -279,6 +279,117 @@ def _two_mass(controller, set_, sweep, out, poles):
     typer.echo("wrote " + ", ".join(str(p_) for p_ in written))
 
 
+
+def _scenario_set(quick, where="scenarios"):
+    from .compare import scenario_files
+    from .gate import QUICK_SCENARIOS
+
+    files = scenario_files(where)
+    if quick:
+        files = [f for f in files if Path(f).stem in QUICK_SCENARIOS]
+    return files
+
+
+@app.command()
+def report(
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: Path = typer.Option(Path("results"), "--out", "-o", help="Folder of the committed tables."),
+    quick: bool = typer.Option(False, "--quick", help="Only the quick scenario set (impact, rigid_impact, free_motion)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures",
+                                 help="Also the figures and per-run files (not committed): OUT/compare/ and OUT/impact/mic/."),
+):
+    """Regenerate every committed table under results/ from the scenarios, in one command.
+
+    Writes summary.md/.csv (every scenario x ic, oic, mic: the key metrics and
+    the linearised verdict), stability.md (each run's verdict and spectral
+    radius, and the two-mass study) and reproduction.md (the paper's Figure 4
+    targets beside ours). Deterministic to the last printed digit: the same
+    code and scenarios give the same files, byte for byte.
+    """
+    from .compare import compare as run_compare
+    from .scenario import load_scenario
+    from .sim import simulate
+    from .summary import write_report
+
+    result = run_compare(["ic", "oic", "mic"], _scenario_set(quick), jobs=jobs)
+    impact = simulate(load_scenario("scenarios/impact.yaml"), "mic", source="scenarios/impact.yaml")
+    for p in write_report(result, impact, out):
+        typer.echo(str(p))
+    if figures:
+        from .report import write_run
+
+        written = result.write(out / "compare") + write_run(impact, out / "impact" / "mic", scenario_path="scenarios/impact.yaml")
+        typer.echo(f"and {len(written)} figures and run files under {out / 'compare'} and {out / 'impact' / 'mic'}")
+
+
+@app.command()
+def check(
+    baseline: Path = typer.Argument(Path("results/baseline.json"), help="The committed baseline (JSON)."),
+    update: bool = typer.Option(False, "--update", help="Write the fresh numbers into the baseline (tolerances kept) instead of gating."),
+    quick: bool = typer.Option(False, "--quick", help="Only the baseline's quick scenario set (what .ci/run gates on)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Also write the table of what moved (Markdown) here."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
+                                   help="With --update: overrides for every run, stored in the baseline and reused by every check."),
+):
+    """Gate a fresh comparison against a committed baseline, metric by metric.
+
+    Runs ic, oic and mic on the baseline's scenarios, prints what moved (old,
+    new, change, limit) with each metric's tolerance from the baseline file,
+    and exits 1 on a regression: a status or verdict that changed, a metric
+    that disappeared, or one that moved beyond its limit in the worse
+    direction (or either way, if it has no better direction). --update
+    writes the baseline instead.
+    """
+    from .compare import compare as run_compare
+    from .gate import baseline_from, check_against, load_baseline, write_baseline
+
+    previous = load_baseline(baseline) if baseline.exists() or not update else None
+    files = _scenario_set(quick)
+    if previous is not None and quick:
+        files = [f for f in files if Path(f).stem in previous.get("quick", [])]
+    controllers = (previous or {}).get("controllers") or ["ic", "oic", "mic"]
+    if set_ and not update:
+        raise _UserError("--set: a check reruns the baseline's own overrides; give --set with --update")
+    overrides = list(set_) if update else list((previous or {}).get("overrides", []))
+    result = run_compare(controllers, files, overrides=overrides, jobs=jobs)
+    if update:
+        write_baseline(baseline_from(result, previous=previous, overrides=overrides), baseline)
+        typer.echo(f"wrote {baseline}: {len(result.runs)} runs")
+        return
+    gate = check_against(previous, result)
+    text = gate.to_markdown()
+    typer.echo(text, nl=False)
+    if out is not None:
+        from .report import atomic_write_text
+
+        atomic_write_text(out, text)
+    if gate.regressions:
+        typer.echo(f"micbench check: {len(gate.regressions)} regression(s) against {baseline}", err=True)
+        raise typer.Exit(1)
+
+
+
+@app.command()
+def bench(
+    out: Path = typer.Option(Path("results/bench.md"), "--out", "-o", help="The Markdown report."),
+    quick: bool = typer.Option(False, "--quick", help="A short smoke run (fewer controllers, scenarios and sizes)."),
+    jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="Workers for the timed comparison."),
+):
+    """Run the benchmark suite and write results/bench.md (with the machine it ran on).
+
+    Step cost per controller (plant and controller separately), the
+    real-time factor of every scenario, the wall time of the whole
+    three-controller comparison, the step cost on generated scenarios of
+    2-4 arms and 2-7 joints per arm, and a profile. Timings are measurements,
+    not tests; a full run takes several minutes.
+    """
+    from .bench import write_bench
+
+    write_bench(out, quick=quick, jobs=jobs, progress=lambda msg: typer.echo(msg, err=True))
+    typer.echo(f"wrote {out}")
+
+
 @app.command("list")
 def list_():
     """List the controllers (name, summary, source) and the scenarios under scenarios/."""

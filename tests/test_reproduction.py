@@ -91,3 +91,15 @@ def test_same_seed_same_numbers(run):
     n = len(again.signals["t"])
     for key in ("err_x", "err_theta", "fc_x", "fc_est_x", "tau_2_2"):
         assert np.array_equal(again.signals[key], r.signals[key][:n])
+
+
+def test_readme_reproduction_table_is_the_generated_one(run):
+    from pathlib import Path
+
+    from micbench.reproduction import reproduction_markdown
+
+    r, m = run
+    table = reproduction_markdown(r, m)
+    assert "**no**" not in table
+    readme = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()
+    assert table in readme, "README is stale: paste results/reproduction.md's table (micbench report)"

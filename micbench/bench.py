@@ -1,0 +1,304 @@
+"""The benchmark suite behind ``micbench bench`` (timing is a measurement here, never a test).
+
+Measures, on this machine:
+
+- the cost of one control step, split into the plant (sensing, the KKT
+  solves and the RK stages of :func:`~micbench.sim.integrate_sample`) and the
+  controller (its ``step`` alone, on recorded measurements), per controller;
+- the real-time factor of every scenario (``simulate`` alone);
+- the wall time of the whole ``micbench compare ic oic mic``;
+- how the step cost grows with the number of arms (2, 3, 4) and of joints
+  per arm (2 to 7), on generated scenarios.
+
+:func:`write_bench` writes ``results/bench.md`` with the machine it ran on.
+Each timing is the median of ``repeats`` (the machine is shared: expect
+±20 %).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["step_cost", "real_time_factors", "compare_wall_time", "generated_scenario", "scaling", "machine",
+           "write_bench", "TARGET_REAL_TIME", "TARGET_COMPARE_SECONDS"]
+
+TARGET_REAL_TIME = 20.0
+TARGET_COMPARE_SECONDS = 60.0
+
+
+def machine():
+    """One line: CPU model, core count, Python, numpy, Pinocchio."""
+    import numpy
+    import pinocchio
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return (f"{cpu}, {cores} cores available, Python {platform.python_version()}, numpy {numpy.__version__}, "
+            f"Pinocchio {pinocchio.__version__}, {platform.system()} {platform.release()}")
+
+
+def _record(scenario, controller, samples):
+    """Run ``samples`` control samples; return the loop's pieces and what each sample saw."""
+    from .plant import Plant
+    from .sensors import SensorModel
+    from .sim import build_controller, control_sample, integrate_sample
+
+    plant = Plant(scenario)
+    ctrl = controller(scenario) if isinstance(controller, type) else build_controller(scenario, controller)
+    sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
+    q, v = plant.initial_state()
+    u, state = np.zeros(plant.nu), None
+    seen = []
+    for k in range(samples):
+        t = k / scenario.simulation.control_rate
+        cs = control_sample(plant, ctrl, sensors, t, q, v, state, u)
+        seen.append((t, cs.measurement, state if state is not None else ctrl.initial_state(cs.measurement), q, v, u))
+        state = cs.state
+        q, v = integrate_sample(plant, scenario.simulation, q, v, cs.u, cs.after.qdd)
+        u = cs.u
+    return plant, ctrl, sensors, seen
+
+
+def step_cost(scenario, controller, *, samples=300, repeats=5):
+    """Median cost (s) of one control step's plant part and controller part.
+
+    The controller part is ``ctrl.step`` on the recorded measurements; the
+    plant part is the rest of a sample: sensing (``Plant.prepare``, two
+    solves, the measured pose) and :func:`~micbench.sim.integrate_sample`.
+
+    Returns
+    -------
+    dict
+        ``plant``, ``controller`` (s per step), ``samples``.
+    """
+    from .sim import integrate_sample
+
+    plant, ctrl, _, seen = _record(scenario, controller, samples)
+    sim = scenario.simulation
+    ctrl_times, plant_times = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for t, meas, state, q, v, u in seen:
+            ctrl.step(t, meas, state)
+        ctrl_times.append((time.perf_counter() - start) / len(seen))
+        start = time.perf_counter()
+        for t, meas, state, q, v, u in seen:
+            prepared = plant.prepare(q, v)
+            plant.solve(prepared, u)
+            plant.object_pose(q, v)
+            after = plant.solve(prepared, u)
+            integrate_sample(plant, sim, q, v, u, after.qdd)
+        plant_times.append((time.perf_counter() - start) / len(seen))
+    return {"plant": statistics.median(plant_times), "controller": statistics.median(ctrl_times), "samples": len(seen)}
+
+
+def real_time_factors(scenario_paths, controller="mic", *, repeats=1):
+    """``{scenario name: simulated time / wall time}`` of ``simulate`` (median of ``repeats``)."""
+    from .scenario import load_scenario
+    from .sim import simulate
+
+    out = {}
+    for path in scenario_paths:
+        scn = load_scenario(path)
+        walls = []
+        for _ in range(repeats):
+            res = simulate(scn, controller, source=str(path))
+            walls.append(res.wall_time)
+        out[scn.name] = res.simulated_time / statistics.median(walls) if res.simulated_time else float("nan")
+    return out
+
+
+def compare_wall_time(jobs=2):
+    """Wall time (s) of ``micbench compare ic oic mic`` over every scenario, with ``jobs`` workers."""
+    from .compare import compare, scenario_files
+
+    start = time.perf_counter()
+    compare(["ic", "oic", "mic"], scenario_files(), jobs=jobs)
+    return time.perf_counter() - start
+
+
+def generated_scenario(n_arms, joints, *, duration=1.0):
+    """A valid scenario with ``n_arms`` planar arms of ``joints`` joints each holding one object, as a Scenario.
+
+    The arms stand on a circle of mounts around the object, each folded the
+    same way; the object's grasp points are where their end-effectors are at
+    t = 0 (so every grasp closes exactly), pivot grasps, no wall. Link
+    lengths shrink with the joint count so every arm reaches about 1.4 m.
+    """
+    from .scenario import scenario_from_dict
+
+    link = 1.4 / joints
+    mounts, q0s, ees = [], [], []
+    for a in range(n_arms):
+        ang = 2 * math.pi * a / n_arms
+        mount = np.array([1.6 * math.cos(ang), 1.6 * math.sin(ang)])
+        q = np.full(joints, 0.9 / (joints - 1) if joints > 1 else 0.0)
+        q[0] = ang + math.pi - 0.45  # point back at the centre, folded by 0.9 rad in all (far from singular)
+        phi, p = 0.0, mount.copy()
+        for qi in q:
+            phi += qi
+            p += link * np.array([math.cos(phi), math.sin(phi)])
+        mounts.append(mount)
+        q0s.append(q)
+        ees.append(p)
+    centre = np.mean(ees, axis=0)
+    grasp_points = [list(map(float, p - centre)) for p in ees]
+    links = [{"length": link, "com": link / 2, "mass": 6.0 / joints, "inertia": 0.5 / joints**2, "torque_limit": 1e4}
+             for _ in range(joints)]
+    data = {
+        "name": f"generated_{n_arms}x{joints}", "description": "benchmark: generated arms", "seed": 0, "gravity": [0.0, 0.0],
+        "base": {"mode": "fixed", "mass": 500.0, "inertia": 100.0, "pose": [0.0, 0.0, 0.0]},
+        "arms": [{"name": f"arm{a + 1}", "mount": [float(mounts[a][0]), float(mounts[a][1]), 0.0],
+                  "q0": [float(x) for x in q0s[a]], "qd0": [0.0] * joints, "links": links} for a in range(n_arms)],
+        "object": {"mass": 3.0, "inertia": 0.5, "grasp_points": grasp_points,
+                   "initial": {"at_grasp": 1, "theta": 0.0, "velocity": [0.0, 0.0, 0.0]}},
+        "grasps": [{"arm": a + 1, "point": a + 1, "type": "pivot"} for a in range(n_arms)],
+        "walls": [],
+        "external_wrench": [0.0, 0.0, 0.0],
+        "trajectory": {"type": "exponential", "start": [float(centre[0]), float(centre[1]), 0.0],
+                       "final": [float(centre[0]) + 0.05, float(centre[1]), 0.0], "time_constant": 1.0},
+        "impedance": {"M_d": [10.0, 10.0, 10.0], "K_d": [300.0, 300.0, 300.0], "K_p": [100.0, 100.0, 100.0]},
+        "estimator": {"type": "finite_difference", "formula": "second_difference", "dt": 0.01},
+        "simulation": {"duration": duration, "control_rate": 1000.0, "integrator": "rk4", "step": 0.001,
+                       "baumgarte_frequency": 50.0, "divergence_speed": 1000.0},
+    }
+    return scenario_from_dict(data, source=data["name"])
+
+
+def scaling(arms=(2, 3, 4), joints=range(2, 8), controller="mic", *, samples=200, repeats=3):
+    """Step cost (plant, controller) on generated scenarios, one row per (arms, joints).
+
+    Planar pivot grasps control two coordinates per end-effector, so the
+    task-space controllers (square J_C) run only with two joints per arm;
+    for more the plant is timed under ``jt_pd`` style zero commands and the
+    controller column says why it is empty.
+    """
+    from .errors import MicbenchError
+
+    rows = []
+    for n in arms:
+        for j in joints:
+            scn = generated_scenario(n, j)
+            try:
+                cost = step_cost(scn, controller, samples=samples, repeats=repeats)
+                rows.append({"arms": n, "joints per arm": j, "coordinates": len(scn.arms) * j + 3,
+                             "plant (µs)": 1e6 * cost["plant"], "controller (µs)": 1e6 * cost["controller"], "note": ""})
+            except MicbenchError as exc:
+                cost = step_cost(scn, _ZeroTorque, samples=samples, repeats=repeats)
+                rows.append({"arms": n, "joints per arm": j, "coordinates": len(scn.arms) * j + 3,
+                             "plant (µs)": 1e6 * cost["plant"], "controller (µs)": float("nan"),
+                             "note": (f"{controller}: J_C not square (plant timed under zero torques)" if "not square" in str(exc)
+                                      else f"{controller}: {str(exc)[:60]}")})
+    return rows
+
+
+class _ZeroTorque:
+    """A do-nothing controller (zero torques) to time the plant where a task-space law cannot run."""
+
+    name = "zero"
+
+    def __init__(self, scenario, **_):
+        self.n = sum(len(a.links) for a in scenario.arms) + (3 if scenario.base.mode == "free_flying" else 0)
+
+    def initial_state(self, measurement):
+        return np.zeros(0)
+
+    def step(self, t, measurement, state):
+        return np.zeros(self.n), state, {"contact_force_estimate": np.zeros(3)}
+
+
+def profile_run(scenario_path="scenarios/impact.yaml", controller="mic", top=12):
+    """Where the time of one ``simulate`` goes: cProfile's top functions by own time, as (function, calls, share)."""
+    import cProfile
+    import pstats
+
+    from .scenario import load_scenario
+    from .sim import simulate
+
+    scn = load_scenario(scenario_path)
+    prof = cProfile.Profile()
+    prof.enable()
+    simulate(scn, controller)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    total = sum(v[2] for v in stats.stats.values())
+    rows = []
+    for (file, line, func), (cc, nc, tt, ct, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]:
+        where = f"{Path(file).name}:{line} {func}" if file != "~" else func
+        rows.append((where, nc, tt / total))
+    return rows
+
+
+def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=print):
+    """Run the whole suite and write ``out`` (Markdown), atomically. Returns the text.
+
+    ``quick`` shortens it (two controllers' step costs, three scenarios, no
+    comparison, a smaller scaling grid) for a smoke run.
+    """
+    import io
+
+    from .compare import scenario_files
+    from .report import atomic_write_text
+    from .scenario import load_scenario
+
+    text = io.StringIO()
+    w = text.write
+    w("# micbench benchmarks\n\nGenerated by `micbench bench`" + (" --quick" if quick else "") + f" on: {machine()}.\n")
+    w("Medians of repeated timings on a shared machine: expect ±20 % between runs. "
+      "Targets (issue 6): at least 20x real time on impact.yaml; the full three-controller comparison under 60 s on 2 cores.\n\n")
+
+    progress("step cost per controller ...")
+    impact = load_scenario("scenarios/impact.yaml")
+    w("## One control step on impact.yaml (1 kHz, RK4 at 1 ms: four plant evaluations per step)\n\n")
+    w("| controller | plant (µs) | controller (µs) | total (µs) | real-time factor of the loop | budget at 20x (µs) |\n"
+      "|---|---|---|---|---|---|\n")
+    for ctrl in (("ic", "mic") if quick else ("ic", "oic", "mic")):
+        c = step_cost(impact, ctrl, samples=200 if quick else 500, repeats=3 if quick else 5)
+        total = c["plant"] + c["controller"]
+        w(f"| {ctrl} | {1e6 * c['plant']:.0f} | {1e6 * c['controller']:.0f} | {1e6 * total:.0f} | "
+          f"{impact.simulation.control_period / total:.2f}x | {1e6 * impact.simulation.control_period / TARGET_REAL_TIME:.0f} |\n")
+
+    progress("real-time factor per scenario ...")
+    paths = scenario_files()
+    if quick:
+        paths = [p for p in paths if Path(p).stem in ("impact", "rigid_impact", "free_motion")]
+    rtf = real_time_factors(paths, "mic")
+    w("\n## Real-time factor of `simulate` per scenario (MIC)\n\n| scenario | real-time factor | target 20x |\n|---|---|---|\n")
+    for name, f in rtf.items():
+        w(f"| {name} | {f:.2f}x | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
+
+    if not quick:
+        progress("the whole comparison ...")
+        wall = compare_wall_time(jobs=jobs)
+        w(f"\n## `micbench compare ic oic mic` over all {len(scenario_files())} scenarios, {jobs} workers\n\n"
+          f"{wall:.1f} s wall (target {TARGET_COMPARE_SECONDS:g} s: {'met' if wall <= TARGET_COMPARE_SECONDS else 'missed'}).\n")
+
+    progress("scaling with arms and joints ...")
+    rows = scaling(arms=(2, 3) if quick else (2, 3, 4), joints=(2, 4) if quick else range(2, 8),
+                   samples=100 if quick else 200, repeats=2 if quick else 3)
+    w("\n## Step cost on generated scenarios (MIC where it can run)\n\n"
+      "| arms | joints per arm | coordinates | plant (µs) | controller (µs) | note |\n|---|---|---|---|---|---|\n")
+    for r in rows:
+        ctrl = "-" if math.isnan(r["controller (µs)"]) else f"{r['controller (µs)']:.0f}"
+        w(f"| {r['arms']} | {r['joints per arm']} | {r['coordinates']} | {r['plant (µs)']:.0f} | {ctrl} | {r['note']} |\n")
+
+    progress("profile ...")
+    w("\n## Where the time goes (cProfile of one impact.yaml run with MIC, own time)\n\n| function | calls | share |\n|---|---|---|\n")
+    for where, calls, share in profile_run():
+        w(f"| `{where}` | {calls} | {100 * share:.1f} % |\n")
+    atomic_write_text(Path(out), text.getvalue())
+    return text.getvalue()

@@ -1,0 +1,28 @@
+"""The benchmark suite's parts work (their timings are measurements, asserted nowhere)."""
+
+import math
+
+import pytest
+
+from micbench.bench import generated_scenario, scaling, step_cost
+from micbench.sim import simulate
+
+
+@pytest.mark.parametrize("arms", [2, 3, 4])
+def test_generated_scenarios_are_valid_and_run(arms):
+    scn = generated_scenario(arms, 2, duration=0.05)
+    res = simulate(scn, "mic")
+    assert res.status == "ok" and res.metrics()["constraint_drift_max"] < 1e-9
+
+
+def test_redundant_arms_time_the_plant_and_say_why_the_controller_is_missing():
+    rows = scaling(arms=(2,), joints=(2, 3), samples=5, repeats=1)
+    assert [r["joints per arm"] for r in rows] == [2, 3]
+    assert rows[0]["note"] == "" and rows[0]["controller (µs)"] > 0
+    assert math.isnan(rows[1]["controller (µs)"]) and "not square" in rows[1]["note"]
+    assert all(r["plant (µs)"] > 0 for r in rows)
+
+
+def test_step_cost_splits_plant_and_controller():
+    cost = step_cost(generated_scenario(2, 2), "ic", samples=5, repeats=1)
+    assert cost["samples"] == 5 and cost["plant"] > 0 and cost["controller"] > 0
