@@ -390,6 +390,48 @@ def bench(
     typer.echo(f"wrote {out}")
 
 
+
+@app.command()
+def sweep(
+    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
+    grid: List[str] = typer.Option([], "--grid", "-g", metavar="KEY=START:STOP:COUNT",
+                                   help="A grid key (repeatable: their product; KEY[n]=... broadcasts to an n-vector)."),
+    random: List[str] = typer.Option([], "--random", "-r", metavar="KEY=DIST(...)",
+                                     help="A random key: uniform(a,b), normal(mean,std), loguniform(a,b), choice(v1,...)."),
+    samples: int = typer.Option(0, "--samples", "-n", min=0, help="Random draws (per grid point)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random draws."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field under every point."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="The sweep's folder (default: results/sweep/SCENARIO_CONTROLLER/)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted sweep: skip its finished points."),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local worker processes."),
+    executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench[dask]')."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="The Dask scheduler's address, e.g. tcp://10.0.0.5:8786."),
+):
+    """Run a grid or a seeded Monte Carlo of one scenario and controller: one row per point, every metric.
+
+    Each finished point is saved at once (OUT/points/); the table
+    (OUT/sweep.csv and OUT/sweep.parquet) is written at the end, or on
+    Ctrl-C with the points finished so far, which --resume then skips.
+    The table is the same whichever executor and number of workers ran it.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from .report import default_out_dir
+    from .scenario import load_scenario
+    from .sweep import run_sweep, sweep_points
+
+    scn = load_scenario(scenario, set_)
+    points = sweep_points(grid, random, samples=samples, seed=seed)
+    folder = out or Path("results") / "sweep" / f"{scn.name}_{default_out_dir('x', controller).name}"
+    with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True) as bar:
+        task = bar.add_task("points", total=len(points))
+        result = run_sweep(scenario, controller, points, folder, overrides=set_, resume=resume, executor=executor,
+                           jobs=jobs, scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done))
+    bad = sum(r.get("status") != "ok" for r in result.rows)
+    typer.echo(f"{len(result.rows)} points ({bad} not ok) -> {folder / 'sweep.csv'}, {folder / 'sweep.parquet'}")
+
+
 @app.command("list")
 def list_():
     """List the controllers (name, summary, source) and the scenarios under scenarios/."""

@@ -518,12 +518,13 @@ def _terminate(pool):
     pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_pool(order, payload, finish, workers):
+def _run_pool(order, payload, finish, workers, *, target=None):
     """Run ``order``'s tasks on ``workers`` spawned processes, calling ``finish(key, fields)`` for each.
 
     A worker that dies breaks the whole pool (every unfinished future fails),
     so the tasks it took down are run again, each in a process of its own:
     only the one that kills its process becomes a "worker died" failure.
+    ``target`` is the function each task runs (default :func:`_execute`).
     """
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -545,10 +546,11 @@ def _run_pool(order, payload, finish, workers):
         except Exception as exc:  # noqa: BLE001 -- e.g. a result that does not pickle
             return _failed(exc, "the worker process")
 
+    target = _execute if target is None else target
     broken = []
     pool = new_pool(workers)
     try:
-        pending = {pool.submit(_execute, payload(key)): key for key in order}
+        pending = {pool.submit(target, payload(key)): key for key in order}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -567,7 +569,7 @@ def _run_pool(order, payload, finish, workers):
         chunk = broken[i:i + workers]
         pools = [new_pool(1) for _ in chunk]
         try:
-            futures = [p.submit(_execute, payload(key)) for p, key in zip(pools, chunk)]
+            futures = [p.submit(target, payload(key)) for p, key in zip(pools, chunk)]
             for key, fut in zip(chunk, futures):
                 finish(key, outcome(fut, alone=True))
         except BaseException:
