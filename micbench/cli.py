@@ -30,8 +30,18 @@ class _UserError(MicbenchError):
     """A wrong combination of command-line options (one line, exit 2)."""
 
 
-@app.callback()
-def _root(version: bool = typer.Option(False, "--version", help="Print the micbench version and exit.", is_eager=True)):
+#: exit codes (also in the README)
+EXIT_OK, EXIT_REGRESSION, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
+_DEBUG = False
+
+
+@app.callback(epilog="Exit codes: 0 ok; 1 a regression (check); 2 bad input; 3 the run diverged (a result); "
+                     "4 the run could not be done (e.g. a controller that cannot act on the plant); 5 an internal error; "
+                     "130 interrupted.")
+def _root(version: bool = typer.Option(False, "--version", help="Print the micbench version and exit.", is_eager=True),
+          debug: bool = typer.Option(False, "--debug", help="On an error, also print its traceback.")):
+    global _DEBUG
+    _DEBUG = debug
     if version:
         from . import __version__
 
@@ -53,8 +63,10 @@ def run(
 
     Prints the metrics table and writes metrics.json, metrics.csv,
     timeseries.csv, figure.png and manifest.json (each file atomically).
-    A run that diverges is reported as such, with the time (exit code 0,
-    status in the files); bad input exits with code 2.
+    A run that diverges is a result: its files are written up to that time,
+    the status and time are in them, and the exit code is 3 (4 if the run
+    could not be done at all, e.g. a controller that cannot act on this
+    plant); bad input exits with code 2.
     """
     from .scenario import load_scenario
     from .sim import simulate
@@ -69,7 +81,7 @@ def run(
         bar.start()
         progress = lambda k, n: bar.update(task, completed=k)  # noqa: E731
     try:
-        result = simulate(scn, controller, source=str(scenario))
+        result = simulate(scn, controller, progress=progress, source=str(scenario))
     finally:
         if progress is not None:
             bar.stop()
@@ -78,8 +90,12 @@ def run(
     metrics = result.metrics()
     out_dir = out or default_out_dir(scn.name, controller)
     write_run(result, out_dir, metrics=metrics, plot=not no_plot, scenario_path=scenario)
+    code = {"ok": EXIT_OK, "diverged": EXIT_DIVERGED}.get(result.status, EXIT_FAILED)
     if quiet:
         typer.echo(str(out_dir))
+        if code:
+            typer.echo(f"micbench: {result.message}", err=True)
+            raise typer.Exit(code)
         return
     from rich.console import Console
     from rich.table import Table
@@ -106,6 +122,8 @@ def run(
     if result.status != "ok":
         console.print(f"[bold red]{result.message}[/]")
     console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
+    if code:
+        raise typer.Exit(code)
 
 
 @app.command()
@@ -571,8 +589,12 @@ def main(argv=None):
     try:
         code = app(args=argv, standalone_mode=False)
     except MicbenchError as exc:
+        if _DEBUG:
+            import traceback
+
+            traceback.print_exc()
         typer.echo(f"micbench: error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_INPUT)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except (typer.Abort, KeyboardInterrupt):
@@ -580,6 +602,13 @@ def main(argv=None):
     except ClickException as exc:  # usage errors: unknown option, missing argument
         exc.show()
         sys.exit(exc.exit_code)
+    except Exception as exc:  # noqa: BLE001 -- a bug: one line, not a traceback, unless --debug
+        if _DEBUG:
+            raise
+        text = str(exc).strip().splitlines()
+        typer.echo(f"micbench: internal error: {type(exc).__name__}: {text[0] if text else ''} "
+                   "(a bug in micbench or a plug-in; rerun with --debug for the traceback)", err=True)
+        sys.exit(EXIT_INTERNAL)
     if code == 130:  # click turns Ctrl-C into an abort and returns its exit code
         typer.echo("micbench: interrupted; files already written are complete, none is half-written", err=True)
     sys.exit(code if isinstance(code, int) else 0)

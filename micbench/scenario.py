@@ -59,6 +59,14 @@ class _Invalid(Exception):
 # --------------------------------------------------------------------------
 # field parsers: each takes the raw YAML value and returns the typed value
 # --------------------------------------------------------------------------
+#: the largest size of any number in a scenario (SI units)
+MAX_MAGNITUDE = 1e12
+#: limits that keep a run's memory bounded (the logged samples, the estimator's and the delay line's history)
+MAX_CONTROL_RATE = 1e5  # Hz
+MAX_SUBSTEPS = 1000  # integration steps per control period
+MAX_SAMPLES = 1e7  # control samples per run
+MAX_HISTORY = 1.0  # s: estimator spacing and sensor delay
+
 _FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
@@ -72,6 +80,8 @@ def _number(value, what="a number"):
     value = float(value)
     if not math.isfinite(value):
         raise _Invalid(f"must be {what} (finite), got {value!r}")
+    if abs(value) > MAX_MAGNITUDE:  # beyond anything physical here; squares would overflow downstream
+        raise _Invalid(f"must be {what} of size at most {MAX_MAGNITUDE:g}, got {value!r}")
     return value
 
 
@@ -96,6 +106,13 @@ def nonnegative(value):
 def integer(value):
     if isinstance(value, bool) or not isinstance(value, int):
         raise _Invalid(f"must be an integer, got {value!r}")
+    return value
+
+
+def nonnegative_integer(value):
+    value = integer(value)
+    if value < 0:
+        raise _Invalid(f"must be an integer >= 0, got {value!r}")
     return value
 
 
@@ -202,7 +219,8 @@ def _build(cls, data):
         if key not in fields:
             close = [n for n in fields if _similar(str(key), n)]
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise _FieldInvalid(str(key), f"unknown key{hint}; allowed: {', '.join(fields)}")
+            shown = str(key) if str(key).isprintable() and str(key).strip() else repr(key)  # the message stays one line
+            raise _FieldInvalid(shown, f"unknown key{hint}; allowed: {', '.join(fields)}")
     kwargs = {}
     for name, f in fields.items():
         if name not in data:
@@ -528,13 +546,19 @@ class SimulationSpec:
     divergence_speed: float = _f(positive, default=1.0e3, doc="a state rate above this is called divergence", unit="m/s or rad/s")
 
     def __post_init__(self):
+        if self.control_rate > MAX_CONTROL_RATE:
+            raise _invalid("control_rate", f"must be at most {MAX_CONTROL_RATE:g} Hz, got {self.control_rate:g}")
         period = 1.0 / self.control_rate
         ratio = period / self.step
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise _invalid("step", f"must divide the control period {period:g} s into a whole number of steps, got {self.step:g} s")
+        if ratio > MAX_SUBSTEPS:
+            raise _invalid("step", f"must be at least 1/{MAX_SUBSTEPS} of the control period ({period / MAX_SUBSTEPS:g} s), got {self.step:g} s")
         samples = self.duration * self.control_rate
         if abs(samples - round(samples)) > 1e-6:
             raise _invalid("duration", f"must be a whole number of control periods ({period:g} s), got {self.duration:g} s")
+        if samples > MAX_SAMPLES:
+            raise _invalid("duration", f"gives {samples:.3g} control samples; at most {MAX_SAMPLES:g} per run (split the run)")
 
     @property
     def control_period(self) -> float:
@@ -568,7 +592,7 @@ class Scenario:
     estimator: EstimatorSpec = _f(nested(EstimatorSpec), doc="contact-force estimator")
     simulation: SimulationSpec = _f(nested(SimulationSpec), doc="sampling and integration")
     description: str = _f(text, default="", doc="what the scenario tests")
-    seed: int = _f(integer, default=0, doc="random seed (noise, sampling); same seed, same numbers")
+    seed: int = _f(nonnegative_integer, default=0, doc="random seed (noise, sampling); same seed, same numbers")
     gravity: tuple = _f(vector(2), default=(0.0, 0.0), doc="gravity (microgravity by default)", unit="m/s^2")
     walls: tuple = _f(list_of(WallSpec), default=(), doc="penalty walls")
     external_wrench: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="F_o: other constant wrench on the object", unit="N, N m")
@@ -600,6 +624,11 @@ class Scenario:
             if ag not in types or types[ag] == "rcc":
                 exact = sorted(p for p, t in types.items() if t != "rcc")
                 raise _invalid("object.initial.at_grasp", f"must be a point held by a pivot or rigid grasp ({exact}), got {ag}")
+        if self.sensors.delay > MAX_HISTORY:
+            raise _invalid("sensors.delay", f"must be at most {MAX_HISTORY:g} s, got {self.sensors.delay:g} s")
+        if self.estimator.type != "exact" and self.estimator.dt > MAX_HISTORY:
+            raise _invalid("estimator.dt", f"must be at most {MAX_HISTORY:g} s (an acceleration from samples further apart "
+                                           f"is no estimate), got {self.estimator.dt:g} s")
         d = self.sensors.delay * self.simulation.control_rate
         if abs(d - round(d)) > 1e-6:
             raise _invalid("sensors.delay", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.sensors.delay:g} s")
@@ -750,6 +779,40 @@ def load_scenario(path, overrides=()) -> Scenario:
         raise ScenarioError("must be a YAML mapping of scenario fields", source=source)
     data.setdefault("name", path.stem)
     data = apply_overrides(data, overrides)
+    overridden = [parse_override(o)[0] for o in overrides]
     if overrides:
         source = f"{source} (with --set)"
-    return scenario_from_dict(data, source=source)
+    try:
+        return scenario_from_dict(data, source=source)
+    except ScenarioError as exc:
+        line = _line_of(raw_text, exc.field) if exc.field else None
+        touched = exc.field and any(".".join(map(str, p)).startswith(exc.field) or exc.field.startswith(".".join(map(str, p)))
+                                    for p in overridden)
+        if line is None or touched:  # an override's value has no line in the file
+            raise
+        raise ScenarioError(exc.reason, source=f"{source}: line {line}", field=exc.field) from None
+
+
+def _line_of(text, field_path):
+    """The 1-based line of ``field_path`` (``"a.b.0.c"``) in a YAML document, or of its deepest existing parent."""
+    import yaml
+
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return None
+    line = None
+    for part in str(field_path).split("."):
+        if isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                if key.value == part:
+                    line, node = key.start_mark.line + 1, value
+                    break
+            else:
+                return line
+        elif isinstance(node, yaml.SequenceNode) and part.lstrip("-").isdigit() and -len(node.value) <= int(part) < len(node.value):
+            node = node.value[int(part)]
+            line = node.start_mark.line + 1
+        else:
+            return line
+    return line

@@ -85,7 +85,7 @@ def test_missing_file_exit_2(capsys):
 def test_gain_of_wrong_size_is_a_load_error():
     p = _micbench("run", "scenarios/impact.yaml", "--set", "controllers.mic.W=[1,1,1]")
     assert p.returncode == 2
-    assert "controllers.mic.W: must have 4 entries" in p.stderr
+    assert "controllers.mic.W: must be a list of 4 numbers" in p.stderr
 
 
 def test_list_shows_controllers_and_scenarios():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import subprocess
 import sys
 
@@ -111,7 +112,9 @@ def test_bad_scenario_file_raises_one_line_error(case, impact_raw, tmp_path):
     # the same tree from a dict reports the given source and the same field
     with pytest.raises(ScenarioError) as info:
         scenario_from_dict(impact_raw, source="mydict")
-    assert str(info.value) == msg.replace(str(path), "mydict", 1)
+    # (the file's message also says on which line the field, or its nearest parent, is)
+    assert re.match(re.escape(str(path)) + r": line \d+: ", msg)
+    assert str(info.value) == re.sub(r": line \d+: ", ": ", msg, count=1).replace(str(path), "mydict", 1)
 
 
 def test_yaml_syntax_error(tmp_path):

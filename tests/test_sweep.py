@@ -1,7 +1,6 @@
 """micbench sweep: grids and seeded Monte Carlo, resume, Ctrl-C, executors that agree."""
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -89,6 +89,8 @@ def parse_gains(cls, values, *, source, prefix):
     Unknown keys and wrong shapes raise ScenarioError naming ``prefix.key``.
     """
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    if values is not None and not isinstance(values, dict):
+        raise ScenarioError(f"must be a mapping of gains ({', '.join(fields) or 'none'}), got {values!r}", source=source, field=prefix)
     values = dict(values or {})
     for key in values:
         if key not in fields:
@@ -126,8 +128,8 @@ class ImpedanceGains:
             value = getattr(self, name)
             if value is None:
                 continue
-            if len(value) != 3:
-                raise ValueError(f"{name} must have 3 entries (x, y, theta), got {len(value)}")
+            if np.ndim(value) != 1 or len(value) != 3:
+                raise ValueError(f"{name} must be a list of 3 entries (x, y, theta), got {value!r}")
             if any((v <= 0) if strict else (v < 0) for v in value):
                 raise ValueError(f"{name} must be positive {'definite' if strict else 'semi-definite'} (diagonal entries "
                                  f"{'> 0' if strict else '>= 0'}), got {list(value)}")
@@ -153,6 +155,9 @@ class ObjectLevelGains(ImpedanceGains):
 
     def __post_init__(self):
         super().__post_init__()
+        for name in ("W", "F_int"):
+            if getattr(self, name) is not None and np.ndim(getattr(self, name)) != 1:
+                raise ValueError(f"{name} must be a list (one entry per end-effector force component), got {getattr(self, name)!r}")
         if self.W is not None and any(w <= 0 for w in self.W):
             raise ValueError("W must be a positive diagonal (all entries > 0)")
 
@@ -417,8 +422,9 @@ class ObjectLevelController(Controller):
         source = kwargs.get("source") or scenario.name
         for name in ("W", "F_int"):
             value = getattr(self.gains, name)
-            if value is not None and len(value) != k:
-                raise ScenarioError(f"must have {k} entries (one per end-effector force component), got {len(value)}",
+            if value is not None and (np.ndim(value) != 1 or len(value) != k):
+                got = f"{len(value)}" if np.ndim(value) == 1 else f"the single number {value!r}"
+                raise ScenarioError(f"must be a list of {k} numbers (one per end-effector force component), got {got}",
                                     source=source, field=f"controllers.{self.name}.{name}")
         self._W = np.asarray(self.gains.W, float) if self.gains.W is not None else np.ones(k)
         F_int = self.gains.F_int
