@@ -392,7 +392,7 @@ def _prepare(controllers, scenario_paths, overrides):
     labels, samples, used = [], [], set()
     for path in paths:
         scn = load_scenario(path, overrides)  # ScenarioError
-        Plant(scn).check_initial_grasps()  # ScenarioError: grasps that do not close
+        Plant(scn).check_initial_grasps(source=str(path))  # ScenarioError: grasps that do not close or reach
         for c in controllers:
             try:
                 make_controller(c, scn, source=str(path))

@@ -1,6 +1,6 @@
 """Exceptions raised by micbench, each with a message that says what to do next."""
 
-__all__ = ["MicbenchError", "ScenarioError", "RegistrationError", "ControllerError"]
+__all__ = ["MicbenchError", "ScenarioError", "RegistrationError", "ControllerError", "NumericalError"]
 
 
 class MicbenchError(Exception):
@@ -30,3 +30,11 @@ class RegistrationError(MicbenchError, KeyError):
 
 class ControllerError(MicbenchError, RuntimeError):
     """A controller cannot act on this plant (e.g. a singular or non-square J_C)."""
+
+
+class NumericalError(ControllerError):
+    """A numerical failure during a run: a singular J_C or Euler-angle matrix, a non-finite command.
+
+    The simulator reports it as divergence ("diverged at t = 2.31 s: ..."),
+    a result of the run, not a failure to run it.
+    """

@@ -544,6 +544,8 @@ class SimulationSpec:
     integrator: str = _f(choice("rk4", "rk2", "euler"), default="rk4", doc="fixed-step method")
     baumgarte_frequency: float = _f(positive, default=50.0, doc="Baumgarte stabilisation natural frequency of exact grasps", unit="rad/s")
     divergence_speed: float = _f(positive, default=1.0e3, doc="a state rate above this is called divergence", unit="m/s or rad/s")
+    divergence_drift: float = _f(positive, default=1.0e-2, doc="an exact grasp's violation above this is called divergence",
+                                 unit="m (rad for a rigid grasp's angle)")
 
     def __post_init__(self):
         if self.control_rate > MAX_CONTROL_RATE:

@@ -9,9 +9,17 @@ At each sample t_k (assumption A3 of the paper scenario):
 3. the plant is integrated to t_(k+1) with a fixed-step method
    (``simulation.integrator``, ``simulation.step``) under the held command.
 
-A run that diverges (non-finite state or a rate above
-``simulation.divergence_speed``) or whose controller fails is a result with
-``status`` "diverged" or "failed" and the time it happened, not a crash.
+A run is a result, not a crash. It has ``status`` "diverged" (and the time
+and the reason) when:
+
+- the state becomes non-finite;
+- a rate exceeds ``simulation.divergence_speed``;
+- an exact grasp drifts beyond ``simulation.divergence_drift``;
+- or the controller meets a numerical failure (a singular J_C or Euler-angle
+  matrix, a non-finite command: :class:`~micbench.errors.NumericalError`).
+
+Its status is "failed" when the controller cannot act on the plant at all
+(e.g. J_C not square). Metrics cover the samples up to the stop.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import pinocchio as pin
 
 from .controllers import make_controller
 from .controllers.base import Measurement
-from .errors import ControllerError
+from .errors import ControllerError, NumericalError
 from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
 from .sensors import SensorModel
 from .task import desired_ee_motion, grasp_offsets, make_trajectory
@@ -147,10 +155,12 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
         state = ctrl.initial_state(meas)
     u_cmd, state, info = ctrl.step(t, meas, state)
     u_cmd = np.asarray(u_cmd, float)
-    if u_cmd.shape != (plant.nu,) or not np.all(np.isfinite(u_cmd)):
+    if u_cmd.shape != (plant.nu,):
         name = getattr(ctrl, "name", type(ctrl).__name__)
-        raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} "
-                              f"{'with non-finite entries ' if u_cmd.shape == (plant.nu,) else ''}(expected ({plant.nu},) finite)")
+        raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} (expected ({plant.nu},))")
+    if not np.all(np.isfinite(u_cmd)):
+        name = getattr(ctrl, "name", type(ctrl).__name__)
+        raise NumericalError(f"{name} returned a non-finite command (a singular matrix in its model?)")
     u = plant.clip(u_cmd)
     after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
     return ControlSample(sensed, after, meas, x_obj, xd_obj, u_cmd, u, np.asarray(state), info)
@@ -187,7 +197,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     SimulationResult
     """
     plant = Plant(scenario)
-    plant.check_initial_grasps()
+    plant.check_initial_grasps(source=source)
     if controller_obj is None:
         ctrl = build_controller(scenario, controller, source=source)
     else:
@@ -241,7 +251,10 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         state_in = state  # the loop's state at t_k: (q, v, controller state, held command)
         try:
             step = control_sample(plant, ctrl, sensors, t, q, v, state, u_held)
-        except (ControllerError, np.linalg.LinAlgError, ValueError) as exc:
+        except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
+            status, message = "diverged", f"diverged at t = {t:.3f} s: {exc}"
+            break
+        except (ControllerError, ValueError) as exc:
             status, message = "failed", f"controller failed at t = {t:.3f} s: {exc}"
             break
         sensed, after, info, u, u_cmd, state = step.sensed, step.after, step.info, step.u, step.u_cmd, step.state
@@ -279,6 +292,10 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         q, v = integrate_sample(plant, sim, q, v, u, after.qdd)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or np.max(np.abs(v)) > sim.divergence_speed:
             status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
+            break
+        if sensed.constraint_error > sim.divergence_drift:
+            status, message = "diverged", (f"diverged at t = {k * T:.3f} s (the exact grasps drifted {sensed.constraint_error:.3g} m, "
+                                           f"beyond divergence_drift = {sim.divergence_drift:g} m)")
             break
         u_held = u
     wall_time = time.perf_counter() - wall_start

@@ -94,3 +94,4 @@ simulation:
   step: 0.001
   baumgarte_frequency: 50.0
   divergence_speed: 1000.0
+  divergence_drift: 0.01           # m: an exact grasp violated by more than this is divergence

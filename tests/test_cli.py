@@ -3,8 +3,10 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from micbench.cli import main
 
@@ -115,3 +117,33 @@ def test_stability_command_reports_a_verdict():
     assert "stable (spectral radius 0.9996" in p.stdout and "slowest mode" in p.stdout
     p = _micbench("stability", "scenarios/impact.yaml", "--at", "20")
     assert p.returncode == 2 and "--at: must be within the run" in p.stderr
+
+
+@pytest.mark.parametrize("sets, code, text", [
+    (["simulation.divergence_speed=0.05"], 3, "diverged at t = "),
+    (["arms.0.q0=[0.0, 0.0]"], 3, "diverged at t = 0.000 s"),
+    (["object.grasp_points=[[-0.3, 0.0], [3.3, 0.0]]"], 2, "beyond its reach"),
+])
+def test_exit_codes_tell_diverged_from_bad_input(sets, code, text, tmp_path):
+    cmd = [sys.executable, "-c", "from micbench.cli import main; main()", "run", "scenarios/impact.yaml", "--no-plot", "-q",
+           "--out", str(tmp_path)] + [a for s in sets for a in ("--set", s)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == code, p.stderr
+    assert text in p.stderr and "Traceback" not in p.stderr
+    if code == 3:  # a result: its files are there
+        assert json.loads((tmp_path / "manifest.json").read_text())["status"] == "diverged"
+
+
+def test_debug_shows_the_traceback_and_internal_errors_are_one_line(tmp_path):
+    base = [sys.executable, "-c", "from micbench.cli import main; main()"]
+    p = subprocess.run(base + ["--debug", "run", "scenarios/impact.yaml", "--set", "object.mass=-1"], capture_output=True, text=True)
+    assert p.returncode == 2 and "Traceback" in p.stderr and p.stderr.strip().endswith("got -1")
+    plugin = tmp_path / "broken_plugin.py"
+    plugin.write_text("from micbench.controllers.ic import ImpedanceController\n"
+                      "class Broken(ImpedanceController):\n"
+                      "    def step(self, t, m, s):\n"
+                      "        raise KeyError('oops')\n")
+    p = subprocess.run(base + ["run", str(Path.cwd() / "scenarios/impact.yaml"), "-c", "broken_plugin:Broken", "--no-plot", "-q",
+                               "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode in (4, 5), p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1

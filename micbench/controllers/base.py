@@ -20,7 +20,7 @@ from typing import ClassVar
 import numpy as np
 
 from .._linalg import solve, solve_with_abs_det
-from ..errors import ControllerError, ScenarioError
+from ..errors import ControllerError, NumericalError, ScenarioError
 from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
 from ..task import desired_ee_motion, grasp_offsets, make_trajectory
 from .estimators import make_estimator
@@ -336,7 +336,7 @@ class Controller:
         x, abs_det = solve_with_abs_det(J, rhs)
         norms = np.sqrt(np.einsum("ij,ij->i", J, J))
         if abs_det < 1e-6 * float(np.prod(norms)):
-            raise ControllerError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
+            raise NumericalError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
         return x
 
     def task_error(self, x_des_t, x_t):

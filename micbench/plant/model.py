@@ -387,9 +387,19 @@ class Plant:
         """``{arm index: d0}`` for each RCC grasp, world frame, shape (2,)."""
         return {i: d.copy() for i, d in self._rest.items() if self.grasps[i].type == "rcc"}
 
-    def check_initial_grasps(self, tol=1e-6):
-        """Raise ScenarioError if an exact grasp does not close at t = 0."""
+    def check_initial_grasps(self, tol=1e-6, *, source=None):
+        """Raise ScenarioError if an exact grasp does not close at t = 0, or a grasp is beyond its arm's reach."""
         pin.framesForwardKinematics(self.model, self.data, self.q0)
+        for i, g in enumerate(self.grasps):
+            arm = self.scenario.arms[g.arm - 1]
+            shoulder = self.data.oMi[self.model.getJointId(f"arm{g.arm}_joint1")].translation[:2]
+            point = self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2]
+            reach = sum(link.length for link in arm.links)
+            distance = float(np.linalg.norm(point - shoulder))
+            if distance > reach * (1 + 1e-9):
+                raise ScenarioError(f"grasp point {g.point} starts {distance:.4g} m from arm {g.arm}'s first joint, beyond its "
+                                    f"reach of {reach:.4g} m (the sum of its link lengths); move the point or the arm's mount",
+                                    source=source or self.scenario.name, field=f"grasps.{i}")
         for i in self._exact:
             g = self.grasps[i]
             gap = self.data.oMf[self.frames["ee"][i]].translation[:2] - self.data.oMf[self.frames["grasp"][g.point - 1]].translation[:2]
@@ -397,7 +407,7 @@ class Plant:
                 raise ScenarioError(
                     f"puts grasp point {g.point} {np.linalg.norm(gap):.4g} m from arm {g.arm}'s end-effector; "
                     f"a {g.type} grasp must start closed (use object.initial.at_grasp)",
-                    source=self.scenario.name, field="object.initial.pose")
+                    source=source or self.scenario.name, field="object.initial.pose")
 
     # -- dynamics ------------------------------------------------------------
     def clip(self, u):
