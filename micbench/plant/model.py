@@ -320,6 +320,18 @@ class Plant:
         self._tau_external[self.layout.segments[0]] = scenario.external_wrench
         self._rotor = np.asarray(scenario.object.rotor_momentum, float)
         self._has_rotor = bool(self._rotor.any())
+        # constant index maps of the hot path
+        self._n_grasps = len(self.grasps)
+        self._i_theta = int(self.layout.segments[0][2])
+        act = self.layout.actuated
+        # u's coordinates in tau: a slice when they are one contiguous run (they are, here), else the index array
+        contiguous = len(act) > 0 and np.array_equal(act, np.arange(act[0], act[0] + len(act)))
+        self._actuated_index = slice(int(act[0]), int(act[0]) + len(act)) if contiguous else act
+        self._lambda_rows, row = [], 0
+        for i in self._exact:
+            k = 2 if self.grasps[i].type == "pivot" else 3
+            self._lambda_rows.append((i, row, row + k))
+            row += k
 
     # -- construction helpers ------------------------------------------------
     def _limits(self, scenario):
@@ -410,30 +422,40 @@ class Plant:
         Returns an opaque tuple for :meth:`solve`; two solves at the same
         state (the held and the new command) share one call.
         """
+        return self._terms(q, v, True)
+
+    def _terms(self, q, v, full):
+        # ``full`` False (the integrator's stages): only (tau_ext, Jc, gamma)
+        # are needed; the sensors' extras (grasp forces, the contact wrench
+        # and points, the constraint error) are skipped. Every number that is
+        # computed is computed by the same operations in both cases.
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         tau_ext = self._tau_external.copy()
         if self._has_rotor:  # Eq. 7's F_omega of the rotor: its planar (z) row
-            i_theta = self.layout.segments[0][2]
+            i_theta = self._i_theta
             tau_ext[i_theta] -= gyroscopic_moment(q[i_theta], v[i_theta], self._rotor)[2]
-        grasp_forces = [None] * len(self.grasps)
+        grasp_forces = [None] * self._n_grasps
         Jc = np.empty((self._n_lambda, self.nq))
         gamma = np.empty(self._n_lambda)
         row = 0
         err2 = 0.0
         oMf = data.oMf
+        frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
+        bg_d, bg_p = self._bg_d, self._bg_p
         for i, (kind, fe, fg, K, B, rest) in enumerate(self._grasp_terms):
-            Je = pin.getFrameJacobian(model, data, fe, _LWA)
-            Jg = pin.getFrameJacobian(model, data, fg, _LWA)
-            pe, pg = oMf[fe].translation[:2], oMf[fg].translation[:2]
+            Je = frame_jacobian(model, data, fe, _LWA)
+            Jg = frame_jacobian(model, data, fg, _LWA)
             if kind == "rcc":
                 # RCC mounted on the wrist: its compliance centre p_c is fixed in the
                 # end-effector frame; f acts on the object at p_g and -f on the
                 # end-effector's body at the same point, so the pair has no net
                 # moment (angular momentum) and the spring's work balances its
                 # energy (isotropic stiffness).
-                arm = oMf[fe].rotation[:2, :2] @ rest
+                Me = oMf[fe]
+                pe, pg = Me.translation[:2], oMf[fg].translation[:2]
+                arm = Me.rotation[:2, :2] @ rest
                 pc = pe + arm
                 J_centre = Je[:2] + np.outer((-arm[1], arm[0]), Je[5])
                 f = K * (pc - pg) + B * ((J_centre - Jg[:2]) @ v)
@@ -442,7 +464,7 @@ class Plant:
                 grasp_forces[i] = f
                 continue
             dJ = Je - Jg
-            gap = pe - pg
+            gap = oMf[fe].translation[:2] - oMf[fg].translation[:2]
             dv = dJ @ v
             if kind == "rcc_inertial":
                 # the spec's form: f = K (p_E - p_g - d0) + B (v_E - v_g) with d0
@@ -450,44 +472,56 @@ class Plant:
                 # end-effector at p_E (exact for energy; the pair's moment
                 # (p_g - p_E) x f is not balanced, so angular momentum is not
                 # conserved on a floating base)
-                f = K * (gap - rest) + B * dv[:2]
+                # (elementwise, in scalars: the same IEEE operations as the arrays')
+                (k0, k1), (b0, b1), (r0, r1) = K, B, rest
+                g0, g1 = gap.tolist()
+                w0, w1 = dv[:2].tolist()
+                f = np.array((k0 * (g0 - r0) + b0 * w0, k1 * (g1 - r1) + b1 * w1))
                 tau_ext -= dJ[:2].T @ f
                 grasp_forces[i] = f
                 continue
-            drift = (pin.getFrameClassicalAcceleration(model, data, fe, _LWA).vector
-                     - pin.getFrameClassicalAcceleration(model, data, fg, _LWA).vector)
-            err2 += gap @ gap
+            drift = (frame_acc(model, data, fe, _LWA) - frame_acc(model, data, fg, _LWA)).vector
+            if full:
+                err2 += gap @ gap
             Jc[row:row + 2] = dJ[:2]
-            gamma[row:row + 2] = drift[:2] + self._bg_d * dv[:2] + self._bg_p * gap
+            g0, g1 = gap.tolist()
+            a0, a1, _, _, _, a5 = drift.tolist()
+            w0, w1, _, _, _, w5 = dv.tolist()
+            gamma[row] = a0 + bg_d * w0 + bg_p * g0
+            gamma[row + 1] = a1 + bg_d * w1 + bg_p * g1
             row += 2
             if kind == "rigid":
                 ang_err = _wrap(_angle(oMf[fe].rotation) - _angle(oMf[fg].rotation) - rest)
-                err2 += ang_err * ang_err
+                if full:
+                    err2 += ang_err * ang_err
                 Jc[row] = dJ[5]
-                gamma[row] = drift[5] + self._bg_d * dv[5] + self._bg_p * ang_err
+                gamma[row] = a5 + bg_d * w5 + bg_p * ang_err
                 row += 1
-        contact = np.zeros(3)
-        cps = np.empty((self._n_contacts, 2))
-        fns = np.zeros(self._n_contacts)
+        if full:
+            contact = np.zeros(3)
+            cps = np.empty((self._n_contacts, 2))
+            fns = np.zeros(self._n_contacts)
         c = 0
         for w0, n, k_w, b_w, fids in self._wall_terms:
             for fid in fids:
                 p = oMf[fid].translation[:2]
-                cps[c] = p
+                if full:
+                    cps[c] = p
                 depth = (w0 - p) @ n
                 if depth > 0.0:
-                    J = pin.getFrameJacobian(model, data, fid, _LWA)[:2]
+                    J = frame_jacobian(model, data, fid, _LWA)[:2]
                     fn = max(k_w * depth - b_w * ((J @ v) @ n), 0.0)  # unilateral: never pulls
                     if fn > 0.0:
                         f = fn * n
                         tau_ext += J.T @ f
-                        r = p - self._composite_cm(q)
-                        contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
-                        fns[c] = fn
+                        if full:
+                            r = p - self._composite_cm(q)
+                            contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
+                            fns[c] = fn
                 c += 1
         for fa, fb, ia, ib, K, B in self._bushing_terms:
-            Ja = pin.getFrameJacobian(model, data, fa, _LWA)[:2]
-            Jb = pin.getFrameJacobian(model, data, fb, _LWA)[:2]
+            Ja = frame_jacobian(model, data, fa, _LWA)[:2]
+            Jb = frame_jacobian(model, data, fb, _LWA)[:2]
             Ra = oMf[fa].rotation[:2, :2]  # segment a's frame (frames are aligned with their segment)
             d = Ra.T @ (oMf[fb].translation[:2] - oMf[fa].translation[:2])
             dd = Ra.T @ ((Jb - Ja) @ v)
@@ -497,6 +531,8 @@ class Plant:
             tau_ext[ib[2]] -= bend
             # -dV/dtheta_a through segment a's frame: zero for equal axial and lateral stiffness
             tau_ext[ia[2]] += bend + d[0] * d[1] * (K[1] - K[0])
+        if not full:
+            return tau_ext, Jc, gamma
         return (tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, np.sqrt(err2))
 
     # -- the object as the controllers' sensors see it -------------------------
@@ -547,8 +583,8 @@ class Plant:
 
     def _qdd(self, tau_ext, Jc, gamma, u):
         tau = tau_ext
-        tau[self.layout.actuated] += u  # tau_ext is this evaluation's own array
-        if len(gamma):
+        tau[self._actuated_index] += u  # tau_ext is this evaluation's own array
+        if self._n_lambda:
             return pin.forwardDynamics(self.model, self.data, tau, Jc, gamma).copy()
         # no exact grasp: plain H qdd = tau - C
         return np.linalg.solve(_symmetric(self.data.M), tau - self.data.nle)
@@ -563,15 +599,12 @@ class Plant:
         tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, err = prepared
         qdd = self._qdd(tau_ext.copy(), Jc, gamma, u)
         forces = list(grasp_forces)
-        if len(gamma):
+        if self._n_lambda:
             lam = self.data.lambda_c
             # pinocchio: M qdd = tau - b + Jc^T lambda with Jc = J_ee - J_grasp,
             # so the end-effector receives lambda and the object -lambda.
-            row = 0
-            for i in self._exact:
-                k = 2 if self.grasps[i].type == "pivot" else 3
-                forces[i] = -lam[row:row + k].copy()
-                row += k
+            for i, a, b in self._lambda_rows:
+                forces[i] = -lam[a:b]  # a new array
         return PlantEvaluation(qdd, forces, contact, cps, fns, err)
 
     def evaluate(self, q, v, u):
@@ -580,7 +613,7 @@ class Plant:
 
     def acceleration(self, q, v, u):
         """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,) (the integrator's path)."""
-        tau_ext, Jc, gamma = self.prepare(q, v)[:3]
+        tau_ext, Jc, gamma = self._terms(q, v, False)
         return self._qdd(tau_ext, Jc, gamma, u)
 
     # -- energy and momentum (validation) -------------------------------------
