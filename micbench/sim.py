@@ -27,7 +27,7 @@ from .controllers.base import Measurement
 from .errors import ControllerError
 from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
 from .sensors import SensorModel
-from .task import desired_ee_motion, grasp_offsets, make_trajectory
+from .task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
 
 __all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample", "build_controller"]
 
@@ -169,6 +169,34 @@ def integrate_sample(plant, sim, q, v, u, qdd0):
     return q, v
 
 
+def _log_desired(rec, columns, traj, grasp_points, offsets, n_arms):
+    """Fill the error columns of the logged samples ``rec`` (in place) from the desired motion.
+
+    In the loop the error columns hold the measured values (object pose, rate
+    and acceleration; end-effector pose, rate and acceleration); here the
+    desired motion at every sample time is evaluated at once and each
+    error becomes desired - measured, elementwise, the same numbers as
+    sample by sample.
+    """
+    n = len(rec)
+    if n == 0:
+        return
+    col = columns.index
+    x_des, xd_des, xdd_des = trajectory_table(traj, rec[:, 0])
+    o, e, de, dde = (col(f"{pre}x") for pre in ("obj_", "err_", "derr_", "dderr_"))
+    rec[:, e:e + 3] = x_des - rec[:, o:o + 3]
+    rec[:, de:de + 3] = xd_des - rec[:, de:de + 3]
+    rec[:, dde:dde + 3] = xdd_des - rec[:, dde:dde + 3]
+    p_des, v_des, a_des = desired_ee_motion_table(x_des, xd_des, xdd_des, grasp_points, offsets)
+    w = 3 * n_arms
+    p, e, de, dde = (col(f"ee1_{pre}x") for pre in ("", "err_", "derr_", "dderr_"))
+    ee_err = p_des - rec[:, p:p + w].reshape(n, n_arms, 3)
+    ee_err[:, :, 2] = wrap_angle(ee_err[:, :, 2])
+    rec[:, e:e + w] = ee_err.reshape(n, w)
+    rec[:, de:de + w] = (v_des - rec[:, de:de + w].reshape(n, n_arms, 3)).reshape(n, w)
+    rec[:, dde:dde + w] = (a_des - rec[:, dde:dde + w].reshape(n, n_arms, 3)).reshape(n, w)
+
+
 def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
     """Run one scenario with one controller.
 
@@ -234,6 +262,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     ee_p = np.empty((n_arms, 3))
     ee_v = np.empty((n_arms, 3))
     ee_a = np.empty((n_arms, 3))
+    frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
     wall_start = time.perf_counter()
     k_done = -1
     for k in range(n):
@@ -248,26 +277,29 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         x_obj, xd_obj = step.x, step.xd
 
         # -- log: the plant's truth at t_k (world frame) ---------------------------
+        # (the desired motion and the errors from it are filled in after the
+        # loop, for all samples at once: the error columns hold the measured
+        # value until then)
+        qdd = after.qdd
+        oMf = data.oMf
         for a in range(n_arms):
             fid = ee_frames[a]
-            M = data.oMf[fid]
+            M = oMf[fid]
             R = M.rotation
-            ee_p[a] = (M.translation[0], M.translation[1], np.arctan2(R[1, 0], R[0, 0]))
-            J = pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS]
+            tr = M.translation
+            ee_p[a] = (tr[0], tr[1], np.arctan2(R[1, 0], R[0, 0]))
+            J = frame_jacobian(model, data, fid, _LWA)[TASK_ROWS]
             ee_v[a] = J @ v
-            ee_a[a] = J @ after.qdd + pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
+            ee_a[a] = J @ qdd + frame_acc(model, data, fid, _LWA).vector[TASK_ROWS]
         if offsets is None:
             offsets = grasp_offsets(scenario, ee_p, x_obj)
-        x_des, xd_des, xdd_des = traj(t)
-        p_des, v_des, a_des = desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)
-        ee_err = p_des - ee_p
-        ee_err[:, 2] = wrap_angle(ee_err[:, 2])
+        ee_p_flat = ee_p.ravel()
         record[k] = np.concatenate([
-            (t,), x_obj, x_des - x_obj, xd_des - xd_obj, xdd_des - plant.object_pose(q, v, after.qdd)[2],
+            (t,), x_obj, x_obj, xd_obj, plant.object_pose(q, v, qdd)[2],
             sensed.contact_force, info["contact_force_estimate"], (sensed.constraint_error,), u, u_cmd,
-            ee_p.ravel(), ee_err.ravel(), (v_des - ee_v).ravel(), (a_des - ee_a).ravel(),
+            ee_p_flat, ee_p_flat, ee_v.ravel(), ee_a.ravel(),
             *[f[:2] for f in sensed.grasp_forces],
-            *((q[L.base], base_hold - q[L.base], -v[L.base], -after.qdd[L.base]) if base_moves else ()),
+            *((q[L.base], base_hold - q[L.base], -v[L.base], -qdd[L.base]) if base_moves else ()),
             sensed.contact_points.ravel()])  # the same order as ``columns``
         k_done = k
         if progress is not None and k % 100 == 0:
@@ -276,11 +308,12 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             break
 
         # -- integrate to the next sample under the held command -----------------
-        q, v = integrate_sample(plant, sim, q, v, u, after.qdd)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or np.max(np.abs(v)) > sim.divergence_speed:
+        q, v = integrate_sample(plant, sim, q, v, u, qdd)
+        if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.abs(v).max() > sim.divergence_speed:
             status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
             break
         u_held = u
+    _log_desired(record[: k_done + 1], columns, traj, grasp_points, offsets, n_arms)
     wall_time = time.perf_counter() - wall_start
     sig = {c: record[: k_done + 1, i].copy() for i, c in enumerate(columns)}
     return SimulationResult(scenario=scenario, controller=name, status=status, message=message, signals=sig,

@@ -38,6 +38,14 @@ class ExponentialTrajectory:
         d = (self.start - self.final) * np.exp(-t / self.tau)
         return self.final + d, -d / self.tau, d / self.tau**2
 
+    def table(self, t):
+        """``(x_des, xd_des, xdd_des)`` at every time of the 1-D array ``t``, each shape (len(t), 3).
+
+        Row k equals ``self(t[k])`` bit for bit (the same operations, elementwise).
+        """
+        d = (self.start - self.final) * np.exp(-np.asarray(t, float) / self.tau)[:, None]
+        return self.final + d, -d / self.tau, d / self.tau**2
+
 
 class QuadraticTrajectory:
     """x_des(t) = start + velocity t + acceleration t^2 / 2 (constant desired acceleration)."""
@@ -51,6 +59,23 @@ class QuadraticTrajectory:
         """Return ``(x_des, xd_des, xdd_des)``, each shape (3,)."""
         return (self.start + self.velocity * t + 0.5 * self.acceleration * t * t,
                 self.velocity + self.acceleration * t, self.acceleration.copy())
+
+    def table(self, t):
+        """``(x_des, xd_des, xdd_des)`` at every time of the 1-D array ``t``, each shape (len(t), 3).
+
+        Row k equals ``self(t[k])`` bit for bit (the same operations, elementwise).
+        """
+        t = np.asarray(t, float)[:, None]
+        return (self.start + self.velocity * t + 0.5 * self.acceleration * t * t,
+                self.velocity + self.acceleration * t, np.tile(self.acceleration, (len(t), 1)))
+
+
+def trajectory_table(traj, t):
+    """``traj`` at every time of ``t``: its :meth:`table` if it has one, else sample by sample."""
+    if hasattr(traj, "table"):
+        return traj.table(t)
+    rows = [traj(tk) for tk in t]
+    return tuple(np.array([np.asarray(r[i], float) for r in rows]).reshape(len(t), 3) for i in range(3))
 
 
 def make_trajectory(spec):
@@ -142,4 +167,37 @@ def desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets):
     v[:, 2] = xd_des[2]
     a[:, :2] = xdd_des[:2] + a_pts
     a[:, 2] = xdd_des[2]
+    return p, v, a
+
+
+def desired_ee_motion_table(x_des, xd_des, xdd_des, grasp_points, offsets):
+    """:func:`desired_ee_motion` at many samples at once: inputs shape (N, 3), outputs (N, n_arms, 3).
+
+    Sample k equals ``desired_ee_motion(x_des[k], xd_des[k], xdd_des[k], ...)``
+    bit for bit: the same elementwise operations, and the rotation through the
+    same per-sample 2 x 2 matrix product (numpy's stacked matmul makes one
+    BLAS call per sample).
+    """
+    x_des, xd_des, xdd_des = (np.asarray(a, float) for a in (x_des, xd_des, xdd_des))
+    N = len(x_des)
+    theta = np.ascontiguousarray(x_des[:, 2])
+    omega = np.ascontiguousarray(xd_des[:, 2])[:, None, None]
+    alpha = np.ascontiguousarray(xdd_des[:, 2])[:, None, None]
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.empty((N, 2, 2))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, s, -s, c
+    r = np.asarray(grasp_points) @ R  # rows R(theta) r_i^0, one product per sample
+    r_perp = r[:, :, ::-1] * (-1.0, 1.0)
+    v_pts = omega * r_perp
+    a_pts = alpha * r_perp - (omega * omega) * r
+    n = r.shape[1]
+    p = np.empty((N, n, 3))
+    v = np.empty((N, n, 3))
+    a = np.empty((N, n, 3))
+    p[:, :, :2] = x_des[:, None, :2] + r + offsets[:, :2]
+    p[:, :, 2] = x_des[:, 2:3] + offsets[:, 2]
+    v[:, :, :2] = xd_des[:, None, :2] + v_pts
+    v[:, :, 2] = xd_des[:, 2:3]
+    a[:, :, :2] = xdd_des[:, None, :2] + a_pts
+    a[:, :, 2] = xdd_des[:, 2:3]
     return p, v, a
