@@ -137,17 +137,17 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
         When the command is not of the plant's shape or not finite (or the
         controller raises it).
     """
-    L = plant.layout
     prepared = plant.prepare(q, v)
     sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
     x_obj, xd_obj = plant.object_pose(q, v)
-    meas = sensors.read(Measurement(t, q[L.robot], v[L.robot], x_obj, xd_obj, tuple(sensed.grasp_forces),
+    robot = plant._robot_index  # (a slice: copied, as fancy indexing would)
+    meas = sensors.read(Measurement(t, q[robot].copy(), v[robot].copy(), x_obj, xd_obj, tuple(sensed.grasp_forces),
                                     sensed.contact_force))
     if state is None:
         state = ctrl.initial_state(meas)
     u_cmd, state, info = ctrl.step(t, meas, state)
     u_cmd = np.asarray(u_cmd, float)
-    if u_cmd.shape != (plant.nu,) or not np.all(np.isfinite(u_cmd)):
+    if u_cmd.shape != (plant.nu,) or not np.isfinite(u_cmd).all():
         name = getattr(ctrl, "name", type(ctrl).__name__)
         raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} "
                               f"{'with non-finite entries ' if u_cmd.shape == (plant.nu,) else ''}(expected ({plant.nu},) finite)")
@@ -288,9 +288,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
             R = M.rotation
             tr = M.translation
             ee_p[a] = (tr[0], tr[1], np.arctan2(R[1, 0], R[0, 0]))
-            J = frame_jacobian(model, data, fid, _LWA)[TASK_ROWS]
+            J = frame_jacobian(model, data, fid, _LWA).take(TASK_ROWS, 0)  # (J[TASK_ROWS], cheaper)
             ee_v[a] = J @ v
-            ee_a[a] = J @ qdd + frame_acc(model, data, fid, _LWA).vector[TASK_ROWS]
+            ee_a[a] = J @ qdd + frame_acc(model, data, fid, _LWA).vector.take(TASK_ROWS)
         if offsets is None:
             offsets = grasp_offsets(scenario, ee_p, x_obj)
         ee_p_flat = ee_p.ravel()

@@ -117,6 +117,9 @@ def grasp_offsets(scenario, ee_poses, object_pose):
     return out
 
 
+_PERP = np.array((-1.0, 1.0))
+
+
 def rigid_point_motion(theta, omega, alpha, points):
     """Points fixed in a rigid body: their offsets, and velocity and acceleration relative to the CM.
 
@@ -133,8 +136,8 @@ def rigid_point_motion(theta, omega, alpha, points):
         r = R(theta) r^0, omega x r, and alpha x r + omega x (omega x r).
     """
     c, s = np.cos(theta), np.sin(theta)
-    r = np.asarray(points) @ np.array([[c, s], [-s, c]])  # rows R(theta) r_i^0
-    r_perp = r[:, ::-1] * (-1.0, 1.0)  # z x r
+    r = np.asarray(points) @ np.array(((c, s), (-s, c)))  # rows R(theta) r_i^0
+    r_perp = r[:, ::-1] * _PERP  # z x r
     # in the plane: omega x (omega x r) = -omega^2 r
     return r, omega * r_perp, alpha * r_perp - (omega * omega) * r
 
@@ -187,7 +190,7 @@ def desired_ee_motion_table(x_des, xd_des, xdd_des, grasp_points, offsets):
     R = np.empty((N, 2, 2))
     R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, s, -s, c
     r = np.asarray(grasp_points) @ R  # rows R(theta) r_i^0, one product per sample
-    r_perp = r[:, :, ::-1] * (-1.0, 1.0)
+    r_perp = r[:, :, ::-1] * _PERP
     v_pts = omega * r_perp
     a_pts = alpha * r_perp - (omega * omega) * r
     n = r.shape[1]

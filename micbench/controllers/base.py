@@ -63,17 +63,18 @@ def grasp_matrix(theta, grasp_points, types):
     r_i = R(theta) r_i^0 is the grasp point relative to the object's CM.
     """
     c, s = np.cos(theta), np.sin(theta)
-    widths = [3 if kind == "rigid" else 2 for kind in types]
-    G = np.zeros((3, sum(widths)))
-    col = 0
-    for r0, w in zip(grasp_points, widths):
-        rx, ry = c * r0[0] - s * r0[1], s * r0[0] + c * r0[1]
-        G[0, col] = G[1, col + 1] = 1.0
-        G[2, col], G[2, col + 1] = -ry, rx
-        if w == 3:
-            G[2, col + 2] = 1.0
-        col += w
-    return G
+    row0, row1, row2 = [], [], []
+    for (x0, y0), kind in zip(np.asarray(grasp_points, float).tolist(), types):
+        rx, ry = c * x0 - s * y0, s * x0 + c * y0
+        if kind == "rigid":
+            row0 += (1.0, 0.0, 0.0)
+            row1 += (0.0, 1.0, 0.0)
+            row2 += (-ry, rx, 1.0)
+        else:
+            row0 += (1.0, 0.0)
+            row1 += (0.0, 1.0)
+            row2 += (-ry, rx)
+    return np.array((row0, row1, row2), float)
 
 
 def weighted_pseudoinverse(G, W_diag):
@@ -307,7 +308,7 @@ class Controller:
         rob = self.robot
         poses, J_all, bias_all = rob.ee_terms()
         idx = self._ee_index
-        x, J, Jdv = poses.ravel()[idx], J_all[idx], bias_all[idx]
+        x, J, Jdv = poses.ravel().take(idx), J_all.take(idx, 0), bias_all.take(idx)
         if self._n_base_rows:
             Jb = np.zeros((3, rob.n))
             Jb[np.arange(3), rob.layout.base] = 1.0
@@ -345,7 +346,7 @@ class Controller:
         """x~_des, its rate and acceleration (base: hold its initial pose), each shape (n,)."""
         p, v, a = desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
         idx = self._ee_index
-        p, v, a = p.ravel()[idx], v.ravel()[idx], a.ravel()[idx]
+        p, v, a = p.ravel().take(idx), v.ravel().take(idx), a.ravel().take(idx)
         if self._n_base_rows:
             z = np.zeros(3)
             return np.concatenate([self.base_hold, p]), np.concatenate([z, v]), np.concatenate([z, a])

@@ -61,7 +61,7 @@ class MultipleImpedanceController(ObjectLevelController):
         md, kd, kp = self._md_t, self._kd_t, self._kp_t
         e_t = self.task_error(xt_des, x_t)
         ed_t = vt_des - J @ m.v
-        a_t = at_des + (kd * ed_t + kp * e_t + Fc_hat[self._ufc_index]) / md
+        a_t = at_des + (kd * ed_t + kp * e_t + Fc_hat.take(self._ufc_index)) / md
         # Eq. 16: F_e,req in the end-effector rows, nothing in the base rows
         u = self.task_acceleration_to_command(t, J, Jdv, a_t, self.task_wrench([F_e_req]), m)
         return u, state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}

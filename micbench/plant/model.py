@@ -277,6 +277,7 @@ class Plant:
         self.actuation[self.layout.actuated, np.arange(self.nu)] = 1.0
         self.grasps = scenario.grasp_of_arm
         self.command_limit = self._limits(scenario)
+        self._command_floor = -self.command_limit
         omega = scenario.simulation.baumgarte_frequency
         # critically damped Baumgarte: e'' + 2 w e' + w^2 e = 0
         self._bg_d, self._bg_p = 2.0 * omega, omega**2
@@ -327,6 +328,9 @@ class Plant:
         # u's coordinates in tau: a slice when they are one contiguous run (they are, here), else the index array
         contiguous = len(act) > 0 and np.array_equal(act, np.arange(act[0], act[0] + len(act)))
         self._actuated_index = slice(int(act[0]), int(act[0]) + len(act)) if contiguous else act
+        robot = self.layout.robot
+        self._robot_index = (slice(int(robot[0]), int(robot[0]) + len(robot))
+                             if len(robot) and np.array_equal(robot, np.arange(robot[0], robot[0] + len(robot))) else robot)
         self._lambda_rows, row = [], 0
         for i in self._exact:
             k = 2 if self.grasps[i].type == "pivot" else 3
@@ -414,7 +418,8 @@ class Plant:
     # -- dynamics ------------------------------------------------------------
     def clip(self, u):
         """Apply the actuator limits to a command, shape (nu,)."""
-        return np.clip(u, -self.command_limit, self.command_limit)
+        # np.clip's own definition, without its wrapper's overhead
+        return np.minimum(np.maximum(u, self._command_floor), self.command_limit)
 
     def prepare(self, q, v):
         """Compute every torque-independent term at ``(q, v)``.
@@ -767,12 +772,14 @@ class RobotModel:
         poses = np.empty((na, 3))
         J = np.empty((3 * na, self.n))
         bias = np.empty(3 * na)
+        oMf = data.oMf
         for a, fid in enumerate(self.frames["ee"]):
-            M = data.oMf[fid]
+            M = oMf[fid]
             t, R = M.translation, M.rotation
             poses[a] = (t[0], t[1], np.arctan2(R[1, 0], R[0, 0]))
-            J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS]
-            bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
+            # (``take`` is fancy indexing without its overhead)
+            J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA).take(TASK_ROWS, 0)
+            bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector.take(TASK_ROWS)
         return poses, J, bias
 
 
