@@ -311,6 +311,9 @@ class Plant:
              np.asarray(g.damping, float) if g.type == "rcc" else None,
              self._centre.get(i) if g.type == "rcc" and g.compliance_frame == "end_effector" else self._rest.get(i))
             for i, g in enumerate(self.grasps)]
+        # the inertial-frame RCC's law is evaluated in scalars: its constants as tuples of floats
+        self._grasp_terms = [(kind, fe, fg, *(tuple(float(x) for x in a) for a in (K, B, rest))) if kind == "rcc_inertial"
+                             else (kind, fe, fg, K, B, rest) for kind, fe, fg, K, B, rest in self._grasp_terms]
         self._wall_terms = [(np.asarray(w.point, float), np.asarray(w.normal, float), w.stiffness, w.damping, self.frames["contact"][k])
                             for k, w in enumerate(self.walls)]
         self._n_contacts = sum(len(w.contact_points) for w in self.walls)
@@ -442,9 +445,7 @@ class Plant:
             i_theta = self._i_theta
             tau_ext[i_theta] -= gyroscopic_moment(q[i_theta], v[i_theta], self._rotor)[2]
         grasp_forces = [None] * self._n_grasps
-        Jc = np.empty((self._n_lambda, self.nq))
-        gamma = np.empty(self._n_lambda)
-        row = 0
+        jc_rows, gamma = [], []  # the exact grasps' constraint rows and right-hand sides, in order
         err2 = 0.0
         oMf = data.oMf
         frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
@@ -469,7 +470,9 @@ class Plant:
                 grasp_forces[i] = f
                 continue
             dJ = Je - Jg
-            gap = oMf[fe].translation[:2] - oMf[fg].translation[:2]
+            # the position gap p_E - p_g, elementwise in scalars (the same IEEE operations as the arrays')
+            te, tg = oMf[fe].translation.tolist(), oMf[fg].translation.tolist()
+            g0, g1 = te[0] - tg[0], te[1] - tg[1]
             dv = dJ @ v
             if kind == "rcc_inertial":
                 # the spec's form: f = K (p_E - p_g - d0) + B (v_E - v_g) with d0
@@ -477,9 +480,9 @@ class Plant:
                 # end-effector at p_E (exact for energy; the pair's moment
                 # (p_g - p_E) x f is not balanced, so angular momentum is not
                 # conserved on a floating base)
-                # (elementwise, in scalars: the same IEEE operations as the arrays')
+                # (elementwise, in scalars: the same IEEE operations as the arrays';
+                # K, B and d0 are tuples of floats here)
                 (k0, k1), (b0, b1), (r0, r1) = K, B, rest
-                g0, g1 = gap.tolist()
                 w0, w1 = dv[:2].tolist()
                 f = np.array((k0 * (g0 - r0) + b0 * w0, k1 * (g1 - r1) + b1 * w1))
                 tau_ext -= dJ[:2].T @ f
@@ -487,21 +490,27 @@ class Plant:
                 continue
             drift = (frame_acc(model, data, fe, _LWA) - frame_acc(model, data, fg, _LWA)).vector
             if full:
+                gap = np.array((g0, g1))
                 err2 += gap @ gap
-            Jc[row:row + 2] = dJ[:2]
-            g0, g1 = gap.tolist()
             a0, a1, _, _, _, a5 = drift.tolist()
             w0, w1, _, _, _, w5 = dv.tolist()
-            gamma[row] = a0 + bg_d * w0 + bg_p * g0
-            gamma[row + 1] = a1 + bg_d * w1 + bg_p * g1
-            row += 2
+            jc_rows.append(dJ[:2])
+            gamma += (a0 + bg_d * w0 + bg_p * g0, a1 + bg_d * w1 + bg_p * g1)
             if kind == "rigid":
                 ang_err = _wrap(_angle(oMf[fe].rotation) - _angle(oMf[fg].rotation) - rest)
                 if full:
                     err2 += ang_err * ang_err
-                Jc[row] = dJ[5]
-                gamma[row] = a5 + bg_d * w5 + bg_p * ang_err
-                row += 1
+                jc_rows.append(dJ[5:6])
+                gamma.append(a5 + bg_d * w5 + bg_p * ang_err)
+        if not jc_rows:
+            Jc = np.empty((0, self.nq))
+        elif len(jc_rows) == 1:
+            # the integrator's stages hand Jc straight to the KKT solve (it reads
+            # the values only); what prepare returns is an array of its own
+            Jc = jc_rows[0].copy() if full else jc_rows[0]
+        else:
+            Jc = np.concatenate(jc_rows)
+        gamma = np.array(gamma, float)
         if full:
             contact = np.zeros(3)
             cps = np.empty((self._n_contacts, 2))
