@@ -285,9 +285,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         for a in range(n_arms):
             fid = ee_frames[a]
             M = oMf[fid]
-            R = M.rotation
-            tr = M.translation
-            ee_p[a] = (tr[0], tr[1], np.arctan2(R[1, 0], R[0, 0]))
+            R = M.rotation.tolist()
+            tr = M.translation.tolist()
+            ee_p[a] = (tr[0], tr[1], np.arctan2(R[1][0], R[0][0]))
             J = frame_jacobian(model, data, fid, _LWA).take(TASK_ROWS, 0)  # (J[TASK_ROWS], cheaper)
             ee_v[a] = J @ v
             ee_a[a] = J @ qdd + frame_acc(model, data, fid, _LWA).vector.take(TASK_ROWS)

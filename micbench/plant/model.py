@@ -784,8 +784,8 @@ class RobotModel:
         oMf = data.oMf
         for a, fid in enumerate(self.frames["ee"]):
             M = oMf[fid]
-            t, R = M.translation, M.rotation
-            poses[a] = (t[0], t[1], np.arctan2(R[1, 0], R[0, 0]))
+            t, R = M.translation.tolist(), M.rotation.tolist()
+            poses[a] = (t[0], t[1], np.arctan2(R[1][0], R[0][0]))
             # (``take`` is fancy indexing without its overhead)
             J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA).take(TASK_ROWS, 0)
             bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector.take(TASK_ROWS)
