@@ -31,4 +31,5 @@ def solve_with_abs_det(A, b):
         return np.full(np.shape(b), np.nan), 0.0
     if info < 0:
         raise ValueError(f"invalid argument {-info} to dgesv")
-    return x, float(np.abs(np.prod(lu.diagonal())))
+    # np.multiply.reduce is np.prod without its Python wrapper (the same reduction)
+    return x, float(np.abs(np.multiply.reduce(lu.diagonal())))

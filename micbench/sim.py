@@ -309,7 +309,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
 
         # -- integrate to the next sample under the held command -----------------
         q, v = integrate_sample(plant, sim, q, v, u, qdd)
-        if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.abs(v).max() > sim.divergence_speed:
+        if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.maximum.reduce(np.abs(v)) > sim.divergence_speed:
             status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
             break
         u_held = u

@@ -331,7 +331,7 @@ class Controller:
         """
         x, abs_det = solve_with_abs_det(J, rhs)
         norms = np.sqrt(np.einsum("ij,ij->i", J, J))
-        if abs_det < 1e-6 * float(np.prod(norms)):
+        if abs_det < 1e-6 * float(np.multiply.reduce(norms)):  # (np.prod without its wrapper)
             raise ControllerError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
         return x
 
