@@ -14,6 +14,7 @@ linearised with no special cases.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -22,7 +23,8 @@ import numpy as np
 from .._linalg import solve, solve_with_abs_det
 from ..errors import ControllerError, ScenarioError
 from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
-from ..task import desired_ee_motion, grasp_offsets, make_trajectory
+from ..task import (ExponentialTrajectory, QuadraticTrajectory, desired_ee_motion, desired_ee_motion_table, grasp_offsets,
+                    make_trajectory)
 from .estimators import make_estimator
 
 __all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
@@ -158,6 +160,10 @@ class ObjectLevelGains(ImpedanceGains):
             raise ValueError("W must be a positive diagonal (all entries > 0)")
 
 
+#: the desired motion is tabulated at the sample times for runs of at most this many samples
+_TABLE_MAX_SAMPLES = 200_000
+
+
 class Controller:
     """Base class of micbench controllers.
 
@@ -249,8 +255,62 @@ class Controller:
     # -- shared pieces --------------------------------------------------
     def object_errors(self, t, m):
         """Desired object motion and the errors e = x_des - x, ed (Eq. 8)."""
-        x_des, xd_des, xdd_des = self.trajectory(t)
+        x_des, xd_des, xdd_des = self._desired_object(t)
         return x_des, xd_des, xdd_des, x_des - m.x, xd_des - m.xd
+
+    # -- the desired motion at the sample times, tabulated once -----------
+    # A cache, not an approximation: the tables hold the numbers that
+    # ``self.trajectory(t)`` and ``desired_ee_motion`` give, bit for bit
+    # (``trajectory.table`` and ``desired_ee_motion_table`` do the same
+    # operations elementwise). A time off the scenario's sample grid, a
+    # trajectory of another type, or arguments that are not the table's row
+    # take the direct computation.
+    def _sample_table(self):
+        tab = getattr(self, "_table", None)
+        traj = self.trajectory
+        if tab is not None and tab["traj"] is traj:
+            return tab
+        tab = {"traj": traj, "t": None, "ee": None}
+        sim = self.scenario.simulation
+        n = sim.samples + 1
+        if type(traj) in (ExponentialTrajectory, QuadraticTrajectory) and n <= _TABLE_MAX_SAMPLES:
+            t = np.arange(n) / sim.control_rate  # the simulator's sample times k / rate
+            tab["t"], tab["rate"] = t, sim.control_rate
+            tab["x"], tab["xd"], tab["xdd"] = traj.table(t)
+        self._table = tab
+        self._table_k = None
+        return tab
+
+    def _desired_object(self, t):
+        """``self.trajectory(t)`` (fresh arrays), read from the sample table when ``t`` is a sample time."""
+        tab = self._sample_table()
+        ts = tab["t"]
+        if ts is not None and 0.0 <= t <= ts[-1] and math.copysign(1.0, t) > 0.0:
+            k = int(t * tab["rate"] + 0.5)
+            if ts[k] == t:
+                self._table_k = k
+                return tab["x"][k].copy(), tab["xd"][k].copy(), tab["xdd"][k].copy()
+        self._table_k = None
+        return self.trajectory(t)
+
+    def _desired_ee_rows(self, x_des, xd_des, xdd_des):
+        """``desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)``, from the sample table
+        when the arguments are the row of the last :meth:`_desired_object` (read-only views then)."""
+        tab = getattr(self, "_table", None)
+        k = getattr(self, "_table_k", None)
+        if (k is not None and tab is not None and tab["traj"] is self.trajectory
+                and all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in (x_des, xd_des, xdd_des, self.offsets, self.grasp_points))):
+            ee = tab["ee"]
+            key = (self.offsets.tobytes(), self.offsets.shape, self.grasp_points.tobytes(), self.grasp_points.shape)
+            if ee is None or ee["key"] != key:
+                p, v, a = desired_ee_motion_table(tab["x"], tab["xd"], tab["xdd"], self.grasp_points, self.offsets)
+                for arr in (p, v, a):
+                    arr.flags.writeable = False
+                ee = tab["ee"] = {"key": key, "p": p, "v": v, "a": a}
+            if (x_des.tobytes() == tab["x"][k].tobytes() and xd_des.tobytes() == tab["xd"][k].tobytes()
+                    and xdd_des.tobytes() == tab["xdd"][k].tobytes()):
+                return ee["p"][k], ee["v"][k], ee["a"][k]
+        return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
 
     def contact_estimate(self, m, state, G):
         """Fc_hat (Eq. 13-14) and the new estimator state."""
@@ -344,7 +404,7 @@ class Controller:
 
     def task_desired(self, x_des, xd_des, xdd_des):
         """x~_des, its rate and acceleration (base: hold its initial pose), each shape (n,)."""
-        p, v, a = desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
+        p, v, a = self._desired_ee_rows(x_des, xd_des, xdd_des)
         idx = self._ee_index
         p, v, a = p.ravel().take(idx), v.ravel().take(idx), a.ravel().take(idx)
         if self._n_base_rows:

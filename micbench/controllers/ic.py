@@ -41,7 +41,7 @@ class ImpedanceController(Controller):
     uses_estimator = False
 
     def step(self, t, m, state):
-        x_des, xd_des, xdd_des = self.trajectory(t)
+        x_des, xd_des, xdd_des = self._desired_object(t)  # self.trajectory(t), tabulated at the sample times
         rob = self.robot
         rob.update(m.q, m.v)
         x_t, J, Jdv = self.task_jacobian(t, m.q)
