@@ -277,6 +277,7 @@ class Plant:
         self.actuation[self.layout.actuated, np.arange(self.nu)] = 1.0
         self.grasps = scenario.grasp_of_arm
         self.command_limit = self._limits(scenario)
+        self._command_floor = -self.command_limit
         omega = scenario.simulation.baumgarte_frequency
         # critically damped Baumgarte: e'' + 2 w e' + w^2 e = 0
         self._bg_d, self._bg_p = 2.0 * omega, omega**2
@@ -310,6 +311,9 @@ class Plant:
              np.asarray(g.damping, float) if g.type == "rcc" else None,
              self._centre.get(i) if g.type == "rcc" and g.compliance_frame == "end_effector" else self._rest.get(i))
             for i, g in enumerate(self.grasps)]
+        # the inertial-frame RCC's law is evaluated in scalars: its constants as tuples of floats
+        self._grasp_terms = [(kind, fe, fg, *(tuple(float(x) for x in a) for a in (K, B, rest))) if kind == "rcc_inertial"
+                             else (kind, fe, fg, K, B, rest) for kind, fe, fg, K, B, rest in self._grasp_terms]
         self._wall_terms = [(np.asarray(w.point, float), np.asarray(w.normal, float), w.stiffness, w.damping, self.frames["contact"][k])
                             for k, w in enumerate(self.walls)]
         self._n_contacts = sum(len(w.contact_points) for w in self.walls)
@@ -320,6 +324,21 @@ class Plant:
         self._tau_external[self.layout.segments[0]] = scenario.external_wrench
         self._rotor = np.asarray(scenario.object.rotor_momentum, float)
         self._has_rotor = bool(self._rotor.any())
+        # constant index maps of the hot path
+        self._n_grasps = len(self.grasps)
+        self._i_theta = int(self.layout.segments[0][2])
+        act = self.layout.actuated
+        # u's coordinates in tau: a slice when they are one contiguous run (they are, here), else the index array
+        contiguous = len(act) > 0 and np.array_equal(act, np.arange(act[0], act[0] + len(act)))
+        self._actuated_index = slice(int(act[0]), int(act[0]) + len(act)) if contiguous else act
+        robot = self.layout.robot
+        self._robot_index = (slice(int(robot[0]), int(robot[0]) + len(robot))
+                             if len(robot) and np.array_equal(robot, np.arange(robot[0], robot[0] + len(robot))) else robot)
+        self._lambda_rows, row = [], 0
+        for i in self._exact:
+            k = 2 if self.grasps[i].type == "pivot" else 3
+            self._lambda_rows.append((i, row, row + k))
+            row += k
 
     # -- construction helpers ------------------------------------------------
     def _limits(self, scenario):
@@ -412,7 +431,8 @@ class Plant:
     # -- dynamics ------------------------------------------------------------
     def clip(self, u):
         """Apply the actuator limits to a command, shape (nu,)."""
-        return np.clip(u, -self.command_limit, self.command_limit)
+        # np.clip's own definition, without its wrapper's overhead
+        return np.minimum(np.maximum(u, self._command_floor), self.command_limit)
 
     def prepare(self, q, v):
         """Compute every torque-independent term at ``(q, v)``.
@@ -420,30 +440,38 @@ class Plant:
         Returns an opaque tuple for :meth:`solve`; two solves at the same
         state (the held and the new command) share one call.
         """
+        return self._terms(q, v, True)
+
+    def _terms(self, q, v, full):
+        # ``full`` False (the integrator's stages): only (tau_ext, Jc, gamma)
+        # are needed; the sensors' extras (grasp forces, the contact wrench
+        # and points, the constraint error) are skipped. Every number that is
+        # computed is computed by the same operations in both cases.
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         tau_ext = self._tau_external.copy()
         if self._has_rotor:  # Eq. 7's F_omega of the rotor: its planar (z) row
-            i_theta = self.layout.segments[0][2]
+            i_theta = self._i_theta
             tau_ext[i_theta] -= gyroscopic_moment(q[i_theta], v[i_theta], self._rotor)[2]
-        grasp_forces = [None] * len(self.grasps)
-        Jc = np.empty((self._n_lambda, self.nq))
-        gamma = np.empty(self._n_lambda)
-        row = 0
+        grasp_forces = [None] * self._n_grasps
+        jc_rows, gamma = [], []  # the exact grasps' constraint rows and right-hand sides, in order
         err2 = 0.0
         oMf = data.oMf
+        frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
+        bg_d, bg_p = self._bg_d, self._bg_p
         for i, (kind, fe, fg, K, B, rest) in enumerate(self._grasp_terms):
-            Je = pin.getFrameJacobian(model, data, fe, _LWA)
-            Jg = pin.getFrameJacobian(model, data, fg, _LWA)
-            pe, pg = oMf[fe].translation[:2], oMf[fg].translation[:2]
+            Je = frame_jacobian(model, data, fe, _LWA)
+            Jg = frame_jacobian(model, data, fg, _LWA)
             if kind == "rcc":
                 # RCC mounted on the wrist: its compliance centre p_c is fixed in the
                 # end-effector frame; f acts on the object at p_g and -f on the
                 # end-effector's body at the same point, so the pair has no net
                 # moment (angular momentum) and the spring's work balances its
                 # energy (isotropic stiffness).
-                arm = oMf[fe].rotation[:2, :2] @ rest
+                Me = oMf[fe]
+                pe, pg = Me.translation[:2], oMf[fg].translation[:2]
+                arm = Me.rotation[:2, :2] @ rest
                 pc = pe + arm
                 J_centre = Je[:2] + np.outer((-arm[1], arm[0]), Je[5])
                 f = K * (pc - pg) + B * ((J_centre - Jg[:2]) @ v)
@@ -452,7 +480,9 @@ class Plant:
                 grasp_forces[i] = f
                 continue
             dJ = Je - Jg
-            gap = pe - pg
+            # the position gap p_E - p_g, elementwise in scalars (the same IEEE operations as the arrays')
+            te, tg = oMf[fe].translation.tolist(), oMf[fg].translation.tolist()
+            g0, g1 = te[0] - tg[0], te[1] - tg[1]
             dv = dJ @ v
             if kind == "rcc_inertial":
                 # the spec's form: f = K (p_E - p_g - d0) + B (v_E - v_g) with d0
@@ -460,44 +490,62 @@ class Plant:
                 # end-effector at p_E (exact for energy; the pair's moment
                 # (p_g - p_E) x f is not balanced, so angular momentum is not
                 # conserved on a floating base)
-                f = K * (gap - rest) + B * dv[:2]
+                # (elementwise, in scalars: the same IEEE operations as the arrays';
+                # K, B and d0 are tuples of floats here)
+                (k0, k1), (b0, b1), (r0, r1) = K, B, rest
+                w0, w1 = dv[:2].tolist()
+                f = np.array((k0 * (g0 - r0) + b0 * w0, k1 * (g1 - r1) + b1 * w1))
                 tau_ext -= dJ[:2].T @ f
                 grasp_forces[i] = f
                 continue
-            drift = (pin.getFrameClassicalAcceleration(model, data, fe, _LWA).vector
-                     - pin.getFrameClassicalAcceleration(model, data, fg, _LWA).vector)
-            err2 += gap @ gap
-            Jc[row:row + 2] = dJ[:2]
-            gamma[row:row + 2] = drift[:2] + self._bg_d * dv[:2] + self._bg_p * gap
-            row += 2
+            drift = (frame_acc(model, data, fe, _LWA) - frame_acc(model, data, fg, _LWA)).vector
+            if full:
+                gap = np.array((g0, g1))
+                err2 += gap @ gap
+            a0, a1, _, _, _, a5 = drift.tolist()
+            w0, w1, _, _, _, w5 = dv.tolist()
+            jc_rows.append(dJ[:2])
+            gamma += (a0 + bg_d * w0 + bg_p * g0, a1 + bg_d * w1 + bg_p * g1)
             if kind == "rigid":
                 ang_err = _wrap(_angle(oMf[fe].rotation) - _angle(oMf[fg].rotation) - rest)
-                err2 += ang_err * ang_err
-                Jc[row] = dJ[5]
-                gamma[row] = drift[5] + self._bg_d * dv[5] + self._bg_p * ang_err
-                row += 1
-        contact = np.zeros(3)
-        cps = np.empty((self._n_contacts, 2))
-        fns = np.zeros(self._n_contacts)
+                if full:
+                    err2 += ang_err * ang_err
+                jc_rows.append(dJ[5:6])
+                gamma.append(a5 + bg_d * w5 + bg_p * ang_err)
+        if not jc_rows:
+            Jc = np.empty((0, self.nq))
+        elif len(jc_rows) == 1:
+            # the integrator's stages hand Jc straight to the KKT solve (it reads
+            # the values only); what prepare returns is an array of its own
+            Jc = jc_rows[0].copy() if full else jc_rows[0]
+        else:
+            Jc = np.concatenate(jc_rows)
+        gamma = np.array(gamma, float)
+        if full:
+            contact = np.zeros(3)
+            cps = np.empty((self._n_contacts, 2))
+            fns = np.zeros(self._n_contacts)
         c = 0
         for w0, n, k_w, b_w, fids in self._wall_terms:
             for fid in fids:
                 p = oMf[fid].translation[:2]
-                cps[c] = p
+                if full:
+                    cps[c] = p
                 depth = (w0 - p) @ n
                 if depth > 0.0:
-                    J = pin.getFrameJacobian(model, data, fid, _LWA)[:2]
+                    J = frame_jacobian(model, data, fid, _LWA)[:2]
                     fn = max(k_w * depth - b_w * ((J @ v) @ n), 0.0)  # unilateral: never pulls
                     if fn > 0.0:
                         f = fn * n
                         tau_ext += J.T @ f
-                        r = p - self._composite_cm(q)
-                        contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
-                        fns[c] = fn
+                        if full:
+                            r = p - self._composite_cm(q)
+                            contact += (f[0], f[1], r[0] * f[1] - r[1] * f[0])
+                            fns[c] = fn
                 c += 1
         for fa, fb, ia, ib, K, B in self._bushing_terms:
-            Ja = pin.getFrameJacobian(model, data, fa, _LWA)[:2]
-            Jb = pin.getFrameJacobian(model, data, fb, _LWA)[:2]
+            Ja = frame_jacobian(model, data, fa, _LWA)[:2]
+            Jb = frame_jacobian(model, data, fb, _LWA)[:2]
             Ra = oMf[fa].rotation[:2, :2]  # segment a's frame (frames are aligned with their segment)
             d = Ra.T @ (oMf[fb].translation[:2] - oMf[fa].translation[:2])
             dd = Ra.T @ ((Jb - Ja) @ v)
@@ -507,6 +555,8 @@ class Plant:
             tau_ext[ib[2]] -= bend
             # -dV/dtheta_a through segment a's frame: zero for equal axial and lateral stiffness
             tau_ext[ia[2]] += bend + d[0] * d[1] * (K[1] - K[0])
+        if not full:
+            return tau_ext, Jc, gamma
         return (tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, np.sqrt(err2))
 
     # -- the object as the controllers' sensors see it -------------------------
@@ -557,8 +607,8 @@ class Plant:
 
     def _qdd(self, tau_ext, Jc, gamma, u):
         tau = tau_ext
-        tau[self.layout.actuated] += u  # tau_ext is this evaluation's own array
-        if len(gamma):
+        tau[self._actuated_index] += u  # tau_ext is this evaluation's own array
+        if self._n_lambda:
             return pin.forwardDynamics(self.model, self.data, tau, Jc, gamma).copy()
         # no exact grasp: plain H qdd = tau - C
         return np.linalg.solve(_symmetric(self.data.M), tau - self.data.nle)
@@ -573,15 +623,12 @@ class Plant:
         tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, err = prepared
         qdd = self._qdd(tau_ext.copy(), Jc, gamma, u)
         forces = list(grasp_forces)
-        if len(gamma):
+        if self._n_lambda:
             lam = self.data.lambda_c
             # pinocchio: M qdd = tau - b + Jc^T lambda with Jc = J_ee - J_grasp,
             # so the end-effector receives lambda and the object -lambda.
-            row = 0
-            for i in self._exact:
-                k = 2 if self.grasps[i].type == "pivot" else 3
-                forces[i] = -lam[row:row + k].copy()
-                row += k
+            for i, a, b in self._lambda_rows:
+                forces[i] = -lam[a:b]  # a new array
         return PlantEvaluation(qdd, forces, contact, cps, fns, err)
 
     def evaluate(self, q, v, u):
@@ -590,7 +637,7 @@ class Plant:
 
     def acceleration(self, q, v, u):
         """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,) (the integrator's path)."""
-        tau_ext, Jc, gamma = self.prepare(q, v)[:3]
+        tau_ext, Jc, gamma = self._terms(q, v, False)
         return self._qdd(tau_ext, Jc, gamma, u)
 
     # -- energy and momentum (validation) -------------------------------------
@@ -757,12 +804,14 @@ class RobotModel:
         poses = np.empty((na, 3))
         J = np.empty((3 * na, self.n))
         bias = np.empty(3 * na)
+        oMf = data.oMf
         for a, fid in enumerate(self.frames["ee"]):
-            M = data.oMf[fid]
-            t, R = M.translation, M.rotation
-            poses[a] = (t[0], t[1], np.arctan2(R[1, 0], R[0, 0]))
-            J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[TASK_ROWS]
-            bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[TASK_ROWS]
+            M = oMf[fid]
+            t, R = M.translation.tolist(), M.rotation.tolist()
+            poses[a] = (t[0], t[1], np.arctan2(R[1][0], R[0][0]))
+            # (``take`` is fancy indexing without its overhead)
+            J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA).take(TASK_ROWS, 0)
+            bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector.take(TASK_ROWS)
         return poses, J, bias
 
 
