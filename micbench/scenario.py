@@ -685,8 +685,19 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>") -> Scenario:
     ScenarioError
         With ``source`` and the dotted field path, on any invalid entry.
     """
+    return build_spec(Scenario, data, source=source)
+
+
+def build_spec(cls, data, *, source):
+    """Build the typed dataclass ``cls`` (fields made with this module's parsers) from a mapping, strictly.
+
+    Raises
+    ------
+    ScenarioError
+        With ``source`` and the dotted field path, on any invalid entry.
+    """
     try:
-        return _build(Scenario, data)
+        return _build(cls, data)
     except _FieldInvalid as exc:
         raise ScenarioError(exc.message, source=source, field=exc.path) from None
     except _Invalid as exc:

@@ -34,7 +34,7 @@ import numpy as np
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
            "parse_sweep", "stability_sweep", "plot_stability_map", "modes_report", "CONTINUOUS_TOLERANCE", "Mode",
-           "equilibrium", "saturated_actuators", "linearize_continuous"]
+           "equilibrium", "saturated_actuators", "linearize_continuous", "override_template"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -465,6 +465,12 @@ def parse_sweep(text):
         raise ScenarioError("start and stop must be numbers and count an integer", source="--sweep", field=text) from None
     if count < 2:
         raise ScenarioError(f"count must be at least 2, got {count}", source="--sweep", field=text)
+    key, template = override_template(key)
+    return key, np.linspace(start, stop, count), template
+
+
+def override_template(key):
+    """``"a.b"`` or ``"a.b[n]"`` -> ``(key, template)``: value -> the ``--set`` string (an n-vector of it for ``[n]``)."""
     n = None
     if key.endswith("]") and "[" in key:
         key, _, dim = key[:-1].partition("[")
@@ -473,7 +479,7 @@ def parse_sweep(text):
     def template(value):
         return f"{key}={[float(value)] * n}" if n else f"{key}={float(value)!r}"
 
-    return key, np.linspace(start, stop, count), template
+    return key, template
 
 
 def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(), progress=None, at_equilibrium=False):

@@ -78,15 +78,9 @@ def parse_random(text):
             return float(rng.normal(args[0], args[1]))
         return float(args[int(rng.integers(len(args)))])
 
-    key = key.strip()
-    n = None
-    if key.endswith("]") and "[" in key:
-        key, _, dim = key[:-1].partition("[")
-        n = int(dim)
+    from .stability import override_template
 
-    def template(value):
-        return f"{key}={[float(value)] * n}" if n else f"{key}={float(value)!r}"
-
+    key, template = override_template(key.strip())
     return key, draw, template
 
 

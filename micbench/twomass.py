@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ScenarioError
-from .scenario import _build, _f, _FieldInvalid, _Invalid, _invalid, choice, nonnegative, positive
+from .scenario import _f, _invalid, build_spec, choice, nonnegative, positive
 
 __all__ = ["TwoMassModel", "two_mass_model", "two_mass_system", "two_mass_report", "two_mass_sweep",
            "stability_boundary", "CONTROLLERS", "ILL_POSED"]
@@ -130,12 +130,7 @@ def two_mass_model(overrides=(), *, source="--set"):
             raise ScenarioError(f"the two-mass model has flat keys ({', '.join(f.name for f in dataclasses.fields(TwoMassModel))})",
                                 source=source, field=".".join(map(str, path)))
         data[path[0]] = value
-    try:
-        return _build(TwoMassModel, data)
-    except _FieldInvalid as exc:
-        raise ScenarioError(exc.message, source=source, field=exc.path) from None
-    except _Invalid as exc:
-        raise ScenarioError(str(exc), source=source, field=getattr(exc, "path", None)) from None
+    return build_spec(TwoMassModel, data, source=source)
 
 
 # --------------------------------------------------------------------------
