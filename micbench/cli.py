@@ -536,13 +536,25 @@ def compare(
     per scenario (better value marked *) with a verdict, and writes
     <A>_vs_<B>.csv/.md/.json and <scenario>_<A>_vs_<B>.png into the output
     folder. A run that diverges or fails is a row saying so; bad input exits
-    with code 2 before any run starts.
+    with code 2 before any run starts. Each run's status and metrics are also
+    saved as it finishes (OUT/runs/), so Ctrl-C keeps every finished run.
     """
+    import json
+
     from .compare import compare as run_compare
-    from .compare import scenario_files
+    from .compare import safe_name, scenario_files
+    from .report import _json_clean, atomic_write_text
 
     paths = scenario or scenario_files()
-    progress, bar = None, None
+    bar = None
+
+    def save(rec):
+        atomic_write_text(out / "runs" / f"{safe_name(rec.scenario)}__{safe_name(rec.controller)}.json",
+                          json.dumps(_json_clean({"scenario": rec.scenario, "controller": rec.controller, "status": rec.status,
+                                                  "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
+
+    def progress(rec, done, total):
+        save(rec)
     if not quiet and sys.stderr.isatty():
         from rich.console import Console as _Console
         from rich.markup import escape as _escape
@@ -552,7 +564,8 @@ def compare(
         task = bar.add_task("compare", total=len(paths) * len(controllers))
         bar.start()
 
-        def progress(rec, done, total):
+        def progress(rec, done, total):  # noqa: F811 -- the same, with a progress bar
+            save(rec)
             bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
 
     try:

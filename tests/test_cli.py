@@ -147,3 +147,44 @@ def test_debug_shows_the_traceback_and_internal_errors_are_one_line(tmp_path):
                                "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=tmp_path)
     assert p.returncode in (4, 5), p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def _interrupt(cmd, ready, timeout=120):
+    """Start ``cmd``, send SIGINT once ``ready()`` holds, return (returncode, stderr)."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + timeout
+    while time.time() < deadline and not ready() and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=timeout)
+    return proc.returncode, err
+
+
+def test_ctrl_c_during_compare_keeps_the_finished_runs(tmp_path):
+    out = tmp_path / "cmp"
+    cmd = [sys.executable, "-m", "micbench.cli", "compare", "mic", "ic", "--scenario", "scenarios/impact.yaml",
+           "--scenario", "scenarios/free_motion.yaml", "--set", "simulation.duration=3", "--jobs", "1", "--no-plot",
+           "--out", str(out)]
+    code, err = _interrupt(cmd, lambda: len(list((out / "runs").glob("*.json"))) >= 1)
+    assert code == 130, err
+    runs = sorted((out / "runs").glob("*.json"))
+    assert 1 <= len(runs) < 4
+    for r in runs:
+        assert json.loads(r.read_text())["status"] == "ok"
+    assert not (out / "mic_vs_ic.csv").exists()  # no table of a comparison that did not finish
+    assert [p for p in out.rglob("*") if p.name.endswith(".tmp")] == []
+
+
+def test_ctrl_c_during_run_leaves_no_partial_file(tmp_path):
+    import time
+
+    out = tmp_path / "run"
+    start = time.time()
+    code, err = _interrupt([sys.executable, "-m", "micbench.cli", "run", "scenarios/impact.yaml", "--no-plot", "--out", str(out)],
+                           lambda: time.time() - start > 2.5)
+    assert code == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not out.exists() or list(out.rglob("*")) == []
