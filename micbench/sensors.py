@@ -53,9 +53,40 @@ class SensorModel:
         seen = replace(truth, x=x, xd=xd, grasp_forces=tuple(forces))
         if self.delay == 0:
             return seen
+        self._template = seen
         # the sensor's own pipeline: before enough samples exist, the first one is repeated
         if not self._queue:
             self._queue.extend([seen] * self.delay)
         self._queue.append(seen)
         old = self._queue.popleft()
         return replace(old, t=truth.t)
+
+    # -- the delay line as explicit state (for the linearisation) -------------------
+    def get_state(self):
+        """The delay line's content (the measurements it still holds, oldest first), flat; empty without a delay."""
+        if not self.delay or not self._queue:
+            return np.zeros(0)
+        return np.concatenate([_flatten(m) for m in self._queue])
+
+    def set_state(self, state):
+        """Refill the delay line from :meth:`get_state`'s vector (after at least one :meth:`read`)."""
+        if not self.delay:
+            return
+        size = len(state) // self.delay
+        self._queue = deque(_unflatten(state[i * size:(i + 1) * size], self._template) for i in range(self.delay))
+
+
+def _flatten(m):
+    return np.concatenate([m.q, m.v, m.x, m.xd, *m.grasp_forces, m.true_contact_force])
+
+
+def _unflatten(vec, template):
+    out, i = {}, 0
+    for name in ("q", "v", "x", "xd"):
+        n = len(getattr(template, name))
+        out[name], i = vec[i:i + n], i + n
+    forces = []
+    for f in template.grasp_forces:
+        forces.append(vec[i:i + len(f)])
+        i += len(f)
+    return replace(template, grasp_forces=tuple(forces), true_contact_force=vec[i:i + len(template.true_contact_force)], **out)

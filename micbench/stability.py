@@ -60,11 +60,10 @@ class ClosedLoop:
         from .sensors import SensorModel
         from .sim import build_controller, control_sample
 
-        if scenario.sensors.delay:
-            raise ScenarioError("a sensor delay is state the linearisation does not carry yet; set sensors.delay: 0",
-                                source=source or scenario.name, field="sensors.delay")
-        # noise-free sensors: the linearisation is of the deterministic loop
-        quiet = dataclasses.replace(scenario, sensors=type(scenario.sensors)())
+        # noise-free sensors (their biases and delay kept): the linearisation is of the deterministic loop
+        spec = scenario.sensors
+        quiet = dataclasses.replace(scenario, sensors=dataclasses.replace(
+            spec, pose_noise=(0.0,) * len(spec.pose_noise), rate_noise=(0.0,) * len(spec.rate_noise), wrench_noise=0.0))
         self.scenario = quiet
         self.plant = Plant(quiet)
         self.controller_name = controller
@@ -75,19 +74,27 @@ class ClosedLoop:
         first = control_sample(self.plant, self.ctrl, self.sensors, 0.0, q0, v0, None, np.zeros(self.plant.nu))
         own_state = self.ctrl.initial_state(first.measurement)
         self.native_state_size = len(own_state)
+        # the sensors' delay line (if any) is loop state too: after the first read it holds the t = 0 sample
+        delay_line = self.sensors.get_state()
         if loop_state is None:
             self.t0 = 0.0
             q, v, s, u = q0, v0, own_state, np.zeros(self.plant.nu)
         else:
             self.t0 = loop_state["t"]
             q, v, s, u = loop_state["q"], loop_state["v"], loop_state["controller_state"], loop_state["u_held"]
-        self.nq, self.ns, self.nu = len(q), len(s), len(u)
-        self.z0 = np.concatenate([q, v, s, u])
+            if self.sensors.delay:
+                if loop_state.get("sensor_state") is None:
+                    raise ScenarioError("the run's state has no sensor delay line to start from (it stopped before its "
+                                        "second sample)", source=source or scenario.name, field="sensors.delay")
+                delay_line = np.asarray(loop_state["sensor_state"], float)
+        self.nq, self.ns, self.nu, self.nd = len(q), len(s), len(u), len(delay_line)
+        self.z0 = np.concatenate([q, v, s, u, delay_line])
         self.period = quiet.simulation.control_period
         names = [n.replace("_", " ") for n in list(self.plant.model.names)[1:]]  # joint names, in coordinate order
         self.labels = (names + [f"{n} rate" for n in names]
-                       + [f"controller state {i}" for i in range(self.ns)] + [f"held command {i}" for i in range(self.nu)])
-        self.scales = np.concatenate([np.ones(2 * self.nq + self.ns), self.plant.command_limit])
+                       + [f"controller state {i}" for i in range(self.ns)] + [f"held command {i}" for i in range(self.nu)]
+                       + [f"sensor delay line {i}" for i in range(self.nd)])
+        self.scales = np.concatenate([np.ones(2 * self.nq + self.ns), self.plant.command_limit, np.ones(self.nd)])
 
     @classmethod
     def from_result(cls, result, controller=None):
@@ -95,17 +102,29 @@ class ClosedLoop:
         return cls(result.scenario, controller or result.controller, loop_state=result.extras["loop_state"])
 
     def split(self, z):
-        nq, ns = self.nq, self.ns
-        return z[:nq], z[nq:2 * nq], z[2 * nq:2 * nq + ns], z[2 * nq + ns:]
+        """``(q, v, controller state, held command)`` of ``z`` (the sensor delay line, if any, is ``z[-nd:]``)."""
+        nq, ns, nu = self.nq, self.ns, self.nu
+        return z[:nq], z[nq:2 * nq], z[2 * nq:2 * nq + ns], z[2 * nq + ns:2 * nq + ns + nu]
+
+    def delay_line(self, z):
+        return z[len(z) - self.nd:]
+
+    def sample(self, z):
+        """:func:`~micbench.sim.control_sample` at ``z`` (the sensors' delay line set from it first)."""
+        from .sim import control_sample
+
+        q, v, s, u_held = self.split(z)
+        self.sensors.set_state(self.delay_line(z))
+        return control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held)
 
     def step(self, z):
         """z_(k+1) = F(z_k) at the frozen sample time, shape (n,)."""
-        from .sim import control_sample, integrate_sample
+        from .sim import integrate_sample
 
-        q, v, s, u_held = self.split(z)
-        cs = control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held)
+        q, v, _, _ = self.split(z)
+        cs = self.sample(z)
         q1, v1 = integrate_sample(self.plant, self.scenario.simulation, q, v, cs.u, cs.after.qdd)
-        return np.concatenate([q1, v1, cs.state, cs.u])
+        return np.concatenate([q1, v1, cs.state, cs.u, self.sensors.get_state()])
 
     def project(self, z):
         """``z`` moved back onto the grasp constraints: c(q) = 0, then J_c v = 0 (least-norm changes).
@@ -124,7 +143,7 @@ class ClosedLoop:
                 q = q - np.linalg.pinv(self.plant.prepare(q, v)[1]) @ c
             Jc = self.plant.prepare(q, v)[1]
             v = v - np.linalg.pinv(Jc) @ (Jc @ v)
-        return np.concatenate([q, v, s, u])
+        return np.concatenate([q, v, s, u, self.delay_line(z)])
 
     def tangent_basis(self, z=None, delta=1e-6):
         """Orthonormal basis T (n x r) of the constraint manifold's tangent space at ``z``."""
@@ -142,7 +161,7 @@ class ClosedLoop:
             e[i] = delta
             dg[:, i] = (self.plant.prepare(q + e, v)[1] @ v - self.plant.prepare(q - e, v)[1] @ v) / (2 * delta)
         C = np.block([[Jc, np.zeros((m, nq))], [dg, Jc]])
-        return block_diag(null_space(C), np.eye(self.ns + self.nu))
+        return block_diag(null_space(C), np.eye(self.ns + self.nu + self.nd))
 
 
 def closed_loop(scenario, controller="mic", *, at=None, source=None):
@@ -231,6 +250,8 @@ def linearize_continuous(loop, *, delta=1e-6, reduce=True, iterations=3):
     if loop.ns:
         raise ControllerError(f"{loop.controller_name} carries {loop.ns} states of sampled memory (e.g. an estimator's ring); "
                               "the continuous-time model needs a memoryless controller: set estimator.type=exact")
+    if loop.nd:
+        raise ControllerError("a sensor delay of whole samples has no continuous form; set sensors.delay: 0")
     nq, nu = loop.nq, loop.nu
     q0, v0, s0, u0 = loop.split(loop.z0)
 
@@ -275,10 +296,7 @@ def saturated_actuators(loop, z=None):
     A clipped command does not respond to a small perturbation: its loop is
     open there, and the linearisation says so rather than hiding it.
     """
-    from .sim import control_sample
-
-    q, v, s, u_held = loop.split(loop.z0 if z is None else z)
-    cs = control_sample(loop.plant, loop.ctrl, loop.sensors, loop.t0, q, v, s, u_held)
+    cs = loop.sample(loop.z0 if z is None else z)
     return [i for i in range(loop.nu) if cs.u[i] != cs.u_cmd[i]]
 
 
@@ -519,7 +537,8 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     if at_equilibrium:
         nominal = closed_loop(load_scenario(scenario_path, overrides), controller, at=at, source=str(scenario_path))
         q, v, s, u = nominal.split(nominal.z0)
-        start = {"t": nominal.t0, "q": q, "v": v, "controller_state": s, "u_held": u}
+        start = {"t": nominal.t0, "q": q, "v": v, "controller_state": s, "u_held": u,
+                 "sensor_state": nominal.delay_line(nominal.z0) if nominal.nd else None}
     rows = []
     for i, point in enumerate(grid):
         sets = list(overrides) + [p[2](v) for p, v in zip(parsed, point)]

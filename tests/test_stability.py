@@ -172,3 +172,18 @@ def test_flexible_object_changes_verdict_along_M_d_at_the_sampling_boundary():
         if rep.verdict == "unstable":
             assert rep.modes[0].pole.real < -1 and abs(rep.modes[0].pole.imag) < 1e-9
     assert verdicts == {1.70: "unstable", 1.75: "stable"}
+
+
+def test_a_sensor_delay_is_loop_state_and_costs_damping():
+    # sensor_noise.yaml: a 2 ms delay on every measurement; the delay line is part of z, so the map stays exact
+    delayed = closed_loop(load_scenario("scenarios/sensor_noise.yaml"), "mic", at=8.0)
+    prompt = closed_loop(load_scenario("scenarios/sensor_noise.yaml", ["sensors.delay=0"]), "mic", at=8.0)
+    assert delayed.nd > 0 and prompt.nd == 0
+    sys, T = linearize(delayed)
+    rep, rep0 = stability_report(sys, T, delayed), stability_report(*linearize(prompt), prompt)
+    assert rep.verdict == rep0.verdict == "stable"
+    assert rep.least_damped.damping < 0.9 * rep0.least_damped.damping  # the RCC mode: 0.095 against 0.126
+    d = T @ np.random.default_rng(0).standard_normal(T.shape[1]) * 1e-7
+    predicted = np.asarray(sys.A) @ (T.T @ d)
+    actual = T.T @ (delayed.step(delayed.z0 + d) - delayed.step(delayed.z0))
+    assert np.linalg.norm(actual - predicted) < 1e-4 * np.linalg.norm(actual)
