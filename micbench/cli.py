@@ -173,7 +173,8 @@ def stability(
     """Linearise the sampled closed loop and report its stability.
 
     The loop is the controller's sample-to-sample map (plant state,
-    controller state and held command), differentiated by central finite
+    controller state, held command and the sensors' delay line),
+    differentiated by central finite
     differences in the tangent space of the grasp constraints. Prints the
     spectral radius, the verdict, the slowest and least damped modes, and
     the largest poles with their continuous-time equivalents.

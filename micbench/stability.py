@@ -3,11 +3,12 @@
 The closed loop is the controller's sample-to-sample map (the zero-order
 hold of :mod:`micbench.sim`, assumption A3)::
 
-    z_k = (q_k, v_k, s_k, u_(k-1))  ->  z_(k+1)
+    z_k = (q_k, v_k, s_k, u_(k-1), d_k)  ->  z_(k+1)
 
 with q, v the plant's coordinates and rates, s the controller's explicit
-state (estimator ring, filter states) and u_(k-1) the held command the
-sensors read under. :func:`linearize` differentiates that map by central
+state (estimator ring, filter states), u_(k-1) the held command the
+sensors read under and d the sensors' delay line (the measurements still in
+it; empty without a delay). :func:`linearize` differentiates that map by central
 finite differences around an operating point and returns a discrete
 ``control.StateSpace`` with ``dt`` equal to the control period. Nothing here
 knows a particular controller: a user's plug-in is analysed the same way.
