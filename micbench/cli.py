@@ -6,6 +6,7 @@ commands, so ``micbench --help`` answers at once.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -423,7 +424,7 @@ def sweep(
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field under every point."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="The sweep's folder (default: results/sweep/SCENARIO_CONTROLLER/)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted sweep: skip its finished points."),
-    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local worker processes."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Local worker processes (default: the CPU count; 1: in this process)."),
     executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench[dask]')."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="The Dask scheduler's address, e.g. tcp://10.0.0.5:8786."),
 ):
@@ -446,7 +447,7 @@ def sweep(
     with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True) as bar:
         task = bar.add_task("points", total=len(points))
         result = run_sweep(scenario, controller, points, folder, overrides=set_, resume=resume, executor=executor,
-                           jobs=jobs, scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done))
+                           jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done))
     bad = sum(r.get("status") != "ok" for r in result.rows)
     typer.echo(f"{len(result.rows)} points ({bad} not ok) -> {folder / 'sweep.csv'}, {folder / 'sweep.parquet'}")
 
