@@ -1,0 +1,148 @@
+"""Spatial arms for the coming 3-D plant (issue 8): revolute chains from DH parameters or from a URDF file.
+
+Building blocks only, so far: each function adds one arm to a Pinocchio
+model and returns its joint ids and end-effector frame. The spatial plant,
+scenarios and controllers will be built on them. ``tests/test_spatial_arms.py``
+checks both against the planar plant. With alpha = d = theta_0 = 0 they
+give its mass matrix, nonlinear terms and end-effector Jacobian, to
+rounding.
+
+Denavit-Hartenberg convention (standard, distal): joint i turns about its own
+z axis; the next joint's frame is reached by
+
+    Rz(theta_0,i) Tz(d_i) Tx(a_i) Rx(alpha_i)
+
+from joint i's frame (after its rotation q_i). The link's centre of mass and
+principal inertia are given in joint i's frame. After the last link that
+transform places the end-effector frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ["DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm"]
+
+
+@dataclass(frozen=True)
+class DHLink:
+    """One revolute joint and its link, in the DH convention of the module notes.
+
+    Attributes
+    ----------
+    a, alpha, d, theta0 : float
+        m, rad, m, rad.
+    mass : float
+        kg.
+    com : tuple of 3 float
+        Centre of mass in joint i's frame (m).
+    inertia : tuple of 3 float
+        Principal moments about the centre of mass, along joint i's axes (kg m^2).
+    torque_limit : float
+        N m.
+    """
+
+    a: float
+    alpha: float
+    d: float
+    theta0: float
+    mass: float
+    com: tuple
+    inertia: tuple
+    torque_limit: float
+
+
+def dh_transform(a, alpha, d, theta0):
+    """``Rz(theta0) Tz(d) Tx(a) Rx(alpha)`` as a ``pin.SE3``."""
+    rz = pin.SE3(pin.utils.rotate("z", theta0), np.zeros(3))
+    tz = pin.SE3(np.eye(3), np.array([0.0, 0.0, d]))
+    tx = pin.SE3(np.eye(3), np.array([a, 0.0, 0.0]))
+    rx = pin.SE3(pin.utils.rotate("x", alpha), np.zeros(3))
+    return rz * tz * tx * rx
+
+
+def add_dh_arm(model, parent_joint, mount, links, prefix):
+    """Append a revolute chain to ``model`` (in place).
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+    parent_joint : int
+        The joint the arm is mounted on (0: the universe, a fixed base).
+    mount : pinocchio.SE3
+        The first joint's placement in ``parent_joint``'s frame.
+    links : sequence of DHLink
+    prefix : str
+        Names: ``<prefix>_joint<i>``, ``<prefix>_link<i>``, ``<prefix>_ee``.
+
+    Returns
+    -------
+    joints : list of int
+    ee_frame : int
+    """
+    joints = []
+    parent, placement = parent_joint, mount
+    for i, link in enumerate(links, start=1):
+        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"{prefix}_joint{i}")
+        inertia = pin.Inertia(float(link.mass), np.asarray(link.com, float), np.diag(np.asarray(link.inertia, float)))
+        model.appendBodyToJoint(jid, inertia, pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"{prefix}_link{i}", jid, 0, pin.SE3.Identity(), pin.FrameType.BODY))
+        model.effortLimit[model.joints[jid].idx_v] = float(link.torque_limit)
+        joints.append(jid)
+        parent, placement = jid, dh_transform(link.a, link.alpha, link.d, link.theta0)
+    ee = model.addFrame(pin.Frame(f"{prefix}_ee", parent, 0, placement, pin.FrameType.OP_FRAME))
+    return joints, ee
+
+
+def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
+    """A new model: ``model`` with the arm of a URDF file appended at ``parent_frame`` (Pinocchio's parser).
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+    urdf_path : str or Path
+    parent_frame : int
+        The frame of ``model`` the URDF's root is fixed to.
+    mount : pinocchio.SE3
+        The root's placement in that frame.
+    ee_link : str
+        The URDF link whose frame is the end-effector.
+    prefix : str
+        Prepended to every joint and frame name of the arm (``<prefix>_<name>``).
+
+    Returns
+    -------
+    model : pinocchio.Model
+        The combined model (Pinocchio returns a new one).
+    joints : list of int
+        The arm's joints, root first, in the combined model.
+    ee_frame : int
+
+    Raises
+    ------
+    ScenarioError
+        When the file cannot be parsed, has a joint that is not revolute, or
+        has no link ``ee_link``.
+    """
+    from ..errors import ScenarioError
+
+    try:
+        arm = pin.buildModelFromUrdf(str(urdf_path))
+    except (RuntimeError, ValueError) as exc:
+        raise ScenarioError(f"not a URDF Pinocchio can read ({str(exc).splitlines()[0][:120]})", source=str(urdf_path)) from None
+    for j in range(1, arm.njoints):
+        if arm.joints[j].shortname() not in ("JointModelRZ", "JointModelRX", "JointModelRY", "JointModelRevoluteUnaligned"):
+            raise ScenarioError(f"joint {arm.names[j]!r} is {arm.joints[j].shortname()}; micbench arms are revolute chains",
+                                source=str(urdf_path))
+    if not arm.existFrame(ee_link):
+        raise ScenarioError(f"has no link {ee_link!r} for the end-effector", source=str(urdf_path))
+    for j in range(1, arm.njoints):
+        arm.names[j] = f"{prefix}_{arm.names[j]}"
+    for f in arm.frames:
+        f.name = f"{prefix}_{f.name}"
+    combined = pin.appendModel(model, arm, parent_frame, mount)
+    joints = [combined.getJointId(arm.names[j]) for j in range(1, arm.njoints)]
+    return combined, joints, combined.getFrameId(f"{prefix}_{ee_link}")
