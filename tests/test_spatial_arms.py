@@ -90,3 +90,72 @@ def test_bad_urdf_files_are_one_line_errors(tmp_path):
     prismatic.write_text(open("robots/two_link_planar.urdf").read().replace('name="joint2" type="revolute"', 'name="joint2" type="prismatic"'))
     with pytest.raises(ScenarioError, match="revolute"):
         add_urdf_arm(pin.Model(), prismatic, 0, pin.SE3.Identity(), "ee", "arm1")
+
+
+def _spatial_copy_of(scenario, plant):
+    """The planar scenario's arms, object and exact grasps, built with the spatial blocks (frames closed at t = 0)."""
+    from micbench.plant.spatial import Grasp, add_free_body
+
+    model = pin.Model()
+    ee = [add_dh_arm(model, 0, _mount(arm), _planar_links(arm), f"arm{a + 1}")[1] for a, arm in enumerate(scenario.arms)]
+    obj = scenario.object
+    joint, _ = add_free_body(model, "object", obj.mass, (0.05, 0.05, obj.inertia))
+    q0, _ = plant.initial_state()
+    x, y, th = q0[plant.layout.object]
+    data = model.createData()
+    qs = _to_spatial(plant, q0, np.zeros_like(q0))[0]
+    pin.framesForwardKinematics(model, data, qs)
+    grasps = []
+    for g in scenario.grasps:
+        R_obj = pin.utils.rotate("z", th)
+        p = np.array([*obj.grasp_points[g.point - 1], 0.0])
+        R_rel = R_obj.T @ data.oMf[ee[g.arm - 1]].rotation  # the grasp frame matches the end-effector's at t = 0
+        fid = model.addFrame(pin.Frame(f"grasp{g.point}", joint, 0, pin.SE3(R_rel, p), pin.FrameType.OP_FRAME))
+        grasps.append(Grasp(ee[g.arm - 1], fid, g.type))
+    return model, grasps
+
+
+def _to_spatial(plant, q, v):
+    """Planar (joints, x, y, theta) and rates -> spatial joints + free-flyer (position, quaternion; body twist)."""
+    arms = np.concatenate(plant.layout.arms)
+    x, y, th = q[plant.layout.object]
+    xd, yd, thd = v[plant.layout.object]
+    c, s = np.cos(th), np.sin(th)
+    q_s = np.concatenate([q[arms], [x, y, 0.0, 0.0, 0.0, np.sin(th / 2), np.cos(th / 2)]])
+    v_s = np.concatenate([v[arms], [c * xd + s * yd, -s * xd + c * yd, 0.0, 0.0, 0.0, thd]])
+    return q_s, v_s
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_spatial_grasps_reduce_to_the_planar_plant(seed):
+    # rigid_impact.yaml: two rigid grasps, fixed base; planar states that satisfy the grasps, random torques
+    from micbench.plant import Plant
+    from micbench.plant.spatial import constrained_acceleration, grasp_rows
+
+    scenario = load_scenario("scenarios/rigid_impact.yaml")
+    plant = Plant(scenario)
+    model, grasps = _spatial_copy_of(scenario, plant)
+    data = model.createData()
+    rng = np.random.default_rng(seed)
+    q, _ = plant.initial_state()
+    Jc = plant.prepare(q, np.zeros_like(q))[1]
+    N = np.linalg.svd(Jc)[2][Jc.shape[0]:].T  # the grasps' null space
+    v = N @ rng.standard_normal(N.shape[1])
+    u = rng.uniform(-50, 50, plant.nu)
+    qdd = plant.acceleration(q, v, u)
+
+    q_s, v_s = _to_spatial(plant, q, v)
+    pin.computeAllTerms(model, data, q_s, v_s)
+    pin.updateFramePlacements(model, data)
+    _, _, violation = grasp_rows(model, data, v_s, grasps, 50.0)
+    assert np.max(np.abs(violation)) < 1e-12  # the same closed grasps
+    tau = np.concatenate([u, np.zeros(6)])
+    a = constrained_acceleration(model, data, q_s, v_s, tau, grasps)
+    arms = np.concatenate(plant.layout.arms)
+    np.testing.assert_allclose(a[:len(arms)], qdd[arms], rtol=1e-9, atol=1e-9)
+    # the object: world acceleration from the body twist's rate, a_world = R (a_lin + w x v_lin)
+    th = q[plant.layout.object][2]
+    R = pin.utils.rotate("z", th)
+    lin = R @ (a[len(arms):len(arms) + 3] + np.cross(v_s[-3:], v_s[len(arms):len(arms) + 3]))
+    np.testing.assert_allclose([lin[0], lin[1], a[-1]], qdd[plant.layout.object], rtol=1e-9, atol=1e-9)
+    assert abs(lin[2]) < 1e-9 and np.max(np.abs(a[len(arms) + 3:len(arms) + 5])) < 1e-9  # it stays in the plane

@@ -1,11 +1,21 @@
-"""Spatial arms for the coming 3-D plant (issue 8): revolute chains from DH parameters or from a URDF file.
+"""Building blocks of the coming 3-D plant (issue 8): spatial arms, a free object, exact grasps.
 
-Building blocks only, so far: each function adds one arm to a Pinocchio
-model and returns its joint ids and end-effector frame. The spatial plant,
-scenarios and controllers will be built on them. ``tests/test_spatial_arms.py``
-checks both against the planar plant. With alpha = d = theta_0 = 0 they
-give its mass matrix, nonlinear terms and end-effector Jacobian, to
-rounding.
+So far:
+
+- revolute arms from DH parameters or from a URDF file (each function adds
+  one arm to a Pinocchio model and returns its joints and end-effector
+  frame);
+- a free-flying body;
+- exact pivot (spherical) and rigid (weld) grasps with Baumgarte
+  stabilisation and Pinocchio's KKT solve.
+
+The spatial plant, scenarios and controllers will be built on them.
+``tests/test_spatial_arms.py`` checks them against the planar plant:
+
+- with alpha = d = theta_0 = 0 the arms have its mass matrix, nonlinear
+  terms and end-effector Jacobian, to rounding;
+- the welded arm-object system of ``rigid_impact.yaml`` has its
+  accelerations to 1e-9 and stays in the plane.
 
 Denavit-Hartenberg convention (standard, distal): joint i turns about its own
 z axis; the next joint's frame is reached by
@@ -24,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm"]
+__all__ = ["DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "constrained_acceleration"]
 
 
 @dataclass(frozen=True)
@@ -146,3 +156,95 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     combined = pin.appendModel(model, arm, parent_frame, mount)
     joints = [combined.getJointId(arm.names[j]) for j in range(1, arm.njoints)]
     return combined, joints, combined.getFrameId(f"{prefix}_{ee_link}")
+
+
+# --------------------------------------------------------------------------
+# a free body (the object) and exact grasps, for the coming spatial plant
+# --------------------------------------------------------------------------
+def add_free_body(model, name, mass, inertia):
+    """A rigid body on a free-flyer joint from the universe; its frame origin is its centre of mass.
+
+    Parameters
+    ----------
+    inertia : sequence of 3 float
+        Principal moments about the centre of mass, along the body's axes (kg m^2).
+
+    Returns
+    -------
+    joint : int
+    frame : int
+        The body frame ``name``.
+    """
+    jid = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), name)
+    model.appendBodyToJoint(jid, pin.Inertia(float(mass), np.zeros(3), np.diag(np.asarray(inertia, float))), pin.SE3.Identity())
+    return jid, model.addFrame(pin.Frame(name, jid, 0, pin.SE3.Identity(), pin.FrameType.BODY))
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """An exact grasp between an end-effector frame and a grasp frame on the object.
+
+    ``kind`` "pivot" (a spherical joint: the two origins coincide, 3 rows) or
+    "rigid" (a weld: the frames coincide, 6 rows).
+    """
+
+    ee_frame: int
+    grasp_frame: int
+    kind: str
+
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def grasp_rows(model, data, v, grasps, baumgarte):
+    """The constraint Jacobian J_c and Pinocchio's right-hand side gamma (J_c qdd = -gamma) of exact grasps.
+
+    Call after ``pin.computeAllTerms`` and ``pin.updateFramePlacements`` at
+    (q, v). Baumgarte stabilisation at natural frequency ``baumgarte``
+    (rad/s), critically damped: the violation e obeys e'' + 2 w e' + w^2 e = 0.
+    The angular violation of a weld is log3(R_g^T R_e), expressed in the world.
+
+    Returns
+    -------
+    Jc : ndarray, shape (m, nv)
+    gamma : ndarray, shape (m,)
+    violation : ndarray, shape (m,)
+    """
+    rows_J, rows_g, rows_e = [], [], []
+    bg_d, bg_p = 2.0 * baumgarte, baumgarte**2
+    for g in grasps:
+        Je = pin.getFrameJacobian(model, data, g.ee_frame, _LWA)
+        Jg = pin.getFrameJacobian(model, data, g.grasp_frame, _LWA)
+        Me, Mg = data.oMf[g.ee_frame], data.oMf[g.grasp_frame]
+        drift = (pin.getFrameClassicalAcceleration(model, data, g.ee_frame, _LWA).vector
+                 - pin.getFrameClassicalAcceleration(model, data, g.grasp_frame, _LWA).vector)
+        dJ = Je - Jg
+        e = np.concatenate([Me.translation - Mg.translation, Mg.rotation @ pin.log3(Mg.rotation.T @ Me.rotation)])
+        n = 3 if g.kind == "pivot" else 6
+        rows_J.append(dJ[:n])
+        rows_g.append(drift[:n] + bg_d * (dJ[:n] @ v) + bg_p * e[:n])
+        rows_e.append(e[:n])
+    if not rows_J:
+        return np.zeros((0, model.nv)), np.zeros(0), np.zeros(0)
+    return np.vstack(rows_J), np.concatenate(rows_g), np.concatenate(rows_e)
+
+
+def constrained_acceleration(model, data, q, v, tau, grasps, baumgarte=50.0, rank_tol=1e-10):
+    """qdd of M qdd + b = tau + J_c^T lambda under the exact grasps (Pinocchio's KKT solve), shape (nv,).
+
+    Redundant rows are removed first: planar arms welded to a spatial object
+    constrain its out-of-plane motion twice, and a rank-deficient J_c would
+    make the KKT system singular. The rows are replaced by their projection
+    on J_c's row space (singular values above ``rank_tol`` times the largest);
+    consistent constraints lose nothing by it.
+    """
+    pin.computeAllTerms(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    Jc, gamma, _ = grasp_rows(model, data, v, grasps, baumgarte)
+    if not len(gamma):
+        return pin.aba(model, data, q, v, tau)
+    U, sv, _ = np.linalg.svd(Jc, full_matrices=False)
+    keep = sv > rank_tol * sv[0]
+    if not keep.all():
+        Jc, gamma = U[:, keep].T @ Jc, U[:, keep].T @ gamma
+    return pin.forwardDynamics(model, data, tau, Jc, gamma).copy()
