@@ -6,7 +6,7 @@ import pytest
 
 from micbench.errors import ScenarioError
 from micbench.plant.model import RobotModel
-from micbench.plant.spatial import DHLink, add_dh_arm, add_urdf_arm, dh_transform
+from micbench.plant.spatial import DHLink, add_dh_arm, add_urdf_arm, dh_transform, new_model
 from micbench.scenario import load_scenario
 
 SCENARIO = load_scenario("scenarios/impact.yaml")  # fixed base, Table 1's arms
@@ -43,7 +43,7 @@ def _spatial_terms(model, ee_frames, q, v):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_dh_arms_in_the_plane_are_the_planar_arms(seed):
-    model = pin.Model()
+    model = new_model()
     ee = []
     for a, arm in enumerate(SCENARIO.arms):
         _, frame = add_dh_arm(model, 0, _mount(arm), _planar_links(arm), f"arm{a + 1}")
@@ -60,9 +60,9 @@ def test_dh_arms_in_the_plane_are_the_planar_arms(seed):
 
 def test_a_urdf_arm_is_the_same_arm():
     arm = SCENARIO.arms[0]  # robots/two_link_planar.urdf is Table 1's arm 1
-    dh = pin.Model()
+    dh = new_model()
     _, dh_ee = add_dh_arm(dh, 0, _mount(arm), _planar_links(arm), "arm1")
-    urdf, joints, urdf_ee = add_urdf_arm(pin.Model(), "robots/two_link_planar.urdf", 0, _mount(arm), "ee", "arm1")
+    urdf, joints, urdf_ee = add_urdf_arm(new_model(), "robots/two_link_planar.urdf", 0, _mount(arm), "ee", "arm1")
     assert [urdf.names[j] for j in joints] == ["arm1_joint1", "arm1_joint2"]
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -83,20 +83,20 @@ def test_bad_urdf_files_are_one_line_errors(tmp_path):
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name='a'/>")
     with pytest.raises(ScenarioError):
-        add_urdf_arm(pin.Model(), bad, 0, pin.SE3.Identity(), "ee", "arm1")
+        add_urdf_arm(new_model(), bad, 0, pin.SE3.Identity(), "ee", "arm1")
     with pytest.raises(ScenarioError, match="no link 'tool'"):
-        add_urdf_arm(pin.Model(), "robots/two_link_planar.urdf", 0, pin.SE3.Identity(), "tool", "arm1")
+        add_urdf_arm(new_model(), "robots/two_link_planar.urdf", 0, pin.SE3.Identity(), "tool", "arm1")
     prismatic = tmp_path / "prismatic.urdf"
     prismatic.write_text(open("robots/two_link_planar.urdf").read().replace('name="joint2" type="revolute"', 'name="joint2" type="prismatic"'))
     with pytest.raises(ScenarioError, match="revolute"):
-        add_urdf_arm(pin.Model(), prismatic, 0, pin.SE3.Identity(), "ee", "arm1")
+        add_urdf_arm(new_model(), prismatic, 0, pin.SE3.Identity(), "ee", "arm1")
 
 
 def _spatial_copy_of(scenario, plant):
     """The planar scenario's arms, object and exact grasps, built with the spatial blocks (frames closed at t = 0)."""
     from micbench.plant.spatial import Grasp, add_free_body
 
-    model = pin.Model()
+    model = new_model()
     ee = [add_dh_arm(model, 0, _mount(arm), _planar_links(arm), f"arm{a + 1}")[1] for a, arm in enumerate(scenario.arms)]
     obj = scenario.object
     joint, _ = add_free_body(model, "object", obj.mass, (0.05, 0.05, obj.inertia))
@@ -159,3 +159,96 @@ def test_spatial_grasps_reduce_to_the_planar_plant(seed):
     lin = R @ (a[len(arms):len(arms) + 3] + np.cross(v_s[-3:], v_s[len(arms):len(arms) + 3]))
     np.testing.assert_allclose([lin[0], lin[1], a[-1]], qdd[plant.layout.object], rtol=1e-9, atol=1e-9)
     assert abs(lin[2]) < 1e-9 and np.max(np.abs(a[len(arms) + 3:len(arms) + 5])) < 1e-9  # it stays in the plane
+
+
+def _spatial_system(floating):
+    """Two 3-D arms (non-planar DH links) on a base (fixed, or a free 200 kg body) holding a free object by two pivots."""
+    from micbench.plant.spatial import Grasp, add_free_body
+
+    model = new_model()
+    base = 0
+    if floating:
+        base, _ = add_free_body(model, "base", 200.0, (40.0, 50.0, 60.0))
+    links = [DHLink(0.0, np.pi / 2, 0.4, 0.0, 8.0, (0.0, -0.2, 0.0), (0.3, 0.05, 0.3), 100.0),
+             DHLink(0.9, 0.0, 0.0, 0.3, 6.0, (0.45, 0.0, 0.0), (0.02, 0.5, 0.5), 100.0),
+             DHLink(0.8, -np.pi / 2, 0.1, -0.2, 4.0, (0.4, 0.0, 0.05), (0.02, 0.3, 0.3), 100.0)]
+    ee = []
+    for a, y in enumerate((-0.6, 0.6)):
+        mount = pin.SE3(pin.utils.rotate("z", 0.4 if a == 0 else -0.4), np.array([0.0, y, 0.5]))
+        ee.append(add_dh_arm(model, base, mount, links, f"arm{a + 1}")[1])
+    obj, _ = add_free_body(model, "object", 3.0, (0.3, 0.4, 0.5))
+    q = pin.neutral(model)
+    rng = np.random.default_rng(5)
+    arm_q = [model.joints[model.getJointId(f"arm{a}_joint{j}")].idx_q for a in (1, 2) for j in (1, 2, 3)]
+    q[arm_q] = rng.uniform(-0.8, 0.8, 6)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    points = [data.oMf[f].translation.copy() for f in ee]
+    centre = np.mean(points, axis=0)
+    oq = model.joints[obj].idx_q
+    q[oq:oq + 3] = centre
+    grasps = []
+    for a, p in enumerate(points):
+        fid = model.addFrame(pin.Frame(f"grasp{a + 1}", obj, 0, pin.SE3(np.eye(3), p - centre), pin.FrameType.OP_FRAME))
+        grasps.append(Grasp(ee[a], fid, "pivot"))
+    return model, grasps, q
+
+
+@pytest.mark.parametrize("floating", [False, True])
+def test_spatial_grasped_system_conserves_energy_and_momentum(floating):
+    from micbench.plant.spatial import constrained_acceleration, grasp_rows, rkmk4_step
+
+    model, grasps, q = _spatial_system(floating)
+    data = model.createData()
+    pin.computeAllTerms(model, data, q, np.zeros(model.nv))
+    pin.updateFramePlacements(model, data)
+    Jc, _, violation = grasp_rows(model, data, np.zeros(model.nv), grasps, 50.0)
+    assert np.max(np.abs(violation)) < 1e-12
+    N = np.linalg.svd(Jc)[2][np.linalg.matrix_rank(Jc):].T
+    v = N @ np.random.default_rng(1).standard_normal(N.shape[1]) * 0.3
+
+    def kinetic(q, v):
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        return 0.5 * v @ M @ v
+
+    def momentum(q, v):
+        return pin.computeCentroidalMomentum(model, data, q, v).vector.copy()
+
+    def acc(qq, vv):
+        return constrained_acceleration(model, data, qq, vv, np.zeros(model.nv), grasps)
+
+    E0, h0 = kinetic(q, v), momentum(q, v)
+    drift = 0.0
+    for _ in range(1000):  # 1 s at 1 ms, no torques, no gravity
+        q, v = rkmk4_step(model, q, v, 1e-3, acc)
+        pin.computeAllTerms(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        drift = max(drift, np.max(np.abs(grasp_rows(model, data, v, grasps, 50.0)[2])))
+    assert abs(kinetic(q, v) - E0) < 1e-6 * E0
+    assert drift < 1e-6
+    if floating:  # nothing outside acts: linear and angular momentum stay
+        assert np.max(np.abs(momentum(q, v) - h0)) < 1e-8 * max(1.0, np.max(np.abs(h0)))
+
+
+def test_rkmk4_is_fourth_order_on_a_tumbling_body():
+    # a torque-free asymmetric body: halving the step divides the error by about 16 (the naive average of
+    # tangent vectors from different configurations would give 4)
+    from micbench.plant.spatial import add_free_body, rkmk4_step
+
+    model = new_model()
+    add_free_body(model, "body", 3.0, (0.3, 0.4, 0.5))
+    data = model.createData()
+
+    def acc(q, v):
+        return pin.aba(model, data, q, v, np.zeros(6)).copy()
+
+    def run(h):
+        q, v = pin.neutral(model), np.array([0.1, 0.2, 0.3, 1.0, 2.0, 0.5])
+        for _ in range(int(round(1.0 / h))):
+            q, v = rkmk4_step(model, q, v, h, acc)
+        return q
+
+    reference = run(1e-3)
+    errors = [np.linalg.norm(pin.difference(model, reference, run(h))) for h in (0.04, 0.02)]
+    assert 12 < errors[0] / errors[1] < 20

@@ -7,7 +7,9 @@ So far:
   frame);
 - a free-flying body;
 - exact pivot (spherical) and rigid (weld) grasps with Baumgarte
-  stabilisation and Pinocchio's KKT solve.
+  stabilisation and Pinocchio's KKT solve;
+- a fourth-order Runge-Kutta-Munthe-Kaas step for configurations on a Lie
+  group (free-flyers).
 
 The spatial plant, scenarios and controllers will be built on them.
 ``tests/test_spatial_arms.py`` checks them against the planar plant:
@@ -15,7 +17,10 @@ The spatial plant, scenarios and controllers will be built on them.
 - with alpha = d = theta_0 = 0 the arms have its mass matrix, nonlinear
   terms and end-effector Jacobian, to rounding;
 - the welded arm-object system of ``rigid_impact.yaml`` has its
-  accelerations to 1e-9 and stays in the plane.
+  accelerations to 1e-9 and stays in the plane;
+- 3-D arms holding an object by two pivots, on a fixed or floating base,
+  conserve energy to 1e-6 and momentum to 1e-8 over 1 s;
+- the integrator converges at fourth order.
 
 Denavit-Hartenberg convention (standard, distal): joint i turns about its own
 z axis; the next joint's frame is reached by
@@ -34,7 +39,15 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "constrained_acceleration"]
+__all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "constrained_acceleration",
+           "rkmk4_step"]
+
+
+def new_model(gravity=(0.0, 0.0, 0.0)):
+    """An empty Pinocchio model with the given gravity (microgravity by default; Pinocchio's own default is -9.81 z)."""
+    model = pin.Model()
+    model.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
+    return model
 
 
 @dataclass(frozen=True)
@@ -242,9 +255,45 @@ def constrained_acceleration(model, data, q, v, tau, grasps, baumgarte=50.0, ran
     pin.updateFramePlacements(model, data)
     Jc, gamma, _ = grasp_rows(model, data, v, grasps, baumgarte)
     if not len(gamma):
-        return pin.aba(model, data, q, v, tau)
+        return pin.aba(model, data, q, v, tau).copy()
     U, sv, _ = np.linalg.svd(Jc, full_matrices=False)
     keep = sv > rank_tol * sv[0]
     if not keep.all():
         Jc, gamma = U[:, keep].T @ Jc, U[:, keep].T @ gamma
     return pin.forwardDynamics(model, data, tau, Jc, gamma).copy()
+
+
+def rkmk4_step(model, q, v, h, acceleration):
+    """One fourth-order Runge-Kutta-Munthe-Kaas step on the configuration manifold.
+
+    The configuration is written q(t) = integrate(q_n, delta(t)) with delta in
+    the tangent space at q_n, and RK4 integrates the Euclidean system
+
+        delta' = J(delta)^-1 v,   v' = acceleration(integrate(q_n, delta), v),
+
+    J = d integrate(q_n, delta) / d delta (Pinocchio's ``dIntegrate``, second
+    argument), from delta = 0. On Euclidean joints J = I and this is plain
+    RK4; on a free-flyer it keeps fourth order, which averaging tangent
+    vectors taken at different configurations would not.
+
+    Parameters
+    ----------
+    acceleration : callable
+        ``(q, v) -> qdd``, shape (nv,).
+
+    Returns
+    -------
+    q, v : ndarray
+    """
+    def rates(delta, vel):
+        qq = pin.integrate(model, q, delta)
+        J = pin.dIntegrate(model, q, delta, pin.ArgumentPosition.ARG1)
+        return np.linalg.solve(J, vel), acceleration(qq, vel)
+
+    d0 = np.zeros(model.nv)
+    k1d, k1v = rates(d0, v)
+    k2d, k2v = rates(d0 + h / 2 * k1d, v + h / 2 * k1v)
+    k3d, k3v = rates(d0 + h / 2 * k2d, v + h / 2 * k2v)
+    k4d, k4v = rates(d0 + h * k3d, v + h * k3v)
+    delta = h / 6 * (k1d + 2 * k2d + 2 * k3d + k4d)
+    return pin.integrate(model, q, delta), v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
