@@ -252,3 +252,43 @@ def test_rkmk4_is_fourth_order_on_a_tumbling_body():
     reference = run(1e-3)
     errors = [np.linalg.norm(pin.difference(model, reference, run(h))) for h in (0.04, 0.02)]
     assert 12 < errors[0] / errors[1] < 20
+
+
+def _trajectory_gap(step, seconds=1.0):
+    """Largest difference of joint angles and object pose between the planar and spatial rigid_impact systems."""
+    from micbench.plant import Plant
+    from micbench.plant.spatial import constrained_acceleration, rkmk4_step
+    from micbench.sim import integrate_sample
+
+    scenario = load_scenario("scenarios/rigid_impact.yaml", [f"simulation.step={step}"])
+    sim = scenario.simulation
+    plant = Plant(scenario)
+    model, grasps = _spatial_copy_of(scenario, plant)
+    data = model.createData()
+    q, _ = plant.initial_state()
+    Jc = plant.prepare(q, np.zeros_like(q))[1]
+    N = np.linalg.svd(Jc)[2][Jc.shape[0]:].T
+    v = N @ np.random.default_rng(0).standard_normal(N.shape[1]) * 0.2
+    u = np.random.default_rng(1).uniform(-20, 20, plant.nu)  # held torques
+    q_s, v_s = _to_spatial(plant, q, v)
+    tau = np.concatenate([u, np.zeros(6)])
+    arms, obj = np.concatenate(plant.layout.arms), plant.layout.object
+    n = len(arms)
+    gap = 0.0
+    for _ in range(int(round(seconds / sim.control_period))):
+        q, v = integrate_sample(plant, sim, q, v, u, plant.acceleration(q, v, u))
+        for _ in range(sim.substeps):
+            q_s, v_s = rkmk4_step(model, q_s, v_s, sim.step,
+                                  lambda qq, vv: constrained_acceleration(model, data, qq, vv, tau, grasps, sim.baumgarte_frequency))
+        theta = 2 * np.arctan2(q_s[n + 5], q_s[n + 6])  # a rotation about z only
+        diff = np.concatenate([q_s[:n] - q[arms], q_s[n:n + 2] - q[obj][:2], [theta - q[obj][2]]])
+        gap = max(gap, float(np.max(np.abs(diff))), abs(q_s[n + 2]))
+    return gap
+
+
+def test_spatial_and_planar_trajectories_agree():
+    # rigid_impact.yaml's welded system under held torques for 1 s, planar RK4 against spatial RKMK4: the
+    # gap is the two integrators' truncation error (it falls 16x per halving of the step), below 1e-9 at 0.5 ms
+    coarse, fine = _trajectory_gap(1e-3), _trajectory_gap(5e-4)
+    assert fine < 1e-9
+    assert 12 < coarse / fine < 20
