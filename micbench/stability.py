@@ -35,7 +35,7 @@ import numpy as np
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
            "parse_sweep", "stability_sweep", "plot_stability_map", "modes_report", "CONTINUOUS_TOLERANCE", "Mode",
-           "equilibrium", "saturated_actuators", "linearize_continuous", "override_template"]
+           "equilibrium", "saturated_actuators", "linearize_continuous", "override_template", "grid_points"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -488,6 +488,22 @@ def parse_sweep(text):
     return key, np.linspace(start, stop, count), template
 
 
+def grid_points(specs):
+    """The product grid of ``key=start:stop:count`` specs, in order (the first key slowest).
+
+    Returns
+    -------
+    list of (dict, list)
+        Per point: ``{key: value}`` and its ``--set`` overrides.
+    """
+    import itertools
+
+    parsed = [parse_sweep(s) for s in specs]
+    return [({key: float(v) for (key, _, _), v in zip(parsed, combo)},
+             [template(v) for (_, _, template), v in zip(parsed, combo)])
+            for combo in itertools.product(*[values for _, values, _ in parsed])]
+
+
 def override_template(key):
     """``"a.b"`` or ``"a.b[n]"`` -> ``(key, template)``: value -> the ``--set`` string (an n-vector of it for ``[n]``)."""
     n = None
@@ -523,8 +539,6 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     pandas.DataFrame
         One row per grid point: the swept values, ``spectral_radius``, ``verdict``.
     """
-    import itertools
-
     import pandas as pd
 
     from .errors import MicbenchError, ScenarioError
@@ -532,8 +546,7 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
 
     if not 1 <= len(sweeps) <= 2:
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")
-    parsed = [parse_sweep(s) for s in sweeps]
-    grid = list(itertools.product(*[p[1] for p in parsed]))
+    grid = grid_points(sweeps)
     start = None
     if at_equilibrium:
         nominal = closed_loop(load_scenario(scenario_path, overrides), controller, at=at, source=str(scenario_path))
@@ -541,11 +554,10 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
         start = {"t": nominal.t0, "q": q, "v": v, "controller_state": s, "u_held": u,
                  "sensor_state": nominal.delay_line(nominal.z0) if nominal.nd else None}
     rows = []
-    for i, point in enumerate(grid):
-        sets = list(overrides) + [p[2](v) for p, v in zip(parsed, point)]
-        row = {p[0]: float(v) for p, v in zip(parsed, point)}
+    for i, (values, sets) in enumerate(grid):
+        row = dict(values)
         try:
-            scn = load_scenario(scenario_path, sets)
+            scn = load_scenario(scenario_path, list(overrides) + sets)
             if start is not None:
                 loop = ClosedLoop(scn, controller, loop_state=start, source=str(scenario_path))
                 if loop.native_state_size != loop.ns:  # the sweep changed the controller's state size

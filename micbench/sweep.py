@@ -22,7 +22,6 @@ same seed gives the same points.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
 import re
@@ -101,23 +100,22 @@ def sweep_points(grid=(), random=(), *, samples=0, seed=0):
         Per point: ``{key: value}`` and its ``--set`` overrides.
     """
     from .errors import ScenarioError
-    from .stability import parse_sweep
+    from .stability import grid_points, parse_sweep
 
-    grids = [parse_sweep(g) for g in grid]
+    grid_keys = [parse_sweep(g)[0] for g in grid]
     draws = [parse_random(r) for r in random]
     if draws and samples < 1:
         raise ScenarioError("random keys need --samples N (N >= 1)", source="--samples")
-    if not grids and not draws:
+    if not grid_keys and not draws:
         raise ScenarioError("give at least one --grid or --random key", source="micbench sweep")
-    keys = [g[0] for g in grids] + [d[0] for d in draws]
+    keys = grid_keys + [d[0] for d in draws]
     if len(set(keys)) != len(keys):
         raise ScenarioError("a key is swept twice", source="micbench sweep", field=", ".join(keys))
     rng = np.random.default_rng(seed)
     points = []
-    for combo in itertools.product(*[g[1] for g in grids]):
+    for grid_values, grid_sets in grid_points(grid):
         for _ in range(samples if draws else 1):
-            values = {g[0]: float(v) for g, v in zip(grids, combo)}
-            sets = [g[2](v) for g, v in zip(grids, combo)]
+            values, sets = dict(grid_values), list(grid_sets)
             for key, draw, template in draws:
                 value = draw(rng)
                 values[key] = value

@@ -296,20 +296,17 @@ def two_mass_sweep(sweeps, overrides=(), *, progress=None):
         The swept values, ``spectral_radius`` (sampled) or ``spectral_abscissa``
         (continuous, 1/s), and ``verdict``, one row per grid point.
     """
-    import itertools
-
     import pandas as pd
 
-    from .stability import parse_sweep
+    from .stability import grid_points
 
     if not 1 <= len(sweeps) <= 2:
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")
-    parsed = [parse_sweep(s) for s in sweeps]
-    grid = list(itertools.product(*[v for _, v, _ in parsed]))
+    grid = grid_points(sweeps)
     rows = []
-    for i, point in enumerate(grid):
-        p = two_mass_model(list(overrides) + [tmpl(v) for (_, _, tmpl), v in zip(parsed, point)])
-        row = {key: float(v) for (key, _, _), v in zip(parsed, point)}
+    for i, (values, sets) in enumerate(grid):
+        p = two_mass_model(list(overrides) + sets)
+        row = dict(values)
         column = "spectral_radius" if not p.continuous else "spectral_abscissa"
         try:
             rep = two_mass_report(p)
