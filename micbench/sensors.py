@@ -62,11 +62,16 @@ class SensorModel:
         return replace(old, t=truth.t)
 
     # -- the delay line as explicit state (for the linearisation) -------------------
-    def get_state(self):
-        """The delay line's content (the measurements it still holds, oldest first), flat; empty without a delay."""
-        if not self.delay or not self._queue:
+    def snapshot(self):
+        """The delay line as it is now, cheaply (the measurements it holds, oldest first); see :meth:`get_state`."""
+        return tuple(self._queue)
+
+    def get_state(self, snapshot=None):
+        """The delay line's content (now, or of a :meth:`snapshot`), flat; empty without a delay."""
+        queue = self._queue if snapshot is None else snapshot
+        if not self.delay or not queue:
             return np.zeros(0)
-        return np.concatenate([_flatten(m) for m in self._queue])
+        return np.concatenate([_flatten(m) for m in queue])
 
     def set_state(self, state):
         """Refill the delay line from :meth:`get_state`'s vector (after at least one :meth:`read`)."""

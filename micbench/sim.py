@@ -279,7 +279,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         t = k / sim.control_rate  # exact decimal sample times (k * T accumulates 1e-16 noise)
         state_in = state  # the loop's state at t_k: (q, v, controller state, held command[, sensor delay line])
         if sensors.delay:
-            sensor_in = sensors.get_state()
+            sensor_in = sensors.snapshot()  # flattened once, after the loop
         try:
             step = control_sample(plant, ctrl, sensors, t, q, v, state, u_held)
         except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
@@ -340,7 +340,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
                             extras={"final_state": (q.copy(), v.copy()),
                                     "loop_state": {"t": k_done / sim.control_rate, "q": q.copy(), "v": v.copy(),
                                                    "controller_state": None if state_in is None else np.array(state_in),
-                                                   "sensor_state": sensor_in if sensors.delay and k_done > 0 else None,
+                                                   "sensor_state": sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None,
                                                    "u_held": u_held.copy()},
                                     "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
                                     "n_arms": n_arms})
