@@ -386,7 +386,7 @@ def check(
         atomic_write_text(out, text)
     if gate.regressions:
         typer.echo(f"micbench check: {len(gate.regressions)} regression(s) against {baseline}", err=True)
-        raise typer.Exit(1)
+        raise typer.Exit(EXIT_REGRESSION)
 
 
 
@@ -555,8 +555,6 @@ def compare(
                           json.dumps(_json_clean({"scenario": rec.scenario, "controller": rec.controller, "status": rec.status,
                                                   "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
 
-    def progress(rec, done, total):
-        save(rec)
     if not quiet and sys.stderr.isatty():
         from rich.console import Console as _Console
         from rich.markup import escape as _escape
@@ -566,8 +564,9 @@ def compare(
         task = bar.add_task("compare", total=len(paths) * len(controllers))
         bar.start()
 
-        def progress(rec, done, total):  # noqa: F811 -- the same, with a progress bar
-            save(rec)
+    def progress(rec, done, total):
+        save(rec)
+        if bar is not None:
             bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
 
     try:
