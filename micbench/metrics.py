@@ -47,8 +47,14 @@ def _rms(x):
     return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
 
 
+def _norm(s, prefix, minus=None):
+    """|(x, y)| of the columns ``<prefix>x``, ``<prefix>y`` (and ``<prefix>z`` in a spatial run), optionally of their difference from ``minus``."""
+    parts = [s[f"{prefix}{c}"] - (s[f"{minus}{c}"] if minus else 0.0) for c in ("x", "y", "z") if f"{prefix}{c}" in s]
+    return np.hypot(parts[0], parts[1]) if len(parts) == 2 else np.sqrt(sum(p * p for p in parts))
+
+
 def _contact_mask(s):
-    return np.hypot(s["fc_x"], s["fc_y"]) > 0.0
+    return _norm(s, "fc_") > 0.0
 
 
 def _first_contact_index(s):
@@ -87,25 +93,25 @@ def _final_force(r):
 @_metric("peak_contact_force", "N", "max over the run of |f_c| (force part)")
 def _peak_force(r):
     s = r.signals
-    return {"peak_contact_force": float(np.max(np.hypot(s["fc_x"], s["fc_y"])))}
+    return {"peak_contact_force": float(np.max(_norm(s, "fc_")))}
 
 
-@_metric("final_error_x / _y / _theta", "m, m, rad", "object error e = x_des - x at the end")
+@_metric("final_error_x / _y / _z / _theta", "m, m, m, rad",
+         "object error e = x_des - x at the end (z: spatial runs only; theta in a spatial run: the angle of R_des R^T, >= 0)")
 def _final_error(r):
     s = r.signals
-    return {f"final_error_{c}": float(s[f"err_{c}"][-1]) for c in ("x", "y", "theta")}
+    return {f"final_error_{c}": float(s[f"err_{c}"][-1]) for c in ("x", "y", "z", "theta") if f"err_{c}" in s}
 
 
-@_metric("final_error_position", "m", "|(e_x, e_y)| at the end")
+@_metric("final_error_position", "m", "|(e_x, e_y)| (spatial: |(e_x, e_y, e_z)|) at the end")
 def _final_error_pos(r):
-    s = r.signals
-    return {"final_error_position": float(np.hypot(s["err_x"][-1], s["err_y"][-1]))}
+    return {"final_error_position": float(_norm(r.signals, "err_")[-1])}
 
 
 @_metric("rms_error_position / rms_error_theta", "m, rad", "RMS of |(e_x, e_y)| and of e_theta")
 def _rms_error(r):
     s = r.signals
-    return {"rms_error_position": _rms(np.hypot(s["err_x"], s["err_y"])), "rms_error_theta": _rms(s["err_theta"])}
+    return {"rms_error_position": _rms(_norm(s, "err_")), "rms_error_theta": _rms(s["err_theta"])}
 
 
 @_metric("peak_error_theta", "rad", "max |e_theta| over the run")
@@ -116,7 +122,7 @@ def _peak_theta(r):
 @_metric("rms_ee_error_<arm>", "m", "RMS of the end-effector position error |p_E,des - p_E|")
 def _rms_ee(r):
     s = r.signals
-    return {f"rms_ee_error_{a + 1}": _rms(np.hypot(s[f"ee{a + 1}_err_x"], s[f"ee{a + 1}_err_y"])) for a in range(r.extras["n_arms"])}
+    return {f"rms_ee_error_{a + 1}": _rms(_norm(s, f"ee{a + 1}_err_")) for a in range(r.extras["n_arms"])}
 
 
 def _intervals(t, mask):
@@ -184,7 +190,7 @@ def _effort(r):
 @_metric("estimate_error_rms", "N", "RMS of |f_c - f_c_hat| (force part) over the run")
 def _est_rms(r):
     s = r.signals
-    return {"estimate_error_rms": _rms(np.hypot(s["fc_x"] - s["fc_est_x"], s["fc_y"] - s["fc_est_y"]))}
+    return {"estimate_error_rms": _rms(_norm(s, "fc_", "fc_est_"))}
 
 
 @_metric("estimate_error_max_after_impact / estimate_error_relative_after_impact", "N, -",
@@ -195,8 +201,8 @@ def _est_impact(r):
     if i is None:
         return {"estimate_error_max_after_impact": None, "estimate_error_relative_after_impact": None}
     w = (s["t"] >= s["t"][i]) & (s["t"] <= s["t"][i] + IMPACT_WINDOW)
-    err = np.hypot(s["fc_x"] - s["fc_est_x"], s["fc_y"] - s["fc_est_y"])[w]
-    peak = np.max(np.hypot(s["fc_x"], s["fc_y"])[w])
+    err = _norm(s, "fc_", "fc_est_")[w]
+    peak = np.max(_norm(s, "fc_")[w])
     return {"estimate_error_max_after_impact": float(np.max(err)),
             "estimate_error_relative_after_impact": float(np.max(err) / peak) if peak > 0 else None}
 
@@ -207,6 +213,9 @@ def _est_impact(r):
          "the base (when it moves) its pose error from the held pose and the full F_c (Eq. 18)")
 def _residual(r):
     s = r.signals
+    if "imp_res_object" in s:  # a spatial run logs each body's residual in its representation (micbench.spatial_sim)
+        return {f"impedance_residual_rms_{b}": _rms(s[f"imp_res_{b}"]) for b in
+                ["object", *(f"ee{a + 1}" for a in range(r.extras["n_arms"])), *(["base"] if "imp_res_base" in s else [])]}
     M_d, K_d, K_p = _impedance(r)
     Fc = np.stack([s["fc_x"], s["fc_y"], s["fc_n"]], axis=1)
     out = {}
@@ -284,6 +293,6 @@ def _settling_position(r):
     t = s["t"]
     if len(t) < 2:
         return {"settling_time_position": None}
-    e = np.hypot(s["err_x"], s["err_y"])
+    e = _norm(s, "err_")
     dev = np.abs(e - e[-1])
     return {"settling_time_position": _last_time_outside(t, dev > POSITION_SETTLING_FRACTION * np.max(dev))}

@@ -23,7 +23,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 from .errors import ScenarioError
 
@@ -213,8 +213,9 @@ def _f(parser: Callable, default=dataclasses.MISSING, doc: str = "", unit: str =
 def _build(cls, data):
     """Build dataclass ``cls`` from a YAML mapping, strictly."""
     if not isinstance(data, dict):
-        raise _Invalid(f"must be a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls))}; got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+        raise _Invalid(f"must be a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls) if 'parse' in f.metadata)}; got {data!r}")
+    # (fields without a parser are internal: set by the loader, never read from YAML)
+    fields = {f.name: f for f in dataclasses.fields(cls) if "parse" in f.metadata}
     for key in data:
         if key not in fields:
             close = [n for n in fields if _similar(str(key), n)]
@@ -601,6 +602,8 @@ class Scenario:
     controllers: dict = _f(mapping, default={}, doc="per-controller options, keyed by controller name")
     sensors: SensorSpec = _f(nested(SensorSpec), default=SensorSpec(), doc="measurement noise, bias and delay")
     model_error: ModelErrorSpec = _f(nested(ModelErrorSpec), default=ModelErrorSpec(), doc="the controllers' model error")
+    #: planar (this schema) or spatial (:class:`~micbench.spatial_scenario.SpatialScenario`)
+    space: ClassVar[str] = "planar"
 
     def __post_init__(self):
         n_arms = len(self.arms)
@@ -677,14 +680,28 @@ def _plain(value):
 # --------------------------------------------------------------------------
 # loading and overrides
 # --------------------------------------------------------------------------
-def scenario_from_dict(data: dict, *, source: str = "<dict>") -> Scenario:
-    """Build a :class:`Scenario` from a raw mapping, strictly.
+def scenario_from_dict(data: dict, *, source: str = "<dict>", root=".") -> Scenario:
+    """Build a :class:`Scenario` (or, with ``space: spatial``, a
+    :class:`~micbench.spatial_scenario.SpatialScenario`) from a raw mapping, strictly.
+
+    ``root`` is the folder that relative paths in a spatial scenario (URDF
+    files) are resolved against.
 
     Raises
     ------
     ScenarioError
         With ``source`` and the dotted field path, on any invalid entry.
     """
+    if isinstance(data, dict) and "space" in data:
+        space = data["space"]
+        if space == "spatial":
+            from .spatial_scenario import SpatialScenario
+
+            scn = build_spec(SpatialScenario, data, source=source)
+            return dataclasses.replace(scn, root=str(root))
+        if space != "planar":
+            raise ScenarioError(f"must be planar or spatial, got {space!r}", source=source, field="space")
+        data = {k: v for k, v in data.items() if k != "space"}
     return build_spec(Scenario, data, source=source)
 
 
@@ -796,7 +813,7 @@ def load_scenario(path, overrides=()) -> Scenario:
     if overrides:
         source = f"{source} (with --set)"
     try:
-        return scenario_from_dict(data, source=source)
+        return scenario_from_dict(data, source=source, root=path.parent)
     except ScenarioError as exc:
         line = _line_of(raw_text, exc.field) if exc.field else None
         touched = exc.field and any(".".join(map(str, p)).startswith(exc.field) or exc.field.startswith(".".join(map(str, p)))

@@ -44,8 +44,9 @@ class SensorModel:
         if self.ideal:
             return truth
         rng = self.rng
-        x = truth.x + self.pose_bias + self.pose_noise * rng.standard_normal(3)
-        xd = truth.xd + self.rate_noise * rng.standard_normal(3)
+        n = len(truth.x)  # 3 planar, 6 spatial
+        x = truth.x + self.pose_bias + self.pose_noise * rng.standard_normal(n)
+        xd = truth.xd + self.rate_noise * rng.standard_normal(n)
         forces = []
         for f in truth.grasp_forces:
             k = len(f)

@@ -130,7 +130,14 @@ class ControlSample:
 def build_controller(scenario, controller, *, source=None):
     """The controller ``controller`` for ``scenario``, its models built from what it believes (``model_error``)."""
     believed = scenario.controller_model_scenario()
-    models = {} if believed is scenario else {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
+    if believed is scenario:
+        models = {}
+    elif getattr(scenario, "space", "planar") == "spatial":
+        from .plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
+
+        models = {"robot_model": SpatialRobotModel(believed, source=source), "object_model": SpatialObjectModel(believed)}
+    else:
+        models = {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
     return make_controller(controller, scenario, source=source, **models)
 
 
@@ -224,6 +231,10 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     -------
     SimulationResult
     """
+    if getattr(scenario, "space", "planar") == "spatial":
+        from .spatial_sim import simulate_spatial
+
+        return simulate_spatial(scenario, controller, controller_obj=controller_obj, progress=progress, source=source)
     plant = Plant(scenario)
     plant.check_initial_grasps(source=source)
     if controller_obj is None:

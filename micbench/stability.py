@@ -57,7 +57,7 @@ class ClosedLoop:
         import dataclasses
 
         from .errors import ScenarioError
-        from .plant import Plant
+        from .plant import make_plant
         from .sensors import SensorModel
         from .sim import build_controller, control_sample
 
@@ -66,7 +66,7 @@ class ClosedLoop:
         quiet = dataclasses.replace(scenario, sensors=dataclasses.replace(
             spec, pose_noise=(0.0,) * len(spec.pose_noise), rate_noise=(0.0,) * len(spec.rate_noise), wrench_noise=0.0))
         self.scenario = quiet
-        self.plant = Plant(quiet)
+        self.plant = make_plant(quiet, source=source)
         self.controller_name = controller
         self.ctrl = build_controller(quiet, controller, source=source)
         self.sensors = SensorModel(quiet.sensors, quiet.simulation.control_rate, quiet.seed)

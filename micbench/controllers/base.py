@@ -131,8 +131,9 @@ class ImpedanceGains:
             value = getattr(self, name)
             if value is None:
                 continue
-            if np.ndim(value) != 1 or len(value) != 3:
-                raise ValueError(f"{name} must be a list of 3 entries (x, y, theta), got {value!r}")
+            if np.ndim(value) != 1 or len(value) not in (3, 6):
+                raise ValueError(f"{name} must be a list of 3 entries (planar: x, y, theta) or 6 (spatial: x, y, z and three "
+                                 f"orientation rows), got {value!r}")
             if any((v <= 0) if strict else (v < 0) for v in value):
                 raise ValueError(f"{name} must be positive {'definite' if strict else 'semi-definite'} (diagonal entries "
                                  f"{'> 0' if strict else '>= 0'}), got {list(value)}")
@@ -216,6 +217,10 @@ class Controller:
         own = [getattr(gains, n) if isinstance(gains, ImpedanceGains) else None for n in ("M_d", "K_d", "K_p")]
         self.M_d, self.K_d, self.K_p = (np.asarray(o if o is not None else d, float)
                                         for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
+        for n, o in zip(("M_d", "K_d", "K_p"), own):
+            if o is not None and len(o) != 3:
+                raise ScenarioError(f"must be a list of 3 entries in a planar scenario (x, y, theta), got {len(o)}",
+                                    source=source or scenario.name, field=f"controllers.{self.name}.{n}")
         # rows of each end-effector's controlled coordinates: force-only
         # grasps control the position, rigid grasps position and angle
         self.ee_rows = [TASK_ROWS if t == "rigid" else LINEAR_ROWS for t in self.grasp_types]

@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-__all__ = ["ContactEstimator", "FiniteDifferenceEstimator", "LowPassEstimator", "ExactEstimator", "make_estimator"]
+__all__ = ["ContactEstimator", "FiniteDifferenceEstimator", "RotationFiniteDifferenceEstimator", "LowPassEstimator", "ExactEstimator",
+           "make_estimator"]
 
 
 class ContactEstimator:
@@ -69,12 +70,14 @@ class FiniteDifferenceEstimator(ContactEstimator):
     formula : {"second_difference", "velocity_difference"}
     """
 
-    def __init__(self, dt, period, formula="second_difference"):
+    def __init__(self, dt, period, formula="second_difference", dim=3):
         self.dt = float(dt)
         self.m = int(round(dt / period))
         self.formula = formula
+        self.dim = int(dim)  # size of the pose (or rate) sample: 3 in the plane, 6 in space
         self.history = 2 * self.m if formula == "second_difference" else self.m
-        self.state_size = 3 * self.history
+        self.state_size = self.dim * self.history
+        self.wrench_size = 3 if self.dim == 3 else 6
 
     def initial_state(self, x0, xd0):
         sample = x0 if self.formula == "second_difference" else xd0
@@ -82,14 +85,15 @@ class FiniteDifferenceEstimator(ContactEstimator):
 
     def acceleration(self, state, x, xd):
         """xdd_hat and the updated ring, from the state and this sample."""
-        ring = state.reshape(self.history, 3)
+        d = self.dim
+        ring = state.reshape(self.history, d)
         m = self.m
         if self.formula == "second_difference":
             xdd = (x - 2.0 * ring[m - 1] + ring[2 * m - 1]) / self.dt**2
-            new = np.concatenate([x, state[:-3]])
+            new = np.concatenate([x, state[:-d]])
         else:
             xdd = (xd - ring[m - 1]) / self.dt
-            new = np.concatenate([xd, state[:-3]])
+            new = np.concatenate([xd, state[:-d]])
         return xdd, new
 
     def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
@@ -105,14 +109,15 @@ class LowPassEstimator(ContactEstimator):
     State: the finite-difference ring, then y (3).
     """
 
-    def __init__(self, dt, period, cutoff, formula="second_difference"):
-        self.inner = FiniteDifferenceEstimator(dt, period, formula)
+    def __init__(self, dt, period, cutoff, formula="second_difference", inner=None):
+        self.inner = inner or FiniteDifferenceEstimator(dt, period, formula)
         self.cutoff = float(cutoff)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * period)
-        self.state_size = self.inner.state_size + 3
+        self.wrench_size = getattr(self.inner, "wrench_size", 3)
+        self.state_size = self.inner.state_size + self.wrench_size
 
     def initial_state(self, x0, xd0):
-        return np.concatenate([self.inner.initial_state(x0, xd0), np.zeros(3)])
+        return np.concatenate([self.inner.initial_state(x0, xd0), np.zeros(self.wrench_size)])
 
     def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
         n = self.inner.state_size
@@ -128,12 +133,51 @@ class ExactEstimator(ContactEstimator):
         return np.array(true_force, float), state
 
 
-def make_estimator(spec, period):
-    """Build the estimator of an :class:`~micbench.scenario.EstimatorSpec`."""
+class RotationFiniteDifferenceEstimator(FiniteDifferenceEstimator):
+    """Eq. 14 on SE(3)-like samples, with no Euler angles: pose samples (x_G, R) and rates (v, omega).
+
+    ``x`` is (x_G (3), R (9, row-major)) and ``xd`` is (v (3), omega (3)),
+    world frame; ``xdd_hat`` is (a, alpha). Eq. 14b's second difference, for
+    the rotation: the mean angular velocities over the two intervals,
+    omega = R_(t-dt) log(R_(t-dt)^T R_t) / dt (world frame), differenced
+    once more. Eq. 14a differences the measured (v, omega). No chart of
+    SO(3) is involved, so nothing is singular.
+    """
+
+    def __init__(self, dt, period, formula="second_difference"):
+        super().__init__(dt, period, formula, dim=12 if formula == "second_difference" else 6)
+
+    def acceleration(self, state, x, xd):
+        import pinocchio as pin
+
+        if self.formula != "second_difference":
+            return super().acceleration(state, x, xd)
+        d, m, dt = self.dim, self.m, self.dt
+        ring = state.reshape(self.history, d)
+        p0, p1, p2 = x[:3], ring[m - 1, :3], ring[2 * m - 1, :3]
+        R0, R1, R2 = (np.asarray(r, float).reshape(3, 3) for r in (x[3:], ring[m - 1, 3:], ring[2 * m - 1, 3:]))
+        w_new = R1 @ pin.log3(R1.T @ R0) / dt
+        w_old = R2 @ pin.log3(R2.T @ R1) / dt
+        xdd = np.concatenate([(p0 - 2.0 * p1 + p2) / dt**2, (w_new - w_old) / dt])
+        return xdd, np.concatenate([x, state[:-d]])
+
+
+def make_estimator(spec, period, *, dim=3, rotation=False):
+    """Build the estimator of an :class:`~micbench.scenario.EstimatorSpec`.
+
+    ``dim`` is the pose size (3 planar, 6 spatial with Euler angles);
+    ``rotation`` picks :class:`RotationFiniteDifferenceEstimator` (spatial,
+    singularity-free) for the finite differences.
+    """
+    def differences():
+        if rotation:
+            return RotationFiniteDifferenceEstimator(spec.dt, period, spec.formula)
+        return FiniteDifferenceEstimator(spec.dt, period, spec.formula, dim=dim)
+
     if spec.type == "finite_difference":
-        return FiniteDifferenceEstimator(spec.dt, period, spec.formula)
+        return differences()
     if spec.type == "low_pass":
-        return LowPassEstimator(spec.dt, period, spec.cutoff, spec.formula)
+        return LowPassEstimator(spec.dt, period, spec.cutoff, spec.formula, inner=differences())
     if spec.type == "exact":
         return ExactEstimator()
     raise ValueError(f"unknown estimator type {spec.type!r}")

@@ -39,6 +39,8 @@ class ImpedanceController(Controller):
     summary = "Standard impedance control at each end-effector (Hogan), no object model"
     Gains = ImpedanceGains
     uses_estimator = False
+    #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)
+    spatial_form = "micbench.controllers.spatial:SpatialIC"
 
     def step(self, t, m, state):
         x_des, xd_des, xdd_des = self._desired_object(t)  # self.trajectory(t), tabulated at the sample times

@@ -48,6 +48,8 @@ class MultipleImpedanceController(ObjectLevelController):
     name = "mic"
     summary = "Multiple Impedance Control: one impedance at object, end-effectors and base (Eqs. 8-19)"
     Gains = MICGains
+    #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)
+    spatial_form = "micbench.controllers.spatial:SpatialMIC"
 
     def step(self, t, m, state):
         # Object level, Eq. 11-15

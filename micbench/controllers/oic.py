@@ -46,6 +46,8 @@ class ObjectImpedanceController(ObjectLevelController):
     name = "oic"
     summary = "Object Impedance Control (Schneider & Cannon): impedance at the object only"
     Gains = OICGains
+    #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)
+    spatial_form = "micbench.controllers.spatial:SpatialOIC"
 
     def step(self, t, m, state):
         _, a_cmd, Fc_hat, F_e_req, state = self.object_level(t, m, state)

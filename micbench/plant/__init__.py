@@ -1,4 +1,15 @@
 """The plant: physics of base, arms, object, grasps and walls (no control)."""
 
 from .model import *  # noqa: F401,F403
-from .model import __all__  # noqa: F401
+from .model import __all__ as _model_all
+
+__all__ = list(_model_all) + ["make_plant"]
+
+
+def make_plant(scenario, *, source=None):
+    """The plant of a scenario: :class:`Plant` (planar) or :class:`~micbench.plant.spatial_plant.SpatialPlant` (``space: spatial``)."""
+    if getattr(scenario, "space", "planar") == "spatial":
+        from .spatial_plant import SpatialPlant
+
+        return SpatialPlant(scenario, source=source)
+    return Plant(scenario)  # noqa: F405

@@ -167,6 +167,7 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     for f in arm.frames:
         f.name = f"{prefix}_{f.name}"
     combined = pin.appendModel(model, arm, parent_frame, mount)
+    combined.gravity = model.gravity  # appendModel takes the URDF model's default (Earth) gravity
     joints = [combined.getJointId(arm.names[j]) for j in range(1, arm.njoints)]
     return combined, joints, combined.getFrameId(f"{prefix}_{ee_link}")
 
