@@ -265,6 +265,16 @@ class SpatialPlant:
         rpy_rate = np.linalg.solve(S, vel[3:])
         return np.concatenate([vel[:3], rpy_rate[::-1]])
 
+    def coordinate_names(self):
+        """A label per coordinate of q, in order (e.g. ``object position x``, ``arm1 joint3``)."""
+        parts = {"JointModelTranslation": ("x", "y", "z"), "JointModelSphericalZYX": ("yaw", "pitch", "roll")}
+        names = []
+        for j in range(1, self.model.njoints):
+            name = self.model.names[j].replace("_", " ")
+            sub = parts.get(self.model.joints[j].shortname())
+            names += [f"{name} {c}" for c in sub] if sub else [name] * self.model.joints[j].nq
+        return names
+
     def initial_state(self):
         """``(q0, v0)`` from the scenario, each shape (nq,)."""
         return self.q0.copy(), self.v0.copy()

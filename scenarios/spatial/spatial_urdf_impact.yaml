@@ -4,7 +4,8 @@
 # URDF (tests/test_spatial.py checks they are the same arm). The base is
 # fixed. Arm 1 welds the box; arm 2 holds it through a pivot (a spherical
 # joint: force only), so the grasp matrix has 6 + 3 columns. The
-# controllers' orientation errors use the singularity-free rotation vector.
+# controllers' orientation errors use the singularity-free rotation vector,
+# and the contact estimate differences the measured rates (Eq. 14a).
 space: spatial
 name: spatial_urdf_impact
 description: "3-D impact with URDF arms on a fixed base: one weld, one pivot, rotation-vector orientation errors"
@@ -65,10 +66,10 @@ impedance:                         # the same at the object, each end-effector a
   K_p: [100.0, 100.0, 100.0, 10.0, 10.0, 10.0]
   orientation: rotation_vector     # e = log(R_des R^T): no singularity
 
-estimator:                         # Eq. 13 with Eq. 14b
-  type: finite_difference
-  formula: second_difference
-  dt: 0.010
+estimator:                         # Eq. 13 with Eq. 14a (rates). With Eq. 14b's 10 ms second difference
+  type: finite_difference          # this weld + pivot pair is unstable under MIC: a real pole at z = 1.35
+  formula: velocity_difference     # (299 1/s) in arm 2's wrist (micbench stability ... --at 0.3 --set
+  dt: 0.010                        # estimator.formula=second_difference; tests/test_spatial.py checks it)
 
 simulation:
   duration: 5.0
