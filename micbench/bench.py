@@ -53,11 +53,11 @@ def machine():
 
 def _record(scenario, controller, samples):
     """Run ``samples`` control samples; return the loop's pieces and what each sample saw."""
-    from .plant import Plant
+    from .plant import make_plant
     from .sensors import SensorModel
     from .sim import build_controller, control_sample, integrate_sample
 
-    plant = Plant(scenario)
+    plant = make_plant(scenario)
     ctrl = controller(scenario) if isinstance(controller, type) else build_controller(scenario, controller)
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     q, v = plant.initial_state()
@@ -280,6 +280,21 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     w("\n## Real-time factor of `simulate` per scenario (MIC)\n\n| scenario | real-time factor | target 20x |\n|---|---|---|\n")
     for name, f in rtf.items():
         w(f"| {name} | {f:.2f}x | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
+
+    progress("spatial scenarios ...")
+    spatial_paths = scenario_files("scenarios/spatial")
+    if quick:
+        spatial_paths = spatial_paths[:1]
+    spatial = load_scenario(spatial_paths[0])
+    c = step_cost(spatial, "mic", samples=100 if quick else 300, repeats=2 if quick else 3)
+    total = c["plant"] + c["controller"]
+    w(f"\n## Spatial scenarios (`scenarios/spatial`, MIC)\n\n"
+      f"One control step on {spatial.name}.yaml (two 6-joint arms, {'a moving' if spatial.base.mode != 'fixed' else 'a fixed'} base, "
+      f"24 coordinates): plant {1e6 * c['plant']:.0f} µs, controller {1e6 * c['controller']:.0f} µs, "
+      f"{spatial.simulation.control_period / total:.2f}x real time for the loop.\n\n"
+      "| scenario | real-time factor |\n|---|---|\n")
+    for name, f in real_time_factors(spatial_paths, "mic").items():
+        w(f"| {name} | {f:.2f}x |\n")
 
     if not quick:
         progress("the whole comparison ...")

@@ -317,6 +317,10 @@ def report(
     quick: bool = typer.Option(False, "--quick", help="Only the quick scenario set (impact, rigid_impact, free_motion)."),
     figures: bool = typer.Option(True, "--figures/--no-figures",
                                  help="Also the figures and per-run files (not committed): OUT/compare/ and OUT/impact/mic/."),
+    scenarios: Path = typer.Option(Path("scenarios"), "--scenarios", metavar="DIR",
+                                   help="The folder of scenarios to tabulate, e.g. scenarios/spatial (with --out results/spatial). "
+                                        "The Figure 4 reproduction is written for the default folder only."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a field in every scenario (repeatable)."),
 ):
     """Regenerate every committed table under results/ from the scenarios, in one command.
 
@@ -331,15 +335,19 @@ def report(
     from .sim import simulate
     from .summary import write_report
 
-    result = run_compare(["ic", "oic", "mic"], _scenario_set(quick), jobs=jobs)
-    impact = simulate(load_scenario("scenarios/impact.yaml"), "mic", source="scenarios/impact.yaml")
-    for p in write_report(result, impact, out):
+    result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs)
+    impact = None
+    if scenarios == Path("scenarios"):
+        impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
+    for p in write_report(result, impact, out, source=f"{scenarios.as_posix().rstrip('/')}/"):
         typer.echo(str(p))
     if figures:
         from .report import write_run
 
-        written = result.write(out / "compare") + write_run(impact, out / "impact" / "mic", scenario_path="scenarios/impact.yaml")
-        typer.echo(f"and {len(written)} figures and run files under {out / 'compare'} and {out / 'impact' / 'mic'}")
+        written = result.write(out / "compare")
+        if impact is not None:
+            written += write_run(impact, out / "impact" / "mic", scenario_path="scenarios/impact.yaml")
+        typer.echo(f"and {len(written)} figures and run files under {out / 'compare'}" + (f" and {out / 'impact' / 'mic'}" if impact else ""))
 
 
 @app.command()
@@ -454,7 +462,7 @@ def sweep(
 
 @app.command("list")
 def list_():
-    """List the controllers (name, summary, source) and the scenarios under scenarios/."""
+    """List the controllers (name, summary, source) and the scenarios under scenarios/ (spatial ones in scenarios/spatial/)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -472,7 +480,7 @@ def list_():
     table = Table(title="scenarios (scenarios/)")
     table.add_column("file")
     table.add_column("description")
-    for path in sorted(Path("scenarios").glob("*.yaml")):
+    for path in sorted(Path("scenarios").glob("*.yaml")) + sorted(Path("scenarios/spatial").glob("*.yaml")):
         try:
             data = yaml.safe_load(path.read_text()) or {}
             desc = str(data.get("description", "")) if isinstance(data, dict) else "(not a mapping)"

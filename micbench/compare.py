@@ -79,6 +79,7 @@ BETTER = {
     "peak_contact_force": "lower",
     "final_error_x": "closer_to_zero",
     "final_error_y": "closer_to_zero",
+    "final_error_z": "closer_to_zero",
     "final_error_theta": "closer_to_zero",
     "final_error_position": "lower",
     "rms_error_position": "lower",
@@ -367,7 +368,7 @@ def _prepare(controllers, scenario_paths, overrides):
     """
     from .controllers import get_controller, make_controller
     from .errors import RegistrationError, ScenarioError
-    from .plant.model import Plant
+    from .plant import make_plant
     from .scenario import load_scenario
 
     controllers = [str(c) for c in controllers]
@@ -392,7 +393,7 @@ def _prepare(controllers, scenario_paths, overrides):
     labels, samples, used = [], [], set()
     for path in paths:
         scn = load_scenario(path, overrides)  # ScenarioError
-        Plant(scn).check_initial_grasps(source=str(path))  # ScenarioError: grasps that do not close or reach
+        make_plant(scn, source=str(path)).check_initial_grasps(source=str(path))  # ScenarioError: grasps that do not close or reach
         for c in controllers:
             try:
                 make_controller(c, scn, source=str(path))

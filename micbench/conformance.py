@@ -57,9 +57,9 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     -------
     list of Check
     """
-    from .controllers import get_controller
+    from .controllers import controller_form, get_controller
     from .controllers.base import Measurement
-    from .plant import Plant
+    from .plant import make_plant
     from .scenario import load_scenario
     from .sim import simulate
 
@@ -67,6 +67,7 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     checks = _gains_checks(cls)
     scenario = load_scenario(scenario_path, [f"simulation.duration={duration}"])
     try:
+        cls = controller_form(cls, scenario)  # the spatial form on a spatial scenario
         ctrl = cls(scenario)
         checks.append(Check("builds on the scenario", True, scenario.name))
     except Exception as exc:  # a plug-in's own failure is a finding, not a crash
@@ -74,7 +75,7 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
         return checks
 
     # one step by hand: shapes, finiteness, explicit state, purity
-    plant = Plant(scenario)
+    plant = make_plant(scenario)
     q, v = plant.initial_state()
     # a moving state (seeded), so that commands are non-zero and a hidden
     # memory shows as a different second answer
@@ -98,8 +99,9 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     pure = np.array_equal(u1, np.asarray(u2, float)) and np.array_equal(np.asarray(s1), np.asarray(s2))
     checks.append(Check("step is pure in (t, measurement, state)", pure,
                         "" if pure else "the same inputs gave different outputs: hidden memory outside the state"))
-    checks.append(Check("info has contact_force_estimate of shape (3,)",
-                        isinstance(info1, dict) and np.shape(info1.get("contact_force_estimate")) == (3,)))
+    wrench = (len(x),)  # (3,) planar, (6,) spatial
+    checks.append(Check(f"info has contact_force_estimate of shape {wrench}",
+                        isinstance(info1, dict) and np.shape(info1.get("contact_force_estimate")) == wrench))
 
     # closed loop: runs without error, deterministic
     a = simulate(scenario, controller_obj=cls(scenario))

@@ -25,15 +25,19 @@ def plot_result(result):
     t = s["t"]
     fig = Figure(figsize=(11, 10), layout="constrained")
     axes = fig.subplots(3, 2, sharex=True)
+    spatial = "err_z" in s
+    lin = ("x", "y", "z") if spatial else ("x", "y")
     ax = axes[0, 0]
-    ax.plot(t, s["err_x"], label="$e_x$ (m)")
-    ax.plot(t, s["err_y"], label="$e_y$ (m)")
-    ax.plot(t, s["err_theta"], label=r"$e_\theta$ (rad)")
+    for c in lin:
+        ax.plot(t, s[f"err_{c}"], label=f"$e_{c}$ (m)")
+    # spatial: the angle of R_des R^T (>= 0), a representation-free orientation error
+    ax.plot(t, s["err_theta"], label=r"$|e_R|$ (rad)" if spatial else r"$e_\theta$ (rad)")
     ax.set_title("(a) object tracking errors")
     ax = axes[0, 1]
-    ax.plot(t, s["derr_x"], label=r"$\dot e_x$ (m/s)")
-    ax.plot(t, s["derr_y"], label=r"$\dot e_y$ (m/s)")
-    ax.plot(t, s["derr_theta"], label=r"$\dot e_\theta$ (rad/s)")
+    for c in lin:
+        ax.plot(t, s[f"derr_{c}"], label=rf"$\dot e_{c}$ (m/s)")
+    for c in (("roll", "pitch", "yaw") if spatial else ("theta",)):
+        ax.plot(t, s[f"derr_{c}"], label=rf"$\dot e_{{\{c}}}$ (rad/s)" if c == "theta" else rf"$\dot e_{{{c}}}$ (rad/s)")
     ax.set_title("(b) velocity errors")
     names = result.extras["tau_names"]
     for a, ax in zip((1, 2), (axes[1, 0], axes[1, 1])):
@@ -42,12 +46,12 @@ def plot_result(result):
                 ax.plot(t, s[nm], label=rf"$\tau_{{{nm.split('_')[2]}}}$ (N m)")
         ax.set_title(f"({'c' if a == 1 else 'd'}) arm {a} joint torques")
     ax = axes[2, 0]
-    ax.plot(t, s["fc_x"], label="$f_{cx}$ (N)")
-    ax.plot(t, s["fc_y"], label="$f_{cy}$ (N)")
+    for c in lin:
+        ax.plot(t, s[f"fc_{c}"], label=f"$f_{{c{c}}}$ (N)")
     ax.set_title("(e) contact force (real)")
     ax = axes[2, 1]
-    ax.plot(t, s["fc_x"] - s["fc_est_x"], label=r"$f_{cx} - \hat f_{cx}$ (N)")
-    ax.plot(t, s["fc_y"] - s["fc_est_y"], label=r"$f_{cy} - \hat f_{cy}$ (N)")
+    for c in lin:
+        ax.plot(t, s[f"fc_{c}"] - s[f"fc_est_{c}"], label=rf"$f_{{c{c}}} - \hat f_{{c{c}}}$ (N)")
     ax.set_title("(f) real minus estimated contact force")
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)

@@ -31,6 +31,7 @@ from .scenario import (MAX_HISTORY, EstimatorSpec, ModelErrorSpec, SimulationSpe
                        list_of, mapping, nested, nonnegative, nonnegative_integer, optional, positive, real, text, vector)
 
 __all__ = ["SpatialScenario", "SpatialBaseSpec", "SpatialArmSpec", "DHLinkSpec", "SpatialObjectSpec", "SpatialObjectInitialSpec",
+           "SpatialSegmentSpec", "SpatialBushingSpec", "SpatialFlexibleSpec",
            "SpatialGraspSpec", "SpatialWallSpec", "SpatialTrajectorySpec", "SpatialImpedanceSpec", "SpatialSensorSpec",
            "ORIENTATIONS"]
 
@@ -130,17 +131,94 @@ class SpatialObjectInitialSpec:
 
 
 @dataclass(frozen=True)
+class SpatialSegmentSpec:
+    """One rigid segment of a flexible object (its axes along the object's at rest)."""
+
+    mass: float = _f(positive, doc="segment mass", unit="kg")
+    inertia: tuple = _f(_principal_inertia, doc="principal moments about the segment's CM, along the object axes", unit="kg m^2")
+    com: tuple = _f(vector(3), doc="the segment's CM in the object frame, at rest", unit="m")
+
+
+@dataclass(frozen=True)
+class SpatialBushingSpec:
+    """A 6-D bushing joining segment i to segment i + 1 (in list order).
+
+    Translational spring on the separation d of the two attachment points
+    (coincident at rest), in segment i's frame; rotational spring on the
+    rotation vector of the relative rotation log(R_i^T R_(i+1)), in the same
+    axes. The potential 0.5 d^T K_t d + 0.5 phi^T K_r phi is exact (its
+    generalised forces are its gradient), so the bushing conserves energy
+    without damping.
+    """
+
+    point: tuple = _f(vector(3), doc="the joint in the object frame, at rest", unit="m")
+    stiffness: tuple = _f(vector(6, nonnegative), doc="along and about segment i's x, y, z axes", unit="N/m (x3), N m/rad (x3)")
+    damping: tuple = _f(vector(6, nonnegative), default=(0.0,) * 6, doc="the same rows", unit="N s/m (x3), N m s/rad (x3)")
+
+
+@dataclass(frozen=True)
+class SpatialFlexibleSpec:
+    """A flexible object: rigid segments joined by bushings; the controllers keep the rigid model."""
+
+    segments: tuple = _f(list_of(SpatialSegmentSpec, 2), doc="the segments, in order")
+    bushings: tuple = _f(list_of(SpatialBushingSpec, 1), doc="one per consecutive pair of segments")
+    grasp_segments: tuple = _f(vector(None, integer, "segment numbers"), doc="the segment (1-based) each grasp point is on")
+    measured_pose: str = _f(choice("composite", "segment"), default="composite",
+                            doc="what the controllers' sensors see: composite (the composite CM, with the orientation of "
+                                "measured_segment) or segment (that segment's pose)")
+    measured_segment: int = _f(integer, default=1, doc="the segment whose orientation (segment: pose) is measured (1-based)")
+
+    def __post_init__(self):
+        n = len(self.segments)
+        if len(self.bushings) != n - 1:
+            raise _invalid("bushings", f"must have {n - 1} entries (one per consecutive pair of {n} segments), got {len(self.bushings)}")
+        for i, k in enumerate(self.grasp_segments):
+            if not 1 <= k <= n:
+                raise _invalid(f"grasp_segments.{i}", f"must be a segment number 1..{n}, got {k}")
+        if not 1 <= self.measured_segment <= n:
+            raise _invalid("measured_segment", f"must be a segment number 1..{n}, got {self.measured_segment}")
+
+
+@dataclass(frozen=True)
 class SpatialObjectSpec:
-    """The held object: a rigid body with grasp points in its own frame (origin at its CM)."""
+    """The held object: a rigid body with grasp points in its own frame (origin at its CM), or flexible."""
 
     mass: float = _f(positive, doc="object mass m", unit="kg")
     inertia: tuple = _f(_principal_inertia, doc="principal moments about the CM, along the object axes", unit="kg m^2")
     grasp_points: tuple = _f(vector(None, vector(3), "points [x, y, z]"), doc="grasp points r_e^0 in the object frame", unit="m")
     initial: SpatialObjectInitialSpec = _f(nested(SpatialObjectInitialSpec), doc="initial placement")
+    flexible: SpatialFlexibleSpec | None = _f(optional(nested(SpatialFlexibleSpec)), default=None,
+                                              doc="segments and bushings (default: one rigid body)")
 
     def __post_init__(self):
         if not self.grasp_points:
             raise _invalid("grasp_points", "must list at least one point [x, y, z]")
+        flex = self.flexible
+        if flex is None:
+            return
+        if len(flex.grasp_segments) != len(self.grasp_points):
+            raise _invalid("flexible.grasp_segments", f"must give a segment for each of the {len(self.grasp_points)} grasp points")
+        # the controllers' rigid model is the composite body: it must be this one
+        m = sum(sg.mass for sg in flex.segments)
+        c = [sum(sg.mass * sg.com[k] for sg in flex.segments) / m for k in range(3)]
+        if math.sqrt(sum(x * x for x in c)) > 1e-9:
+            raise _invalid("flexible.segments", f"the composite CM must be the object frame's origin; it is at "
+                                                f"({c[0]:.6g}, {c[1]:.6g}, {c[2]:.6g})")
+        inertia = [[0.0] * 3 for _ in range(3)]
+        for sg in flex.segments:  # parallel axes: I_k + m_k (|r|^2 1 - r r^T)
+            r = sg.com
+            rr = sum(x * x for x in r)
+            for i in range(3):
+                for j in range(3):
+                    inertia[i][j] += (sg.inertia[i] if i == j else 0.0) + sg.mass * ((rr if i == j else 0.0) - r[i] * r[j])
+        diag = [inertia[i][i] for i in range(3)]
+        off = max(abs(inertia[i][j]) for i in range(3) for j in range(3) if i != j)
+        scale = max(diag)
+        if (abs(m - self.mass) > 1e-9 * m or off > 1e-9 * scale
+                or any(abs(a - b) > 1e-9 * scale for a, b in zip(diag, self.inertia))):
+            raise _invalid("mass", f"mass and inertia must be the segments' composite values (the controllers' rigid model): "
+                                   f"mass {m:.10g} kg, inertia [{diag[0]:.10g}, {diag[1]:.10g}, {diag[2]:.10g}] kg m^2 "
+                                   f"(off-diagonal {off:.3g}); got {self.mass:g} and {list(self.inertia)}")
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,7 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
     rep = imp.orientation
     grasps = plant.grasps
     grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in grasps], float)
-    ee_frames, obj_frame, base_frame = plant.frames["ee"], plant.frames["object"], plant.frames["base"]
+    ee_frames, base_frame = plant.frames["ee"], plant.frames["base"]
 
     tau_names = (["f_base_x", "f_base_y", "f_base_z", "n_base_x", "n_base_y", "n_base_z"] if scenario.base.mode == "free_flying" else [])
     for a, idx in enumerate(L.arms):
@@ -115,7 +115,7 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
 
     q, v = plant.initial_state()
     pin.framesForwardKinematics(model, data, q)
-    R_obj0 = data.oMf[obj_frame].rotation.copy()
+    R_obj0 = rpy_matrix(plant.object_pose(q, v)[0][3:])  # as the controllers measure it at t = 0
     R_rel = [R_obj0.T @ data.oMf[f].rotation for f in ee_frames]
     if base_moves:
         d = scenario.base.desired_pose
@@ -158,9 +158,11 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
         w_des = S_des @ xd_des[3:]
         al_des = S_des @ xdd_des[3:] + euler_rate_matrix_dot(x_des[3:], xd_des[3:]) @ xd_des[3:]
         R_des = rpy_matrix(x_des[3:])
-        obj = frame_motion(obj_frame, qdd)
+        # the object as the sensors see it (a flexible one: the composite CM, the measured segment's orientation)
+        S_x, Sd_x = euler_rate_matrix(x[3:]), euler_rate_matrix_dot(x[3:], xd[3:])
+        obj = (x[:3], rpy_matrix(x[3:]), xd[:3], S_x @ xd[3:], xdd[:3], S_x @ xdd[3:] + Sd_x @ xd[3:])
         Fc = sensed.contact_force
-        S_obj = euler_rate_matrix(x[3:])
+        S_obj = S_x
         Fc_gen = Fc if rep == "rotation_vector" else np.concatenate([Fc[:3], S_obj.T @ Fc[3:]])
         des_obj = (x_des[:3], R_des, xd_des[:3], w_des, xdd_des[:3], al_des)
         if rep == "euler":  # the object's own coordinates, as its controllers use them

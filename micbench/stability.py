@@ -155,15 +155,40 @@ class ClosedLoop:
         q, v, _, _ = self.split(z)
         Jc = self.plant.prepare(q, v)[1]
         m, nq = Jc.shape
-        if m == 0:
+        rows = []
+        if m:
+            dg = np.empty((m, nq))
+            for i in range(nq):
+                e = np.zeros(nq)
+                e[i] = delta
+                dg[:, i] = (self.plant.prepare(q + e, v)[1] @ v - self.plant.prepare(q - e, v)[1] @ v) / (2 * delta)
+            rows.append(np.block([[Jc, np.zeros((m, nq))], [dg, Jc]]))
+        if self.conserved_momentum(z):
+            # perturbations that change the conserved momentum only drift (a Jordan block at z = 1, which
+            # finite differences split into a spurious 1 +- sqrt(error)): stay on the momentum's level set
+            x0 = np.concatenate([q, v])
+            h0 = self.plant.momentum(q, v)
+            dh = np.empty((len(h0), 2 * nq))
+            for i in range(2 * nq):
+                e = np.zeros(2 * nq)
+                e[i] = delta
+                dh[:, i] = (self.plant.momentum((x0 + e)[:nq], (x0 + e)[nq:]) - self.plant.momentum((x0 - e)[:nq], (x0 - e)[nq:])) / (2 * delta)
+            rows.append(dh)
+        if not rows:
             return np.eye(len(z))
-        dg = np.empty((m, nq))
-        for i in range(nq):
-            e = np.zeros(nq)
-            e[i] = delta
-            dg[:, i] = (self.plant.prepare(q + e, v)[1] @ v - self.plant.prepare(q - e, v)[1] @ v) / (2 * delta)
-        C = np.block([[Jc, np.zeros((m, nq))], [dg, Jc]])
-        return block_diag(null_space(C), np.eye(self.ns + self.nu + self.nd))
+        return block_diag(null_space(np.vstack(rows)), np.eye(self.ns + self.nu + self.nd))
+
+    def conserved_momentum(self, z=None):
+        """Whether the plant's total momentum is conserved at ``z``: a free-floating base, no external or contact force, no gravity."""
+        z = self.z0 if z is None else z
+        q, v, _, _ = self.split(z)
+        scn = self.scenario
+        if scn.base.mode != "free_floating" or any(scn.external_wrench) or any(scn.gravity):
+            return False
+        if any(getattr(g, "compliance_frame", None) == "inertial" for g in scn.grasps):
+            return False  # the inertial-frame RCC's force pair has a net moment (micbench.plant.model)
+        prepared = self.plant.prepare(q, v)
+        return not np.any(self.plant.solve(prepared, np.zeros(self.nu)).contact_force)
 
 
 def closed_loop(scenario, controller="mic", *, at=None, source=None):

@@ -26,3 +26,10 @@ def test_redundant_arms_time_the_plant_and_say_why_the_controller_is_missing():
 def test_step_cost_splits_plant_and_controller():
     cost = step_cost(generated_scenario(2, 2), "ic", samples=5, repeats=1)
     assert cost["samples"] == 5 and cost["plant"] > 0 and cost["controller"] > 0
+
+
+def test_step_cost_runs_on_a_spatial_scenario():
+    from micbench.scenario import load_scenario
+
+    cost = step_cost(load_scenario("scenarios/spatial/spatial_impact.yaml"), "mic", samples=5, repeats=1)
+    assert cost["samples"] == 5 and cost["plant"] > 0 and cost["controller"] > 0

@@ -35,6 +35,13 @@ def test_controller_conforms(name):
     assert not failed, failed
 
 
+@pytest.mark.parametrize("name", ["ic", "oic", "mic"])
+def test_spatial_forms_conform(name):
+    """The built-in controllers' spatial forms pass the same checks on a spatial scenario."""
+    failed = [c for c in check_controller(name, "scenarios/spatial/spatial_impact.yaml", duration=0.2) if not c.passed]
+    assert not failed, failed
+
+
 def test_builtin_controllers_are_registered_through_entry_points():
     assert {"ic", "oic", "mic"} <= set(controller_names())
     for name in ("ic", "oic", "mic"):

@@ -33,7 +33,7 @@ def test_spatial_scenarios_load(path):
 
 
 def test_the_three_spatial_scenarios_exist():
-    assert {p.stem for p in SCENARIOS} >= {"spatial_impact", "spatial_free_motion", "spatial_urdf_impact"}
+    assert {p.stem for p in SCENARIOS} >= {"spatial_impact", "spatial_free_motion", "spatial_urdf_impact", "spatial_flexible_object"}
     assert any(a.urdf for a in load_scenario(SPATIAL / "spatial_urdf_impact.yaml").arms)
 
 
@@ -268,3 +268,79 @@ def test_the_weld_and_pivot_pair_needs_eq14a():
     worst = max(bad.modes, key=lambda m: m.magnitude)
     assert worst.pole.real > 1.2 and abs(worst.pole.imag) < 1e-9 and worst.label.startswith("arm2")
     assert verdicts["velocity_difference"].verdict == "stable"
+
+
+# -- the commands, unchanged ------------------------------------------------------------
+def _micbench(*args, cwd=None):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", "from micbench.cli import main; main()", *args], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+def test_run_compare_stability_and_report_on_spatial_scenarios(tmp_path):
+    short = ["--set", "simulation.duration=0.2"]
+    run = _micbench("run", str(SPATIAL / "spatial_impact.yaml"), "--out", str(tmp_path / "run"), *short)
+    assert run.returncode == 0, run.stderr
+    assert {"figure.png", "metrics.json", "timeseries.csv", "manifest.json"} <= {p.name for p in (tmp_path / "run").iterdir()}
+    cmp = _micbench("compare", "mic", "oic", "--scenario", str(SPATIAL / "spatial_impact.yaml"),
+                    "--scenario", str(SPATIAL / "spatial_urdf_impact.yaml"), "--out", str(tmp_path / "cmp"), *short)
+    assert cmp.returncode == 0, cmp.stderr
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "cmp" / "mic_vs_oic.csv")
+    assert len(table) > 10 and "spatial_urdf_impact" in open(tmp_path / "cmp" / "mic_vs_oic.md").read()
+    stab = _micbench("stability", str(SPATIAL / "spatial_free_motion.yaml"), "--controller", "mic", "--at", "0.2")
+    assert stab.returncode == 0, stab.stderr
+    # a free-floating base conserves momentum: the analysis stays on its level set, and the verdict is marginal
+    assert "marginal" in stab.stdout.splitlines()[0], stab.stdout
+    rep = _micbench("report", "--scenarios", str(SPATIAL), "--out", str(tmp_path / "rep"), "--no-figures", *short)
+    assert rep.returncode == 0, rep.stderr
+    summary = (tmp_path / "rep" / "summary.md").read_text()
+    assert summary.count("| spatial_") == 3 * len(SCENARIOS) and f"from every file in `{SPATIAL.as_posix()}/`" in summary
+    assert not (tmp_path / "rep" / "reproduction.md").exists()
+
+
+# -- a flexible object in 3-D -------------------------------------------------------------
+def test_a_flexible_objects_composite_must_be_the_rigid_model():
+    data = _raw("spatial_flexible_object")
+    data["object"]["mass"] = 3.5
+    with pytest.raises(ScenarioError, match=r"object.mass: mass and inertia must be the segments' composite values .*mass 3 kg"):
+        scenario_from_dict(data, source="s.yaml", root=SPATIAL)
+    data = _raw("spatial_flexible_object")
+    data["object"]["flexible"]["segments"][0]["com"] = [0.0, 0.125, 0.05]
+    with pytest.raises(ScenarioError, match="composite CM must be the object frame's origin"):
+        scenario_from_dict(data, source="s.yaml", root=SPATIAL)
+
+
+def test_the_6d_bushing_conserves_energy_and_momentum():
+    """The two halves thrown and ringing on a free-floating base, zero torques: the bushing's forces are its potential's gradient."""
+    from micbench.plant import make_plant
+
+    scn = load_scenario(SPATIAL / "spatial_flexible_object.yaml", ["base.mode=free_floating", "walls=[]", "simulation.step=0.00025"])
+    plant = make_plant(scn)
+    q, v = plant.initial_state()
+    v = v + 0.3 * np.random.default_rng(0).standard_normal(len(v))
+    Jc = plant.prepare(q, v)[1]
+    v = v - np.linalg.pinv(Jc) @ (Jc @ v)
+    u = np.zeros(plant.nu)
+    E0, h0 = plant.kinetic_energy(q, v) + plant.potential_energy(q), plant.momentum(q, v)
+    peak = 0.0
+    for _ in range(500):
+        q, v = integrate_sample(plant, scn.simulation, q, v, u, plant.acceleration(q, v, u))
+        peak = max(peak, plant.potential_energy(q))
+    assert peak > 0.1  # the bushing does store energy (J)
+    assert abs(plant.kinetic_energy(q, v) + plant.potential_energy(q) - E0) < 1e-7 * E0
+    assert np.max(np.abs(plant.momentum(q, v) - h0)) < 1e-9
+
+
+def test_the_flexible_box_destabilises_the_object_level_controllers():
+    """Measured: MIC and OIC (rigid model, Eq. 14b at 10 ms) diverge on the flexible box; IC does not; a 100x stiffer bushing saves MIC."""
+    path = SPATIAL / "spatial_flexible_object.yaml"
+    scn = load_scenario(path, ["simulation.duration=1.0"])
+    runs = {c: simulate(scn, c) for c in ("mic", "oic", "ic")}
+    assert runs["mic"].status == "diverged" and runs["oic"].status == "diverged", (runs["mic"].message, runs["oic"].message)
+    assert runs["ic"].status == "ok"
+    stiff = load_scenario(path, ["simulation.duration=1.0", "object.flexible.bushings.0.stiffness=[2e6, 2e6, 2e6, 5e4, 5e4, 5e4]"])
+    assert simulate(stiff, "mic").status == "ok"

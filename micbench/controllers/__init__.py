@@ -6,7 +6,7 @@ name is first looked up (entry-point group ``micbench.controllers``).
 
 from .registry import ENTRY_POINT_GROUP, controller_names, describe_controllers, get_controller, register, unregister
 
-__all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get_controller", "register", "unregister", "make_controller"]
+__all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get_controller", "register", "unregister", "make_controller", "controller_form"]
 
 
 def make_controller(name, scenario, **kwargs):
@@ -21,25 +21,25 @@ def make_controller(name, scenario, **kwargs):
     ControllerError
         When the controller has no form for the scenario's space.
     """
+    return controller_form(get_controller(name), scenario)(scenario, **kwargs)
+
+
+def controller_form(cls, scenario):
+    """The class that runs ``cls``'s law on ``scenario``: ``cls`` itself, or its ``<space>_form`` (see :func:`make_controller`)."""
     from ..errors import ControllerError
 
-    cls = get_controller(name)
     space = getattr(scenario, "space", "planar")
-    if space not in getattr(cls, "spaces", ("planar",)):
-        form = getattr(cls, f"{space}_form", None)
-        if form is None:
-            raise ControllerError(f"controller {name!r} has no {space} form (its class lists spaces "
-                                  f"{getattr(cls, 'spaces', ('planar',))}; give it a {space}_form or spaces = ('{space}',))")
-        form = _load_form(form)
-        form.name = getattr(cls, "name", name)
-        cls = form
-    return cls(scenario, **kwargs)
-
-
-def _load_form(form):
+    spaces = getattr(cls, "spaces", ("planar",))
+    if space in spaces:
+        return cls
+    form = getattr(cls, f"{space}_form", None)
+    if form is None:
+        raise ControllerError(f"controller {getattr(cls, 'name', cls.__name__)!r} has no {space} form (its class lists spaces "
+                              f"{spaces}; give it a {space}_form or spaces = ('{space}',))")
     if isinstance(form, str):  # "module:Class", imported when first needed
         import importlib
 
         module, _, attr = form.partition(":")
-        return getattr(importlib.import_module(module), attr)
+        form = getattr(importlib.import_module(module), attr)
+    form.name = getattr(cls, "name", form.name)
     return form

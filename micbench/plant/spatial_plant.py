@@ -38,7 +38,7 @@ import pinocchio as pin
 
 from ..errors import ScenarioError
 from .model import Layout, PlantEvaluation, _symmetric
-from ..rotations import euler_rate_matrix, rpy_of
+from ..rotations import euler_rate_matrix, rpy_of, skew
 from .spatial import DHLink, add_dh_arm, add_urdf_arm, new_model
 
 __all__ = ["build_spatial_model", "SpatialPlant", "SpatialRobotModel", "SpatialObjectModel", "pose_se3", "COORDINATE_MARGIN"]
@@ -127,29 +127,46 @@ def build_spatial_model(scenario, *, include_object=True, grasp_rotations=None, 
             for j in joints:
                 Y = model.inertias[j]
                 model.inertias[j] = pin.Inertia(Y.mass * fm, Y.lever.copy(), Y.inertia * fi)
-    frames = {"base": base_frame, "ee": tuple(model.getFrameId(n) for n in ee_names), "grasp": (), "contact": (), "object": -1}
-    obj_joint = None
+    frames = {"base": base_frame, "ee": tuple(model.getFrameId(n) for n in ee_names), "grasp": (), "contact": (), "object": -1,
+              "segments": (), "bushing": ()}
+    seg_joints = []
     if include_object:
         obj = scenario.object
-        obj_joint = _add_free_body(model, "object", obj.mass, obj.inertia)
-        frames["object"] = model.addFrame(pin.Frame("object", obj_joint, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+        flex = obj.flexible
+        # a rigid object is one segment at the object frame's origin
+        parts = [(obj.mass, obj.inertia, (0.0, 0.0, 0.0))] if flex is None else [(sg.mass, sg.inertia, sg.com) for sg in flex.segments]
+        for k, (mass, inertia, _) in enumerate(parts):
+            seg_joints.append(_add_free_body(model, "object" if flex is None else f"segment{k + 1}", mass, inertia))
+        com = [np.asarray(c, float) for _, _, c in parts]
+
+        def on_segment(k, name, point, R=np.eye(3)):
+            # a point given in the object frame, attached to segment k (frames aligned at rest)
+            return model.addFrame(pin.Frame(name, seg_joints[k], 0, pin.SE3(np.asarray(R, float), np.asarray(point, float) - com[k]),
+                                            pin.FrameType.OP_FRAME))
+
+        def nearest(point):
+            return int(np.argmin([np.linalg.norm(np.asarray(point, float) - c) for c in com]))
+
+        frames["segments"] = tuple(on_segment(k, f"segment{k + 1}_cm", com[k]) for k in range(len(parts)))
+        # the object frame (its origin: the composite CM at rest), carried by the first segment
+        frames["object"] = on_segment(0, "object", (0.0, 0.0, 0.0))
         rots = grasp_rotations or [np.eye(3)] * len(obj.grasp_points)
-        frames["grasp"] = tuple(model.addFrame(pin.Frame(f"grasp{i + 1}", obj_joint, 0, pin.SE3(np.asarray(R, float), np.asarray(r, float)),
-                                                         pin.FrameType.OP_FRAME))
-                                for i, (r, R) in enumerate(zip(obj.grasp_points, rots)))
-        frames["contact"] = tuple(tuple(model.addFrame(pin.Frame(f"{w.name}_point{k + 1}", obj_joint, 0, pin.SE3(np.eye(3), np.asarray(p, float)),
-                                                                 pin.FrameType.OP_FRAME))
-                                        for k, p in enumerate(w.contact_points)) for w in scenario.walls)
+        grasp_seg = [0] * len(obj.grasp_points) if flex is None else [k - 1 for k in flex.grasp_segments]
+        frames["grasp"] = tuple(on_segment(grasp_seg[i], f"grasp{i + 1}", r, R) for i, (r, R) in enumerate(zip(obj.grasp_points, rots)))
+        frames["contact"] = tuple(tuple(on_segment(nearest(p), f"{w.name}_point{k + 1}", p) for k, p in enumerate(w.contact_points))
+                                  for w in scenario.walls)
+        frames["bushing"] = () if flex is None else tuple(
+            (on_segment(j, f"bushing{j + 1}_a", b.point), on_segment(j + 1, f"bushing{j + 1}_b", b.point)) for j, b in enumerate(flex.bushings))
     # coordinates: every joint here has nq == nv
     assert model.nq == model.nv
     idx_of = lambda j: np.arange(model.joints[j].idx_q, model.joints[j].idx_q + model.joints[j].nq)  # noqa: E731
     base_idx = (np.concatenate([idx_of(base_joint - 1), idx_of(base_joint)]) if base_joint else np.array([], dtype=int))
     arms = tuple(np.concatenate([idx_of(j) for j in joints]).astype(int) for joints in arm_joints)
-    obj_idx = np.concatenate([idx_of(obj_joint - 1), idx_of(obj_joint)]) if obj_joint else np.array([], dtype=int)
+    segments = tuple(np.concatenate([idx_of(j - 1), idx_of(j)]) for j in seg_joints)
+    obj_idx = np.concatenate(segments) if segments else np.array([], dtype=int)
     robot = np.concatenate([base_idx, *arms]).astype(int)
     actuated = robot if base.mode == "free_flying" else np.concatenate(arms).astype(int)
-    layout = Layout(nq=model.nq, base=base_idx, arms=arms, object=obj_idx, robot=robot, actuated=actuated,
-                    segments=(obj_idx,) if obj_joint else ())
+    layout = Layout(nq=model.nq, base=base_idx, arms=arms, object=obj_idx, robot=robot, actuated=actuated, segments=segments)
     return model, layout, frames
 
 
@@ -211,10 +228,20 @@ class SpatialPlant:
         self._wall_terms = [(np.asarray(w.point, float), np.asarray(w.normal, float), w.stiffness, w.damping, self.frames["contact"][k])
                             for k, w in enumerate(self.walls)]
         self._n_contacts = sum(len(w.contact_points) for w in self.walls)
-        self._object_frame = self.frames["object"]
+        # F_o acts on the first segment, about its CM (the whole object, when rigid)
+        self._load_frame = self.frames["segments"][0]
         self._F_o = np.asarray(scenario.external_wrench, float)
-        self._o = L.object  # (x, y, z, yaw, pitch, roll)
-        self._free_pitch = [int(L.object[4])] + ([int(L.base[4])] if len(L.base) else [])
+        flex = scenario.object.flexible
+        self._segment_mass = np.array([scenario.object.mass] if flex is None else [sg.mass for sg in flex.segments])
+        self._segment_com = [np.zeros(3)] if flex is None else [np.asarray(sg.com, float) for sg in flex.segments]
+        # what the sensors see: (x, y, z, yaw, pitch, roll) rows of one segment, and the composite CM or that segment's
+        k = 0 if flex is None else flex.measured_segment - 1
+        self._measured_rows = L.segments[k][[0, 1, 2, 5, 4, 3]]
+        self._composite = flex is not None and flex.measured_pose == "composite"
+        self._bushing_terms = [] if flex is None else [
+            (fa, fb, np.asarray(b.stiffness, float), np.asarray(b.damping, float)) for (fa, fb), b in zip(self.frames["bushing"], flex.bushings)]
+        names = ["the object"] if flex is None else [f"object segment {k + 1}" for k in range(len(L.segments))]
+        self._free_pitch = [(n, int(idx[4])) for n, idx in zip(names, L.segments)] + ([("the base", int(L.base[4]))] if len(L.base) else [])
 
     # -- construction ---------------------------------------------------------
     def _limits(self, scenario):
@@ -252,8 +279,15 @@ class SpatialPlant:
                 R = np.eye(3)
             p = Me.translation - R @ np.asarray(scenario.object.grasp_points[point], float)
             pose = np.concatenate([p, rpy_of(R)])
-        q[L.object] = _free_q(pose)
-        v[L.object] = self._free_rates(q[L.object], scenario.object.initial.velocity)
+        # every segment at rest in the object frame (a rigid object: one, at the origin)
+        flex = scenario.object.flexible
+        coms = [np.zeros(3)] if flex is None else [np.asarray(sg.com, float) for sg in flex.segments]
+        R = pin.rpy.rpyToMatrix(*pose[3:])
+        vel = np.asarray(scenario.object.initial.velocity, float)
+        for idx, c in zip(L.segments, coms):
+            rc = R @ c
+            q[idx] = _free_q(np.concatenate([pose[:3] + rc, pose[3:]]))
+            v[idx] = self._free_rates(q[idx], np.concatenate([vel[:3] + np.cross(vel[3:], rc), vel[3:]]))
         return q, v
 
     @staticmethod
@@ -294,7 +328,7 @@ class SpatialPlant:
 
     def coordinate_singularity(self, q):
         """A message if a free body is at its Euler coordinates' singularity (pitch near +-90 deg), else ``""``."""
-        for name, i in zip(("the object", "the base"), self._free_pitch):
+        for name, i in self._free_pitch:
             if abs(np.cos(q[i])) < COORDINATE_MARGIN:
                 return (f"{name}'s pitch at {np.degrees(q[i]):.2f} deg, where the plant's ZYX Euler coordinates are singular "
                         f"(|cos(pitch)| < {COORDINATE_MARGIN:g})")
@@ -315,9 +349,10 @@ class SpatialPlant:
         pin.updateFramePlacements(model, data)
         oMf = data.oMf
         tau_ext = np.zeros(self.nq)
-        Jo = pin.getFrameJacobian(model, data, self._object_frame, _LWA)
-        if self._F_o.any():
-            tau_ext += Jo.T @ self._F_o  # F_o about the CM, world frame: generalised force J^T F_o
+        if self._F_o.any():  # F_o about the CM, world frame: generalised force J^T F_o
+            tau_ext += pin.getFrameJacobian(model, data, self._load_frame, _LWA).T @ self._F_o
+        for fa, fb, K, B in self._bushing_terms:
+            tau_ext -= self._bushing_force(fa, fb, K, B, v)
         rows_J, rows_g, err2 = [], [], 0.0
         bg_d, bg_p = self._bg_d, self._bg_p
         for kind, fe, fg, k in self._grasp_terms:
@@ -341,7 +376,7 @@ class SpatialPlant:
             contact = np.zeros(6)
             cps = np.empty((self._n_contacts, 3))
             fns = np.zeros(self._n_contacts)
-            x_G = oMf[self._object_frame].translation
+            x_G = self._composite_cm(q)
         c = 0
         for w0, n, k_w, b_w, fids in self._wall_terms:
             for fid in fids:
@@ -417,14 +452,47 @@ class SpatialPlant:
         """The object's pose (x, y, z, roll, pitch, yaw), its rate (and acceleration), each shape (6,).
 
         Rates are Euler-angle rates (the coordinates' own); a camera tracking
-        the object would report the same.
+        the object would report the same. A flexible object
+        (``object.flexible.measured_pose``): ``composite`` -- the composite CM
+        with the measured segment's orientation; ``segment`` -- that
+        segment's pose.
         """
-        o = self._o
-        order = (0, 1, 2, 5, 4, 3)
-        idx = o[list(order)]
-        if qdd is None:
-            return q[idx], v[idx]
-        return q[idx], v[idx], qdd[idx]
+        idx = self._measured_rows
+        if not self._composite:
+            return (q[idx], v[idx]) if qdd is None else (q[idx], v[idx], qdd[idx])
+        m = self._segment_mass / self._segment_mass.sum()
+        out = []
+        for z in ((q, v) if qdd is None else (q, v, qdd)):
+            x = z[idx].copy()
+            x[:3] = sum(mk * z[seg[:3]] for mk, seg in zip(m, self.layout.segments))
+            out.append(x)
+        return tuple(out)
+
+    def _composite_cm(self, q):
+        m = self._segment_mass
+        return sum(mk * q[seg[:3]] for mk, seg in zip(m, self.layout.segments)) / m.sum()
+
+    def _bushing_strain(self, fa, fb, jacobian=True):
+        """The bushing's strain (d, phi) and its Jacobian (6, nv) at the current kinematics (frame Jacobians computed)."""
+        model, data = self.model, self.data
+        Ma, Mb = data.oMf[fa], data.oMf[fb]
+        if not jacobian:
+            return np.concatenate([Ma.rotation.T @ (Mb.translation - Ma.translation), pin.log3(Ma.rotation.T @ Mb.rotation)]), None
+        Ja = pin.getFrameJacobian(model, data, fa, _LWA)
+        Jb = pin.getFrameJacobian(model, data, fb, _LWA)
+        Ra, Rb = Ma.rotation, Mb.rotation
+        r = Mb.translation - Ma.translation
+        R_ab = Ra.T @ Rb
+        # d = R_a^T (p_b - p_a): its variation, with segment a's rotation carried through (exact gradient)
+        Jd = Ra.T @ (Jb[:3] - Ja[:3] + skew(r) @ Ja[3:])
+        # phi = log(R_a^T R_b): d phi = Jlog3(R_ab) R_b^T (d theta_b - d theta_a), world-frame increments
+        Jphi = pin.Jlog3(R_ab) @ Rb.T @ (Jb[3:] - Ja[3:])
+        return np.concatenate([Ra.T @ r, pin.log3(R_ab)]), np.vstack([Jd, Jphi])
+
+    def _bushing_force(self, fa, fb, K, B, v):
+        """The bushing's generalised force dV/dq + its damping's (to be subtracted), shape (nv,)."""
+        strain, Js = self._bushing_strain(fa, fb)
+        return Js.T @ (K * strain + B * (Js @ v))
 
     def constraint_residual(self, q):
         """The exact grasps' violation c(q), in J_c's rows, shape (m,)."""
@@ -457,6 +525,9 @@ class SpatialPlant:
                 depth = (w0 - self.data.oMf[fid].translation) @ n
                 if depth > 0:
                     energy += 0.5 * k_w * depth**2
+        for fa, fb, K, B in self._bushing_terms:
+            strain, _ = self._bushing_strain(fa, fb, jacobian=False)
+            energy += 0.5 * float(strain @ (K * strain))
         if np.any(self.model.gravity.linear):
             energy += pin.computePotentialEnergy(self.model, self.data, q)
         return energy
