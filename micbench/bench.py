@@ -282,19 +282,25 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
         w(f"| {name} | {f:.2f}x | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
 
     progress("spatial scenarios ...")
+    from .plant import make_plant
+    from .sim import simulate
+
     spatial_paths = scenario_files("scenarios/spatial")
+    step_path = next((p for p in spatial_paths if Path(p).stem == "spatial_impact"), spatial_paths[0])
     if quick:
-        spatial_paths = spatial_paths[:1]
-    spatial = load_scenario(spatial_paths[0])
+        spatial_paths = [step_path]
+    spatial = load_scenario(step_path)
     c = step_cost(spatial, "mic", samples=100 if quick else 300, repeats=2 if quick else 3)
     total = c["plant"] + c["controller"]
     w(f"\n## Spatial scenarios (`scenarios/spatial`, MIC)\n\n"
-      f"One control step on {spatial.name}.yaml (two 6-joint arms, {'a moving' if spatial.base.mode != 'fixed' else 'a fixed'} base, "
-      f"24 coordinates): plant {1e6 * c['plant']:.0f} µs, controller {1e6 * c['controller']:.0f} µs, "
-      f"{spatial.simulation.control_period / total:.2f}x real time for the loop.\n\n"
-      "| scenario | real-time factor |\n|---|---|\n")
-    for name, f in real_time_factors(spatial_paths, "mic").items():
-        w(f"| {name} | {f:.2f}x |\n")
+      f"One control step on {spatial.name}.yaml ({len(spatial.arms)} arms of {len(spatial.arms[0].q0)} joints, "
+      f"{spatial.base.mode.replace('_', '-')} base, {make_plant(spatial).nq} coordinates): plant {1e6 * c['plant']:.0f} µs, "
+      f"controller {1e6 * c['controller']:.0f} µs, {spatial.simulation.control_period / total:.2f}x real time for the loop.\n\n"
+      "| scenario | real-time factor | run |\n|---|---|---|\n")
+    for path in spatial_paths:
+        res = simulate(load_scenario(path), "mic", source=str(path))
+        f = res.simulated_time / res.wall_time if res.simulated_time else float("nan")
+        w(f"| {Path(path).stem} | {f:.2f}x | {res.status if res.status == 'ok' else res.message} |\n")
 
     if not quick:
         progress("the whole comparison ...")

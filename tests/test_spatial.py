@@ -344,3 +344,25 @@ def test_the_flexible_box_destabilises_the_object_level_controllers():
     assert runs["ic"].status == "ok"
     stiff = load_scenario(path, ["simulation.duration=1.0", "object.flexible.bushings.0.stiffness=[2e6, 2e6, 2e6, 5e4, 5e4, 5e4]"])
     assert simulate(stiff, "mic").status == "ok"
+
+
+def test_spatial_runs_are_deterministic_with_noisy_sensors_and_model_error():
+    """Same scenario, same seed: identical numbers, with seeded sensor noise and a model error on the links and the object."""
+    from micbench.plant.spatial_plant import SpatialRobotModel
+
+    sets = ["simulation.duration=0.15", "sensors.pose_noise=[1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3]", "sensors.wrench_noise=0.1",
+            "sensors.delay=0.002", "model_error.link_mass=1.2", "model_error.object_inertia=0.8"]
+    scn = load_scenario(SPATIAL / "spatial_impact.yaml", sets)
+    believed = scn.controller_model_scenario()
+    assert believed.link_scale == (1.2, 1.0) and believed.object.inertia == tuple(0.8 * i for i in scn.object.inertia)
+    true_model, model = SpatialRobotModel(scn), SpatialRobotModel(believed)
+    q = np.linspace(0.1, 0.9, true_model.n)
+    true_model.update(q, 0 * q)
+    model.update(q, 0 * q)
+    assert np.max(np.abs(model.H - true_model.H)) > 0.1  # the controllers' robot is heavier
+    a, b = simulate(scn, "mic"), simulate(scn, "mic")
+    assert a.status == "ok", a.message
+    for k in a.signals:
+        np.testing.assert_array_equal(a.signals[k], b.signals[k])
+    quiet = simulate(load_scenario(SPATIAL / "spatial_impact.yaml", sets[:1]), "mic")
+    assert not np.array_equal(quiet.signals["fc_est_x"], a.signals["fc_est_x"])
