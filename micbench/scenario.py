@@ -259,6 +259,71 @@ def _invalid(path, message):
 
 
 # --------------------------------------------------------------------------
+# cross-field checks shared by the planar and the spatial schema
+# --------------------------------------------------------------------------
+def check_segments(flex):
+    """A flexible object's segments, bushings and grasp and measured segment numbers agree."""
+    n = len(flex.segments)
+    if len(flex.bushings) != n - 1:
+        raise _invalid("bushings", f"must have {n - 1} entries (one per consecutive pair of {n} segments), got {len(flex.bushings)}")
+    for i, k in enumerate(flex.grasp_segments):
+        if not 1 <= k <= n:
+            raise _invalid(f"grasp_segments.{i}", f"must be a segment number 1..{n}, got {k}")
+    if not 1 <= flex.measured_segment <= n:
+        raise _invalid("measured_segment", f"must be a segment number 1..{n}, got {flex.measured_segment}")
+
+
+def check_trajectory_family(traj):
+    """A trajectory has exactly the fields of its type."""
+    needs = {"exponential": ("final", "time_constant"), "quadratic": ("velocity", "acceleration")}
+    for kind, names in needs.items():
+        for name in names:
+            given = getattr(traj, name) is not None
+            if kind == traj.type and not given:
+                raise _invalid(name, f"is required for a {kind} trajectory")
+            if kind != traj.type and given:
+                raise _invalid(name, f"applies to {kind} trajectories only, not {traj.type}")
+
+
+def check_grasp_assignment(scenario):
+    """Every arm holds exactly one grasp point, and no point is held twice."""
+    n_arms = len(scenario.arms)
+    n_points = len(scenario.object.grasp_points)
+    seen_arms, seen_points = set(), set()
+    for i, g in enumerate(scenario.grasps):
+        if not 1 <= g.arm <= n_arms:
+            raise _invalid(f"grasps.{i}.arm", f"must be an arm number 1..{n_arms}, got {g.arm}")
+        if not 1 <= g.point <= n_points:
+            raise _invalid(f"grasps.{i}.point", f"must be a grasp point number 1..{n_points}, got {g.point}")
+        if g.arm in seen_arms:
+            raise _invalid(f"grasps.{i}.arm", f"arm {g.arm} already holds a grasp point; each arm holds one")
+        if g.point in seen_points:
+            raise _invalid(f"grasps.{i}.point", f"grasp point {g.point} is already held")
+        seen_arms.add(g.arm)
+        seen_points.add(g.point)
+    if seen_arms != set(range(1, n_arms + 1)):
+        missing = sorted(set(range(1, n_arms + 1)) - seen_arms)
+        raise _invalid("grasps", f"every arm must hold a grasp point; arm(s) {missing} hold none")
+
+
+def check_histories(scenario):
+    """The sensor delay and the estimator's spacing: bounded, and whole numbers of control periods."""
+    sensors, estimator, sim = scenario.sensors, scenario.estimator, scenario.simulation
+    if sensors.delay > MAX_HISTORY:
+        raise _invalid("sensors.delay", f"must be at most {MAX_HISTORY:g} s, got {sensors.delay:g} s")
+    if estimator.type != "exact" and estimator.dt > MAX_HISTORY:
+        raise _invalid("estimator.dt", f"must be at most {MAX_HISTORY:g} s (an acceleration from samples further apart "
+                                       f"is no estimate), got {estimator.dt:g} s")
+    d = sensors.delay * sim.control_rate
+    if abs(d - round(d)) > 1e-6:
+        raise _invalid("sensors.delay", f"must be a whole number of control periods ({sim.control_period:g} s), got {sensors.delay:g} s")
+    if estimator.type != "exact":
+        ratio = estimator.dt * sim.control_rate
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise _invalid("estimator.dt", f"must be a whole number of control periods ({sim.control_period:g} s), got {estimator.dt:g} s")
+
+
+# --------------------------------------------------------------------------
 # the scenario's parts
 # --------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -356,14 +421,7 @@ class FlexibleSpec:
     measured_segment: int = _f(integer, default=1, doc="segment: which segment's pose is measured (1-based)")
 
     def __post_init__(self):
-        n = len(self.segments)
-        if len(self.bushings) != n - 1:
-            raise _invalid("bushings", f"must have {n - 1} entries (one per consecutive pair of {n} segments), got {len(self.bushings)}")
-        for i, k in enumerate(self.grasp_segments):
-            if not 1 <= k <= n:
-                raise _invalid(f"grasp_segments.{i}", f"must be a segment number 1..{n}, got {k}")
-        if not 1 <= self.measured_segment <= n:
-            raise _invalid("measured_segment", f"must be a segment number 1..{n}, got {self.measured_segment}")
+        check_segments(self)
 
 
 @dataclass(frozen=True)
@@ -467,14 +525,7 @@ class TrajectorySpec:
     acceleration: tuple | None = _f(optional(vector(3)), default=None, doc="quadratic: constant xdd_des", unit="m/s^2, rad/s^2")
 
     def __post_init__(self):
-        needs = {"exponential": ("final", "time_constant"), "quadratic": ("velocity", "acceleration")}
-        for kind, names in needs.items():
-            for name in names:
-                given = getattr(self, name) is not None
-                if kind == self.type and not given:
-                    raise _invalid(name, f"is required for a {kind} trajectory")
-                if kind != self.type and given:
-                    raise _invalid(name, f"applies to {kind} trajectories only, not {self.type}")
+        check_trajectory_family(self)
 
 
 @dataclass(frozen=True)
@@ -606,41 +657,14 @@ class Scenario:
     space: ClassVar[str] = "planar"
 
     def __post_init__(self):
-        n_arms = len(self.arms)
-        n_points = len(self.object.grasp_points)
-        seen_arms, seen_points = set(), set()
-        for i, g in enumerate(self.grasps):
-            if not 1 <= g.arm <= n_arms:
-                raise _invalid(f"grasps.{i}.arm", f"must be an arm number 1..{n_arms}, got {g.arm}")
-            if not 1 <= g.point <= n_points:
-                raise _invalid(f"grasps.{i}.point", f"must be a grasp point number 1..{n_points}, got {g.point}")
-            if g.arm in seen_arms:
-                raise _invalid(f"grasps.{i}.arm", f"arm {g.arm} already holds a grasp point; each arm holds one")
-            if g.point in seen_points:
-                raise _invalid(f"grasps.{i}.point", f"grasp point {g.point} is already held")
-            seen_arms.add(g.arm)
-            seen_points.add(g.point)
-        if seen_arms != set(range(1, n_arms + 1)):
-            missing = sorted(set(range(1, n_arms + 1)) - seen_arms)
-            raise _invalid("grasps", f"every arm must hold a grasp point; arm(s) {missing} hold none")
+        check_grasp_assignment(self)
         ag = self.object.initial.at_grasp
         if ag is not None:
             types = {g.point: g.type for g in self.grasps}
             if ag not in types or types[ag] == "rcc":
                 exact = sorted(p for p, t in types.items() if t != "rcc")
                 raise _invalid("object.initial.at_grasp", f"must be a point held by a pivot or rigid grasp ({exact}), got {ag}")
-        if self.sensors.delay > MAX_HISTORY:
-            raise _invalid("sensors.delay", f"must be at most {MAX_HISTORY:g} s, got {self.sensors.delay:g} s")
-        if self.estimator.type != "exact" and self.estimator.dt > MAX_HISTORY:
-            raise _invalid("estimator.dt", f"must be at most {MAX_HISTORY:g} s (an acceleration from samples further apart "
-                                           f"is no estimate), got {self.estimator.dt:g} s")
-        d = self.sensors.delay * self.simulation.control_rate
-        if abs(d - round(d)) > 1e-6:
-            raise _invalid("sensors.delay", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.sensors.delay:g} s")
-        if self.estimator.type != "exact":
-            ratio = self.estimator.dt * self.simulation.control_rate
-            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-                raise _invalid("estimator.dt", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.estimator.dt:g} s")
+        check_histories(self)
 
     # ---------------------------------------------------------------
     @property

@@ -37,7 +37,8 @@ from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_a
 from .sensors import SensorModel
 from .task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
 
-__all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample", "build_controller"]
+__all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample", "build_controller", "guarded_sample",
+           "divergence"]
 
 
 @dataclass
@@ -173,6 +174,32 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
     return ControlSample(sensed, after, meas, x_obj, xd_obj, u_cmd, u, np.asarray(state), info)
 
 
+def guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held):
+    """:func:`control_sample`, or the run's stop: ``(sample, "ok", "")``, ``(None, "diverged", message)`` for a
+    numerical failure (a singular J_C, a non-finite command), ``(None, "failed", message)`` for a controller that
+    cannot act on the plant."""
+    try:
+        return control_sample(plant, ctrl, sensors, t, q, v, state, u_held), "ok", ""
+    except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
+        return None, "diverged", f"diverged at t = {t:.3f} s: {exc}"
+    except (ControllerError, ValueError) as exc:
+        return None, "failed", f"controller failed at t = {t:.3f} s: {exc}"
+
+
+def divergence(sim, k, q, v, constraint_error):
+    """Why the run stops after integrating sample ``k`` to ``k + 1`` (the message), or ``""``.
+
+    A non-finite state or a rate above ``divergence_speed``; an exact
+    grasp's violation at sample ``k`` above ``divergence_drift``.
+    """
+    if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.maximum.reduce(np.abs(v)) > sim.divergence_speed:
+        return f"diverged at t = {(k + 1) * sim.control_period:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
+    if constraint_error > sim.divergence_drift:
+        return (f"diverged at t = {k * sim.control_period:.3f} s (the exact grasps drifted {constraint_error:.3g} m, "
+                f"beyond divergence_drift = {sim.divergence_drift:g} m)")
+    return ""
+
+
 def integrate_sample(plant, sim, q, v, u, qdd0):
     """Integrate the plant over one control period under the held command ``u``.
 
@@ -291,13 +318,8 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         state_in = state  # the loop's state at t_k: (q, v, controller state, held command[, sensor delay line])
         if sensors.delay:
             sensor_in = sensors.snapshot()  # flattened once, after the loop
-        try:
-            step = control_sample(plant, ctrl, sensors, t, q, v, state, u_held)
-        except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
-            status, message = "diverged", f"diverged at t = {t:.3f} s: {exc}"
-            break
-        except (ControllerError, ValueError) as exc:
-            status, message = "failed", f"controller failed at t = {t:.3f} s: {exc}"
+        step, status, message = guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held)
+        if step is None:
             break
         sensed, after, info, u, u_cmd, state = step.sensed, step.after, step.info, step.u, step.u_cmd, step.state
         x_obj, xd_obj = step.x, step.xd
@@ -335,12 +357,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
 
         # -- integrate to the next sample under the held command -----------------
         q, v = integrate_sample(plant, sim, q, v, u, qdd)
-        if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.maximum.reduce(np.abs(v)) > sim.divergence_speed:
-            status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
-            break
-        if sensed.constraint_error > sim.divergence_drift:
-            status, message = "diverged", (f"diverged at t = {k * T:.3f} s (the exact grasps drifted {sensed.constraint_error:.3g} m, "
-                                           f"beyond divergence_drift = {sim.divergence_drift:g} m)")
+        message = divergence(sim, k, q, v, sensed.constraint_error)
+        if message:
+            status = "diverged"
             break
         u_held = u
     _log_desired(record[: k_done + 1], columns, traj, grasp_points, offsets, n_arms)

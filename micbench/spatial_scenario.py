@@ -27,8 +27,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .scenario import (MAX_HISTORY, EstimatorSpec, ModelErrorSpec, SimulationSpec, _f, _invalid, _plain, choice, integer,
-                       list_of, mapping, nested, nonnegative, nonnegative_integer, optional, positive, real, text, vector)
+from .scenario import (EstimatorSpec, ModelErrorSpec, SimulationSpec, _f, _invalid, _plain, check_grasp_assignment, check_histories,
+                       check_segments, check_trajectory_family, choice, integer, list_of, mapping, nested, nonnegative,
+                       nonnegative_integer, optional, positive, real, text, vector)
 
 __all__ = ["SpatialScenario", "SpatialBaseSpec", "SpatialArmSpec", "DHLinkSpec", "SpatialObjectSpec", "SpatialObjectInitialSpec",
            "SpatialSegmentSpec", "SpatialBushingSpec", "SpatialFlexibleSpec",
@@ -169,14 +170,7 @@ class SpatialFlexibleSpec:
     measured_segment: int = _f(integer, default=1, doc="the segment whose orientation (segment: pose) is measured (1-based)")
 
     def __post_init__(self):
-        n = len(self.segments)
-        if len(self.bushings) != n - 1:
-            raise _invalid("bushings", f"must have {n - 1} entries (one per consecutive pair of {n} segments), got {len(self.bushings)}")
-        for i, k in enumerate(self.grasp_segments):
-            if not 1 <= k <= n:
-                raise _invalid(f"grasp_segments.{i}", f"must be a segment number 1..{n}, got {k}")
-        if not 1 <= self.measured_segment <= n:
-            raise _invalid("measured_segment", f"must be a segment number 1..{n}, got {self.measured_segment}")
+        check_segments(self)
 
 
 @dataclass(frozen=True)
@@ -268,14 +262,7 @@ class SpatialTrajectorySpec:
     acceleration: tuple | None = _f(optional(vector(6)), default=None, doc="quadratic: constant xdd_des", unit="m/s^2, rad/s^2")
 
     def __post_init__(self):
-        needs = {"exponential": ("final", "time_constant"), "quadratic": ("velocity", "acceleration")}
-        for kind, names in needs.items():
-            for name in names:
-                given = getattr(self, name) is not None
-                if kind == self.type and not given:
-                    raise _invalid(name, f"is required for a {kind} trajectory")
-                if kind != self.type and given:
-                    raise _invalid(name, f"applies to {kind} trajectories only, not {self.type}")
+        check_trajectory_family(self)
 
 
 @dataclass(frozen=True)
@@ -335,36 +322,12 @@ class SpatialScenario:
     link_scale: tuple = dataclasses.field(default=(1.0, 1.0), metadata={"internal": True})
 
     def __post_init__(self):
-        n_arms, n_points = len(self.arms), len(self.object.grasp_points)
-        seen_arms, seen_points = set(), set()
-        for i, g in enumerate(self.grasps):
-            if not 1 <= g.arm <= n_arms:
-                raise _invalid(f"grasps.{i}.arm", f"must be an arm number 1..{n_arms}, got {g.arm}")
-            if not 1 <= g.point <= n_points:
-                raise _invalid(f"grasps.{i}.point", f"must be a grasp point number 1..{n_points}, got {g.point}")
-            if g.arm in seen_arms:
-                raise _invalid(f"grasps.{i}.arm", f"arm {g.arm} already holds a grasp point; each arm holds one")
-            if g.point in seen_points:
-                raise _invalid(f"grasps.{i}.point", f"grasp point {g.point} is already held")
-            seen_arms.add(g.arm)
-            seen_points.add(g.point)
-        if seen_arms != set(range(1, n_arms + 1)):
-            missing = sorted(set(range(1, n_arms + 1)) - seen_arms)
-            raise _invalid("grasps", f"every arm must hold a grasp point; arm(s) {missing} hold none")
+        check_grasp_assignment(self)
         ag = self.object.initial.at_grasp
-        if ag is not None and ag not in {g.point for g in self.grasps}:
-            raise _invalid("object.initial.at_grasp", f"must be a held grasp point ({sorted(seen_points)}), got {ag}")
-        if self.sensors.delay > MAX_HISTORY:
-            raise _invalid("sensors.delay", f"must be at most {MAX_HISTORY:g} s, got {self.sensors.delay:g} s")
-        if self.estimator.type != "exact" and self.estimator.dt > MAX_HISTORY:
-            raise _invalid("estimator.dt", f"must be at most {MAX_HISTORY:g} s, got {self.estimator.dt:g} s")
-        d = self.sensors.delay * self.simulation.control_rate
-        if abs(d - round(d)) > 1e-6:
-            raise _invalid("sensors.delay", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.sensors.delay:g} s")
-        if self.estimator.type != "exact":
-            ratio = self.estimator.dt * self.simulation.control_rate
-            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-                raise _invalid("estimator.dt", f"must be a whole number of control periods ({self.simulation.control_period:g} s), got {self.estimator.dt:g} s")
+        held = sorted(g.point for g in self.grasps)
+        if ag is not None and ag not in held:
+            raise _invalid("object.initial.at_grasp", f"must be a held grasp point ({held}), got {ag}")
+        check_histories(self)
 
     # ---------------------------------------------------------------
     @property

@@ -32,7 +32,6 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from .errors import ControllerError, NumericalError
 from .plant.model import wrap_angle
 from .rotations import euler_rate_matrix, euler_rate_matrix_dot, log3, rpy_matrix, rpy_of
 from .sensors import SensorModel
@@ -75,7 +74,7 @@ def impedance_residual(representation, M_d, K_d, K_p, meas, des, F_gen):
 def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
     """Run one spatial scenario with one controller (see :func:`micbench.sim.simulate`)."""
     from .plant.spatial_plant import SpatialPlant
-    from .sim import SimulationResult, build_controller, control_sample, integrate_sample
+    from .sim import SimulationResult, build_controller, divergence, guarded_sample, integrate_sample
     from .task import make_trajectory
 
     plant = SpatialPlant(scenario, source=source)
@@ -141,13 +140,8 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
         state_in = state
         if sensors.delay:
             sensor_in = sensors.snapshot()
-        try:
-            step = control_sample(plant, ctrl, sensors, t, q, v, state, u_held)
-        except (NumericalError, np.linalg.LinAlgError) as exc:
-            status, message = "diverged", f"diverged at t = {t:.3f} s: {exc}"
-            break
-        except (ControllerError, ValueError) as exc:
-            status, message = "failed", f"controller failed at t = {t:.3f} s: {exc}"
+        step, status, message = guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held)
+        if step is None:
             break
         sensed, after, info, u, u_cmd, state = step.sensed, step.after, step.info, step.u, step.u_cmd, step.state
         qdd = after.qdd
@@ -199,16 +193,12 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
         if k == N:
             break
         q, v = integrate_sample(plant, sim, q, v, u, qdd)
-        if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.maximum.reduce(np.abs(v)) > sim.divergence_speed:
-            status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
-            break
-        if sensed.constraint_error > sim.divergence_drift:
-            status, message = "diverged", (f"diverged at t = {k * T:.3f} s (the exact grasps drifted {sensed.constraint_error:.3g}, "
-                                           f"beyond divergence_drift = {sim.divergence_drift:g})")
-            break
-        reason = plant.coordinate_singularity(q)
+        message = divergence(sim, k, q, v, sensed.constraint_error)
+        reason = "" if message else plant.coordinate_singularity(q)
         if reason:
-            status, message = "diverged", f"diverged at t = {(k + 1) * T:.3f} s: {reason}"
+            message = f"diverged at t = {(k + 1) * T:.3f} s: {reason}"
+        if message:
+            status = "diverged"
             break
         u_held = u
     wall_time = time.perf_counter() - wall_start

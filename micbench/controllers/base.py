@@ -27,7 +27,8 @@ from ..task import (ExponentialTrajectory, QuadraticTrajectory, desired_ee_motio
                     make_trajectory)
 from .estimators import make_estimator
 
-__all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains"]
+__all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains",
+           "resolve_gains"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,31 @@ def parse_gains(cls, values, *, source, prefix):
         raise ScenarioError(str(exc), source=source, field=prefix) from None
 
 
+def resolve_gains(controller, scenario, gains=None, *, source=None, rows=3):
+    """A controller's gains and target impedance diagonals (M_d, K_d, K_p).
+
+    ``gains`` None reads the scenario's ``controllers.<name>`` entry (or the
+    ``"module:Class"`` key) over the dataclass defaults. Gains deriving from
+    :class:`ImpedanceGains` may carry their own impedance, which must have
+    ``rows`` entries (3 planar, 6 spatial); the rest is the scenario's.
+    """
+    source = source or scenario.name
+    if gains is None:
+        # options live under the registered name or the "module:Class" string
+        key = f"{type(controller).__module__}:{type(controller).__qualname__}"
+        if key not in scenario.controllers:
+            key = controller.name
+        gains = parse_gains(controller.Gains, scenario.controllers.get(key, {}), source=source, prefix=f"controllers.{key}")
+    imp = scenario.impedance
+    own = [getattr(gains, n) if isinstance(gains, ImpedanceGains) else None for n in ("M_d", "K_d", "K_p")]
+    for n, o in zip(("M_d", "K_d", "K_p"), own):
+        if o is not None and len(o) != rows:
+            what = "a planar scenario (x, y, theta)" if rows == 3 else "a spatial scenario (x, y, z and three orientation rows)"
+            raise ScenarioError(f"must be a list of {rows} entries in {what}, got {len(o)}", source=source,
+                                field=f"controllers.{controller.name}.{n}")
+    return gains, tuple(np.asarray(o if o is not None else d, float) for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
+
+
 @dataclass(frozen=True)
 class ImpedanceGains:
     """A controller's own target impedance, if it differs from the scenario's.
@@ -195,14 +221,7 @@ class Controller:
 
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
         self.scenario = scenario
-        if gains is None:
-            # options live under the registered name or the "module:Class" string
-            key = f"{type(self).__module__}:{type(self).__qualname__}"
-            if key not in scenario.controllers:
-                key = self.name
-            gains = parse_gains(self.Gains, scenario.controllers.get(key, {}), source=source or scenario.name,
-                                prefix=f"controllers.{key}")
-        self.gains = gains
+        self.gains, (self.M_d, self.K_d, self.K_p) = resolve_gains(self, scenario, gains, source=source, rows=3)
         self.robot = robot_model or RobotModel(scenario)
         self.object = object_model or ObjectModel(scenario)
         self.period = scenario.simulation.control_period
@@ -212,15 +231,6 @@ class Controller:
         self.grasp_types = [g.type for g in self.grasps]
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in self.grasps], float)
         self.F_o = np.asarray(scenario.external_wrench, float)
-        imp = scenario.impedance
-        # a controller whose gains derive from ImpedanceGains may carry its own impedance
-        own = [getattr(gains, n) if isinstance(gains, ImpedanceGains) else None for n in ("M_d", "K_d", "K_p")]
-        self.M_d, self.K_d, self.K_p = (np.asarray(o if o is not None else d, float)
-                                        for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
-        for n, o in zip(("M_d", "K_d", "K_p"), own):
-            if o is not None and len(o) != 3:
-                raise ScenarioError(f"must be a list of 3 entries in a planar scenario (x, y, theta), got {len(o)}",
-                                    source=source or scenario.name, field=f"controllers.{self.name}.{n}")
         # rows of each end-effector's controlled coordinates: force-only
         # grasps control the position, rigid grasps position and angle
         self.ee_rows = [TASK_ROWS if t == "rigid" else LINEAR_ROWS for t in self.grasp_types]

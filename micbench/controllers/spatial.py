@@ -53,7 +53,7 @@ from ..errors import ControllerError, NumericalError, ScenarioError
 from ..plant.model import wrap_angle
 from ..rotations import euler_rate_matrix, euler_rate_matrix_dot, log3 as _log3, rpy_matrix as _rpy_matrix, rpy_of as _rpy, skew
 from ..task import make_trajectory
-from .base import ImpedanceGains, ObjectLevelGains, parse_gains, weighted_pseudoinverse
+from .base import ImpedanceGains, ObjectLevelGains, resolve_gains, weighted_pseudoinverse
 from .estimators import make_estimator
 
 __all__ = ["SpatialController", "SpatialObjectLevelController", "SpatialMIC", "SpatialOIC", "SpatialIC", "spatial_grasp_matrix",
@@ -93,20 +93,8 @@ class SpatialController:
         from ..plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
 
         self.scenario = scenario
-        src = source or scenario.name
-        if gains is None:
-            key = f"{type(self).__module__}:{type(self).__qualname__}"
-            if key not in scenario.controllers:
-                key = self.name
-            gains = parse_gains(self.Gains, scenario.controllers.get(key, {}), source=src, prefix=f"controllers.{key}")
-        self.gains = gains
+        self.gains, (self.M_d, self.K_d, self.K_p) = resolve_gains(self, scenario, gains, source=source, rows=6)
         imp = scenario.impedance
-        own = [getattr(gains, n) if isinstance(gains, ImpedanceGains) else None for n in ("M_d", "K_d", "K_p")]
-        for n, o in zip(("M_d", "K_d", "K_p"), own):
-            if o is not None and len(o) != 6:
-                raise ScenarioError(f"must be a list of 6 entries in a spatial scenario (x, y, z and three orientation rows), got {len(o)}",
-                                    source=src, field=f"controllers.{self.name}.{n}")
-        self.M_d, self.K_d, self.K_p = (np.asarray(o if o is not None else d, float) for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
         self.robot = robot_model or SpatialRobotModel(scenario, source=source)
         self.object = object_model or SpatialObjectModel(scenario)
         self.period = scenario.simulation.control_period
@@ -211,6 +199,15 @@ class SpatialController:
         if self.representation == "rotation_vector":
             return wrench
         return np.concatenate([wrench[:3], euler_rate_matrix(_rpy(R_eff)).T @ wrench[3:]])
+
+    def base_block(self, t, row, F_gen):
+        """(a, wrench) of an actuated base's rows: hold its pose with the target impedance, the wrench term ``F_gen``
+        (MIC: U_fc Fc_hat; OIC and IC: none); the base applies no end-effector wrench (Eq. 16)."""
+        body, p, R, v, w = row[:5]
+        pb, Rb = self.base_hold
+        zero = np.zeros(3)
+        a, _, _ = self.block_command(t, body, (p, R, v, w), (pb, Rb, zero, zero, zero, zero), F_gen)
+        return a, np.zeros(6)
 
     # -- task space ----------------------------------------------------------
     def body_rows(self, m):
@@ -375,10 +372,7 @@ class SpatialMIC(SpatialObjectLevelController):
         rows = self.body_rows(m)
         k = 0
         if self.robot.base_actuated:
-            body, p, R, v, w = rows[0][:5]
-            pb, Rb = self.base_hold
-            a, _, _ = self.block_command(t, body, (p, R, v, w), (pb, Rb, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)), Fc_gen)
-            per_body.append((a, np.zeros(6)))  # Eq. 16: nothing in the base rows
+            per_body.append(self.base_block(t, rows[0], Fc_gen))
             k = 1
         F_req = self.split_per_arm(ol["F_e_req"])
         for i, kind in enumerate(self.grasp_types):
@@ -411,10 +405,7 @@ class SpatialOIC(SpatialObjectLevelController):
         per_body = []
         rows = self.body_rows(m)
         if self.robot.base_actuated:
-            body, p, Rb_now, v, w = rows[0][:5]
-            pb, Rb = self.base_hold
-            a, _, _ = self.block_command(t, body, (p, Rb_now, v, w), (pb, Rb, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)), np.zeros(6))
-            per_body.append((a, np.zeros(6)))
+            per_body.append(self.base_block(t, rows[0], np.zeros(6)))
         F_req = self.split_per_arm(ol["F_e_req"])
         for i in range(len(self.grasp_types)):
             r = R @ self.grasp_points[i]
@@ -444,10 +435,7 @@ class SpatialIC(SpatialController):
         rows = self.body_rows(m)
         k = 0
         if self.robot.base_actuated:
-            body, p, R, v, w = rows[0][:5]
-            pb, Rb = self.base_hold
-            a, _, _ = self.block_command(t, body, (p, R, v, w), (pb, Rb, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)), np.zeros(6))
-            per_body.append((a, np.zeros(6)))
+            per_body.append(self.base_block(t, rows[0], np.zeros(6)))
             k = 1
         for i, kind in enumerate(self.grasp_types):
             body, p, R, v, w = rows[k + i][:5]
