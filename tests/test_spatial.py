@@ -366,3 +366,16 @@ def test_spatial_runs_are_deterministic_with_noisy_sensors_and_model_error():
         np.testing.assert_array_equal(a.signals[k], b.signals[k])
     quiet = simulate(load_scenario(SPATIAL / "spatial_impact.yaml", sets[:1]), "mic")
     assert not np.array_equal(quiet.signals["fc_est_x"], a.signals["fc_est_x"])
+
+
+def test_arms_without_six_joints_get_a_one_line_error(tmp_path):
+    data = _raw("spatial_impact")
+    data["arms"] = [data["arms"][0]]
+    data["arms"][0]["dh"] = data["arms"][0]["dh"][:5]
+    data["arms"][0]["q0"] = data["arms"][0]["q0"][:5]
+    data["grasps"], data["walls"], data["simulation"]["duration"] = [data["grasps"][0]], [], 0.1
+    path = tmp_path / "five_joints.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = _micbench("run", str(path), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2 and "J_C is 12x11, not square" in out.stderr and "6-joint arms" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr

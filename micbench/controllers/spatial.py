@@ -111,7 +111,7 @@ class SpatialController:
         n_act = rob.n - (6 if rob.base_moves and not rob.base_actuated else 0)
         if n_rows != n_act:
             raise ControllerError(f"{self.name}: J_C is {n_rows}x{n_act}, not square: every end-effector controls 6 coordinates "
-                                  f"({rob.n_arms} arms{' and the base' if rob.base_actuated else ''}) but the robot has {n_act} actuated "
+                                  f"({rob.n_arms} arm{'s' if rob.n_arms != 1 else ''}{' and the base' if rob.base_actuated else ''}) but the robot has {n_act} actuated "
                                   f"coordinates; spatial task-space control needs 6-joint arms")
         self.R_rel = None
         self.base_hold = None
