@@ -379,3 +379,15 @@ def test_arms_without_six_joints_get_a_one_line_error(tmp_path):
     out = _micbench("run", str(path), "--out", str(tmp_path / "out"))
     assert out.returncode == 2 and "J_C is 12x11, not square" in out.stderr and "6-joint arms" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_eq22_with_a_pivot_holds_until_contact_only():
+    """A pivot's block gets only F_c's force part: in contact the bodies cannot all obey one impedance (measured 0.07 at impact)."""
+    sets = ["simulation.duration=1.0", "estimator.type=exact"]
+    pivot = simulate(load_scenario(SPATIAL / "spatial_urdf_impact.yaml", sets), "mic").signals
+    weld = simulate(load_scenario(SPATIAL / "spatial_urdf_impact.yaml", sets + ["grasps.1.type=rigid"]), "mic").signals
+    first = int(np.argmax(pivot["fc_x"] < 0.0))  # the first contact
+    assert first > 500
+    assert np.max(pivot["imp_res_object"][:first]) < 1e-6
+    assert np.max(pivot["imp_res_object"][first:]) > 1e-2
+    assert np.max(weld["imp_res_object"]) < 1e-5
