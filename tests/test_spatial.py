@@ -391,3 +391,11 @@ def test_eq22_with_a_pivot_holds_until_contact_only():
     assert np.max(pivot["imp_res_object"][:first]) < 1e-6
     assert np.max(pivot["imp_res_object"][first:]) > 1e-2
     assert np.max(weld["imp_res_object"]) < 1e-5
+
+
+def test_two_pivots_cannot_turn_the_object_and_the_run_says_so():
+    scn = load_scenario(SPATIAL / "spatial_impact.yaml", ["grasps.0.type=pivot", "grasps.1.type=pivot", "simulation.duration=0.05"])
+    for name in ("mic", "oic"):
+        r = simulate(scn, name)
+        assert r.status == "failed" and "grasp matrix has rank 5, not 6" in r.message, r.message
+    assert simulate(scn, "ic").status == "ok"  # IC has no object model: it does not need G

@@ -295,6 +295,23 @@ class SpatialObjectLevelController(SpatialController):
         F_int = self.gains.F_int
         self._F_int = np.asarray(F_int, float) if F_int is not None and any(F_int) else None
 
+    def initial_state(self, m):
+        """As :meth:`SpatialController.initial_state`, after checking that the grasps can move the object in all six directions.
+
+        Raises
+        ------
+        ControllerError
+            When the grasp matrix has rank below 6 (e.g. two pivots only: no
+            moment about the line through them).
+        """
+        G = spatial_grasp_matrix(_rpy_matrix(m.x[3:]), self.grasp_points, self.grasp_types)
+        rank = int(np.linalg.matrix_rank(G))
+        if rank < 6:
+            raise ControllerError(f"{self.name}: the grasp matrix has rank {rank}, not 6: these grasps "
+                                  f"({', '.join(self.grasp_types)}) cannot apply every wrench to the object (two pivots "
+                                  "cannot turn it about the line through them); weld a grasp or add a pivot off that line")
+        return super().initial_state(m)
+
     def object_level(self, t, m, state):
         """The object's commanded (a, alpha), the contact estimate and F_e,req.
 
