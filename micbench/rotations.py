@@ -11,13 +11,20 @@ import math
 
 import numpy as np
 
-__all__ = ["skew", "rpy_matrix", "rpy_of", "euler_rate_matrix", "euler_rate_matrix_dot", "log3"]
+__all__ = ["skew", "cross", "rpy_matrix", "rpy_of", "euler_rate_matrix", "euler_rate_matrix_dot", "euler_rates", "log3"]
 
 
 def skew(r):
     """skew(r) @ f = r x f, shape (3, 3)."""
     x, y, z = r
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def cross(a, b):
+    """a x b of two 3-vectors, shape (3,) (``np.cross``'s arithmetic without its general-axis machinery, ~20x faster here)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
 def rpy_matrix(rpy):
@@ -41,6 +48,19 @@ def euler_rate_matrix(rpy):
     _, p, y = rpy
     cp, sp, cy, sy = math.cos(p), math.sin(p), math.cos(y), math.sin(y)
     return np.array([[cy * cp, -sy, 0.0], [sy * cp, cy, 0.0], [-sp, 0.0, 1.0]])
+
+
+def euler_rates(rpy, omega):
+    """S(delta)^-1 omega: the Euler-angle rates of an angular velocity, shape (3,) (closed form; singular at cos(pitch) = 0).
+
+    From S's rows: roll' cos(pitch) = cos(yaw) w_x + sin(yaw) w_y,
+    pitch' = -sin(yaw) w_x + cos(yaw) w_y, yaw' = w_z + sin(pitch) roll'.
+    """
+    _, p, y = rpy
+    cy, sy = math.cos(y), math.sin(y)
+    wx, wy, wz = omega
+    roll_rate = (cy * wx + sy * wy) / math.cos(p)
+    return np.array((roll_rate, -sy * wx + cy * wy, wz + math.sin(p) * roll_rate))
 
 
 def euler_rate_matrix_dot(rpy, rates):

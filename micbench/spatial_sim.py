@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from .plant.model import wrap_angle
-from .rotations import euler_rate_matrix, euler_rate_matrix_dot, log3, rpy_matrix, rpy_of
+from .rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3, rpy_matrix, rpy_of
 from .sensors import SensorModel
 
 __all__ = ["simulate_spatial", "impedance_residual"]
@@ -45,11 +45,10 @@ _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 def _euler_coordinates(R, w, alpha):
     """(delta, delta', delta'') of a rotation moving with omega, alpha (NaN where S is singular)."""
     delta = rpy_of(R)
-    S = euler_rate_matrix(delta)
     if abs(np.cos(delta[1])) < 1e-9:
         return delta, np.full(3, np.nan), np.full(3, np.nan)
-    rate = np.linalg.solve(S, w)
-    return delta, rate, np.linalg.solve(S, alpha - euler_rate_matrix_dot(delta, rate) @ rate)
+    rate = euler_rates(delta, w)
+    return delta, rate, euler_rates(delta, alpha - euler_rate_matrix_dot(delta, rate) @ rate)
 
 
 def impedance_residual(representation, M_d, K_d, K_p, meas, des, F_gen):
@@ -171,8 +170,8 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
         for a in range(n_arms):
             p, R, ve, we, ae, ale = frame_motion(ee_frames[a], qdd)
             r = R_des @ grasp_points[a]
-            wr = np.cross(w_des, r)
-            des = (x_des[:3] + r, R_des, xd_des[:3] + wr, w_des, xdd_des[:3] + np.cross(al_des, r) + np.cross(w_des, wr), al_des)
+            wr = cross(w_des, r)
+            des = (x_des[:3] + r, R_des, xd_des[:3] + wr, w_des, xdd_des[:3] + cross(al_des, r) + cross(w_des, wr), al_des)
             R_eff = R @ R_rel[a].T
             ee_pose += [*p, *rpy_of(R)]
             ee_err += [*(des[0] - p), float(np.linalg.norm(log3(R_des @ R_eff.T)))]

@@ -51,7 +51,8 @@ import numpy as np
 from .._linalg import solve, solve_with_abs_det
 from ..errors import ControllerError, NumericalError, ScenarioError
 from ..plant.model import wrap_angle
-from ..rotations import euler_rate_matrix, euler_rate_matrix_dot, log3 as _log3, rpy_matrix as _rpy_matrix, rpy_of as _rpy, skew
+from ..rotations import (cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3 as _log3, rpy_matrix as _rpy_matrix,
+                         rpy_of as _rpy, skew)
 from ..task import make_trajectory
 from .base import ImpedanceGains, ObjectLevelGains, resolve_gains, weighted_pseudoinverse
 from .estimators import make_estimator
@@ -164,8 +165,8 @@ class SpatialController:
         """Desired (p, R_eff, v, omega, a, alpha) of end-effector i (rigid-grasp kinematics; R_eff = R_E R_rel^T)."""
         p, R, v, w, a, al = des
         r = R @ self.grasp_points[i]
-        wr = np.cross(w, r)
-        return p + r, R, v + wr, w, a + np.cross(al, r) + np.cross(w, wr), al
+        wr = cross(w, r)
+        return p + r, R, v + wr, w, a + cross(al, r) + cross(w, wr), al
 
     # -- one body's impedance ------------------------------------------------
     def block_command(self, t, body, meas, des, F_gen):
@@ -186,9 +187,9 @@ class SpatialController:
             delta, delta_d = _rpy(R), _rpy(Rd)
             _check_euler(delta, body, self.name, t)
             _check_euler(delta_d, f"{body}'s desired orientation", self.name, t)
-            S, Sd = euler_rate_matrix(delta), euler_rate_matrix(delta_d)
-            rate, rate_d = np.linalg.solve(S, w), np.linalg.solve(Sd, wd)
-            acc_d = np.linalg.solve(Sd, ald - euler_rate_matrix_dot(delta_d, rate_d) @ rate_d)
+            S = euler_rate_matrix(delta)
+            rate, rate_d = euler_rates(delta, w), euler_rates(delta_d, wd)
+            acc_d = euler_rates(delta_d, ald - euler_rate_matrix_dot(delta_d, rate_d) @ rate_d)
             e_rot, ed_rot = wrap_angle(delta_d - delta), rate_d - rate
             acc = acc_d + (kd[3:] * ed_rot + kp[3:] * e_rot + F_gen[3:]) / md[3:]
             alpha = S @ acc + euler_rate_matrix_dot(delta, rate) @ rate
@@ -332,7 +333,7 @@ class SpatialObjectLevelController(SpatialController):
         M6 = np.zeros((6, 6))
         M6[:3, :3] = obj.mass * np.eye(3)
         M6[3:, 3:] = I_w
-        F_w = np.concatenate([np.zeros(3), np.cross(omega, I_w @ omega)])  # Eq. 7's F_omega (wrench form)
+        F_w = np.concatenate([np.zeros(3), cross(omega, I_w @ omega)])  # Eq. 7's F_omega (wrench form)
         if self.representation == "euler":
             _check_euler(delta, "the object", self.name, t)
             T = np.eye(6)
@@ -426,7 +427,7 @@ class SpatialOIC(SpatialObjectLevelController):
         F_req = self.split_per_arm(ol["F_e_req"])
         for i in range(len(self.grasp_types)):
             r = R @ self.grasp_points[i]
-            a_lin = acc[:3] + np.cross(acc[3:], r) + np.cross(omega, np.cross(omega, r))
+            a_lin = acc[:3] + cross(acc[3:], r) + cross(omega, cross(omega, r))
             per_body.append((np.concatenate([a_lin, acc[3:]]), F_req[i]))
         u = self.command(t, m, per_body)
         return u, ol["state"], {"contact_force_estimate": ol["Fc_hat"], "F_e_req": ol["F_e_req"]}

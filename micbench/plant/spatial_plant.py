@@ -38,7 +38,7 @@ import pinocchio as pin
 
 from ..errors import ScenarioError
 from .model import Layout, PlantEvaluation, _symmetric
-from ..rotations import euler_rate_matrix, rpy_of, skew
+from ..rotations import cross, euler_rate_matrix, rpy_of, skew
 from .spatial import DHLink, add_dh_arm, add_urdf_arm, new_model
 
 __all__ = ["build_spatial_model", "SpatialPlant", "SpatialRobotModel", "SpatialObjectModel", "pose_se3", "COORDINATE_MARGIN"]
@@ -287,7 +287,7 @@ class SpatialPlant:
         for idx, c in zip(L.segments, coms):
             rc = R @ c
             q[idx] = _free_q(np.concatenate([pose[:3] + rc, pose[3:]]))
-            v[idx] = self._free_rates(q[idx], np.concatenate([vel[:3] + np.cross(vel[3:], rc), vel[3:]]))
+            v[idx] = self._free_rates(q[idx], np.concatenate([vel[:3] + cross(vel[3:], rc), vel[3:]]))
         return q, v
 
     @staticmethod
@@ -392,7 +392,7 @@ class SpatialPlant:
                         tau_ext += J.T @ f
                         if full:
                             contact[:3] += f
-                            contact[3:] += np.cross(p - x_G, f)
+                            contact[3:] += cross(p - x_G, f)
                             fns[c] = fn
                 c += 1
         if not full:
