@@ -39,8 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "constrained_acceleration",
-           "rkmk4_step"]
+__all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "grasp_violation",
+           "independent_rows", "constrained_acceleration", "rkmk4_step"]
 
 
 def new_model(gravity=(0.0, 0.0, 0.0)):
@@ -229,18 +229,44 @@ def grasp_rows(model, data, v, grasps, baumgarte):
     for g in grasps:
         Je = pin.getFrameJacobian(model, data, g.ee_frame, _LWA)
         Jg = pin.getFrameJacobian(model, data, g.grasp_frame, _LWA)
-        Me, Mg = data.oMf[g.ee_frame], data.oMf[g.grasp_frame]
         drift = (pin.getFrameClassicalAcceleration(model, data, g.ee_frame, _LWA).vector
                  - pin.getFrameClassicalAcceleration(model, data, g.grasp_frame, _LWA).vector)
-        dJ = Je - Jg
-        e = np.concatenate([Me.translation - Mg.translation, Mg.rotation @ pin.log3(Mg.rotation.T @ Me.rotation)])
-        n = 3 if g.kind == "pivot" else 6
-        rows_J.append(dJ[:n])
-        rows_g.append(drift[:n] + bg_d * (dJ[:n] @ v) + bg_p * e[:n])
-        rows_e.append(e[:n])
+        e = grasp_violation(data.oMf[g.ee_frame], data.oMf[g.grasp_frame], g.kind)
+        n = len(e)
+        dJ = (Je - Jg)[:n]
+        rows_J.append(dJ)
+        rows_g.append(drift[:n] + bg_d * (dJ @ v) + bg_p * e)
+        rows_e.append(e)
     if not rows_J:
         return np.zeros((0, model.nv)), np.zeros(0), np.zeros(0)
     return np.vstack(rows_J), np.concatenate(rows_g), np.concatenate(rows_e)
+
+
+def grasp_violation(Me, Mg, kind):
+    """An exact grasp's violation between the end-effector and grasp placements: the position gap (pivot, shape (3,)),
+    and for a weld also the angular one, Mg.R log3(Mg.R^T Me.R) in the world frame (shape (6,))."""
+    gap = Me.translation - Mg.translation
+    if kind == "pivot":
+        return gap
+    return np.concatenate([gap, Mg.rotation @ pin.log3(Mg.rotation.T @ Me.rotation)])
+
+
+def independent_rows(Jc, gamma, rank_tol=1e-10):
+    """J_c and gamma reduced to J_c's row space when its rows are dependent, for the KKT solve.
+
+    Planar arms welded to a free object constrain its out-of-plane motion
+    twice; the rows are replaced by their projection on the row space
+    (singular values above ``rank_tol`` times the largest), which consistent
+    constraints lose nothing by. Returns ``(Jc, gamma, U)`` with ``U`` None
+    when nothing was removed, else the basis (multipliers of the original
+    rows: ``U @ lambda``).
+    """
+    U, sv, _ = np.linalg.svd(Jc, full_matrices=False)
+    keep = sv > rank_tol * sv[0]
+    if keep.all():
+        return Jc, gamma, None
+    U = U[:, keep]
+    return U.T @ Jc, U.T @ gamma, U
 
 
 def constrained_acceleration(model, data, q, v, tau, grasps, baumgarte=50.0, rank_tol=1e-10):
@@ -257,10 +283,7 @@ def constrained_acceleration(model, data, q, v, tau, grasps, baumgarte=50.0, ran
     Jc, gamma, _ = grasp_rows(model, data, v, grasps, baumgarte)
     if not len(gamma):
         return pin.aba(model, data, q, v, tau).copy()
-    U, sv, _ = np.linalg.svd(Jc, full_matrices=False)
-    keep = sv > rank_tol * sv[0]
-    if not keep.all():
-        Jc, gamma = U[:, keep].T @ Jc, U[:, keep].T @ gamma
+    Jc, gamma, _ = independent_rows(Jc, gamma, rank_tol)
     return pin.forwardDynamics(model, data, tau, Jc, gamma).copy()
 
 

@@ -38,8 +38,8 @@ import pinocchio as pin
 
 from ..errors import ScenarioError
 from .model import Layout, PlantEvaluation, _symmetric
-from ..rotations import cross, euler_rate_matrix, rpy_of, skew
-from .spatial import DHLink, add_dh_arm, add_urdf_arm, new_model
+from ..rotations import cross, euler_rates, rpy_of, skew
+from .spatial import DHLink, Grasp, add_dh_arm, add_urdf_arm, grasp_rows, grasp_violation, independent_rows, new_model
 
 __all__ = ["build_spatial_model", "SpatialPlant", "SpatialRobotModel", "SpatialObjectModel", "pose_se3", "COORDINATE_MARGIN"]
 
@@ -216,10 +216,10 @@ class SpatialPlant:
         self._joint_index = np.concatenate(L.arms).astype(int)
         self.command_limit = self._limits(scenario)
         self._command_floor = -self.command_limit
-        omega = scenario.simulation.baumgarte_frequency
-        self._bg_d, self._bg_p = 2.0 * omega, omega**2
+        self._baumgarte = scenario.simulation.baumgarte_frequency
         self._grasp_terms = [(g.type, self.frames["ee"][i], self.frames["grasp"][g.point - 1], 3 if g.type == "pivot" else 6)
                              for i, g in enumerate(self.grasps)]
+        self._grasps = [Grasp(fe, fg, kind) for kind, fe, fg, _ in self._grasp_terms]
         self._n_lambda = sum(k for *_, k in self._grasp_terms)
         # rows can be redundant when arms with fewer than six joints weld a free object (planar arms constrain its
         # out-of-plane motion twice): then J_c is reduced to its row space before the KKT solve
@@ -295,9 +295,7 @@ class SpatialPlant:
         """A free body's coordinate rates from (linear, angular) world velocity (inverting Eq. 10)."""
         yaw, pitch, roll = qb[3:]
         vel = np.asarray(velocity, float)
-        S = euler_rate_matrix((roll, pitch, yaw))
-        rpy_rate = np.linalg.solve(S, vel[3:])
-        return np.concatenate([vel[:3], rpy_rate[::-1]])
+        return np.concatenate([vel[:3], euler_rates((roll, pitch, yaw), vel[3:])[::-1]])
 
     def coordinate_names(self):
         """A label per coordinate of q, in order (e.g. ``object position x``, ``arm1 joint3``)."""
@@ -353,25 +351,9 @@ class SpatialPlant:
             tau_ext += pin.getFrameJacobian(model, data, self._load_frame, _LWA).T @ self._F_o
         for fa, fb, K, B in self._bushing_terms:
             tau_ext -= self._bushing_force(fa, fb, K, B, v)
-        rows_J, rows_g, err2 = [], [], 0.0
-        bg_d, bg_p = self._bg_d, self._bg_p
-        for kind, fe, fg, k in self._grasp_terms:
-            Je = pin.getFrameJacobian(model, data, fe, _LWA)
-            Jg = pin.getFrameJacobian(model, data, fg, _LWA)
-            Me, Mg = oMf[fe], oMf[fg]
-            drift = (pin.getFrameClassicalAcceleration(model, data, fe, _LWA).vector
-                     - pin.getFrameClassicalAcceleration(model, data, fg, _LWA).vector)
-            dJ = (Je - Jg)[:k]
-            gap = Me.translation - Mg.translation
-            if k == 6:  # the weld's angular violation, world frame
-                gap = np.concatenate([gap, Mg.rotation @ pin.log3(Mg.rotation.T @ Me.rotation)])
-            err2 += float(gap @ gap)
-            rows_J.append(dJ)
-            rows_g.append(drift[:k] + bg_d * (dJ @ v) + bg_p * gap)
+        Jc, gamma, violation = grasp_rows(model, data, v, self._grasps, self._baumgarte)
         # a free-flying base's command is a wrench (f, n) at its CM, world frame: generalised forces J_b^T (f, n)
         Jbb = pin.getFrameJacobian(model, data, self._base_frame, _LWA)[:, self._base_index] if self._base_wrench else None
-        Jc = np.vstack(rows_J) if rows_J else np.zeros((0, self.nq))
-        gamma = np.concatenate(rows_g) if rows_g else np.zeros(0)
         if full:
             contact = np.zeros(6)
             cps = np.empty((self._n_contacts, 3))
@@ -397,7 +379,7 @@ class SpatialPlant:
                 c += 1
         if not full:
             return tau_ext, Jc, gamma, Jbb
-        return tau_ext, Jc, gamma, contact, cps, fns, float(np.sqrt(err2)), Jbb
+        return tau_ext, Jc, gamma, contact, cps, fns, float(np.sqrt(violation @ violation)), Jbb
 
     def _qdd(self, tau_ext, Jc, gamma, u, Jbb):
         tau = tau_ext
@@ -410,13 +392,7 @@ class SpatialPlant:
             return np.linalg.solve(_symmetric(self.data.M), tau - self.data.nle), None
         U = None
         if self._reduce_rows:
-            U, sv, _ = np.linalg.svd(Jc, full_matrices=False)
-            keep = sv > 1e-10 * sv[0]
-            if not keep.all():
-                U = U[:, keep]
-                Jc, gamma = U.T @ Jc, U.T @ gamma
-            else:
-                U = None
+            Jc, gamma, U = independent_rows(Jc, gamma)
         qdd = pin.forwardDynamics(self.model, self.data, tau, Jc, gamma).copy()
         lam = self.data.lambda_c.copy()
         return qdd, (lam if U is None else U @ lam)
@@ -498,13 +474,9 @@ class SpatialPlant:
         """The exact grasps' violation c(q), in J_c's rows, shape (m,)."""
         pin.framesForwardKinematics(self.model, self.data, q)
         oMf = self.data.oMf
-        out = []
-        for kind, fe, fg, k in self._grasp_terms:
-            Me, Mg = oMf[fe], oMf[fg]
-            out.extend(Me.translation - Mg.translation)
-            if k == 6:
-                out.extend(Mg.rotation @ pin.log3(Mg.rotation.T @ Me.rotation))
-        return np.array(out)
+        if not self._grasps:
+            return np.zeros(0)
+        return np.concatenate([grasp_violation(oMf[g.ee_frame], oMf[g.grasp_frame], g.kind) for g in self._grasps])
 
     def constraint_error(self, q):
         """Norm of :meth:`constraint_residual` (m, rad)."""
