@@ -28,7 +28,7 @@ from ..task import (ExponentialTrajectory, QuadraticTrajectory, desired_ee_motio
 from .estimators import make_estimator
 
 __all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains",
-           "resolve_gains"]
+           "resolve_gains", "free_floating_command"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,28 @@ def parse_gains(cls, values, *, source, prefix):
         return cls(**kwargs)
     except ValueError as exc:
         raise ScenarioError(str(exc), source=source, field=prefix) from None
+
+
+def free_floating_command(controller, t, H, C, J, b, j, rhs, wrench):
+    """Joint torques giving the controlled frames J qdd = rhs on an unactuated base, while they apply ``wrench``.
+
+    The base rows H_b qdd_b + H_bm qdd_m + C_b = -J_b^T F give qdd_b, so
+    H* qdd_m + C* = tau - J*^T F with H* = H_m - H_mb H_b^-1 H_bm,
+    C* = C_m - H_mb H_b^-1 C_b and the generalised Jacobian
+    J* = J_m - J_b H_b^-1 H_bm (``b``, ``j``: the base's and the joints'
+    coordinates; ``rhs`` = a - Jdot qdot). Used by the planar and the
+    spatial controllers; J* is inverted by ``controller.solve_task``.
+    """
+    Hb_inv_Hbm = solve(H[np.ix_(b, b)], np.column_stack([H[np.ix_(b, j)], C[b], J[:, b].T]))
+    nj = len(j)
+    Hbm_part, Cb_part, Jb_part = Hb_inv_Hbm[:, :nj], Hb_inv_Hbm[:, nj], Hb_inv_Hbm[:, nj + 1:]
+    H_star = H[np.ix_(j, j)] - H[np.ix_(j, b)] @ Hbm_part
+    C_star = C[j] - H[np.ix_(j, b)] @ Cb_part
+    J_b = J[:, b]
+    J_star = J[:, j] - J_b @ Hbm_part
+    base_bias = J_b @ (Cb_part + Jb_part @ wrench)
+    qdd_m = controller.solve_task(t, J_star, rhs + base_bias)
+    return H_star @ qdd_m + C_star + J_star.T @ wrench
 
 
 def resolve_gains(controller, scenario, gains=None, *, source=None, rows=3):
@@ -462,18 +484,7 @@ class Controller:
         if not self._floating:
             Q = rob.H @ self.solve_task(t, J, a_task - Jdv) + rob.C + J.T @ wrench_task
             return self.actuated(Q)
-        b, j = rob.layout.base, rob.layout.robot[3:]
-        H, C = rob.H, rob.C
-        Hb_inv_Hbm = solve(H[np.ix_(b, b)], np.column_stack([H[np.ix_(b, j)], C[b], J[:, b].T]))
-        nj = len(j)
-        Hbm_part, Cb_part, Jb_part = Hb_inv_Hbm[:, :nj], Hb_inv_Hbm[:, nj], Hb_inv_Hbm[:, nj + 1:]
-        H_star = H[np.ix_(j, j)] - H[np.ix_(j, b)] @ Hbm_part
-        C_star = C[j] - H[np.ix_(j, b)] @ Cb_part
-        J_b = J[:, b]
-        J_star = J[:, j] - J_b @ Hbm_part
-        base_bias = J_b @ (Cb_part + Jb_part @ wrench_task)
-        qdd_m = self.solve_task(t, J_star, a_task - Jdv + base_bias)
-        return H_star @ qdd_m + C_star + J_star.T @ wrench_task
+        return free_floating_command(self, t, rob.H, rob.C, J, rob.layout.base, rob.layout.robot[3:], a_task - Jdv, wrench_task)
 
     def actuated(self, Q):
         """Select the commanded coordinates from a full robot generalised force."""

@@ -48,13 +48,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from .._linalg import solve, solve_with_abs_det
 from ..errors import ControllerError, NumericalError, ScenarioError
 from ..plant.model import wrap_angle
 from ..rotations import (cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3 as _log3, rpy_matrix as _rpy_matrix,
                          rpy_of as _rpy, skew)
 from ..task import make_trajectory
-from .base import ImpedanceGains, ObjectLevelGains, resolve_gains, weighted_pseudoinverse
+from .base import Controller, ImpedanceGains, ObjectLevelGains, free_floating_command, resolve_gains, weighted_pseudoinverse
 from .estimators import make_estimator
 
 __all__ = ["SpatialController", "SpatialObjectLevelController", "SpatialMIC", "SpatialOIC", "SpatialIC", "spatial_grasp_matrix",
@@ -117,10 +116,7 @@ class SpatialController:
         self.R_rel = None
         self.base_hold = None
 
-    @property
-    def state_size(self):
-        """Length of the flat controller state."""
-        return self.estimator.state_size if self.uses_estimator else 0
+    state_size = Controller.state_size  # (the estimator's, if the controller uses it)
 
     # -- measurements -----------------------------------------------------
     def object_state(self, m):
@@ -224,20 +220,15 @@ class SpatialController:
             rows.append((f"end-effector {i + 1}", M.translation, M.rotation @ self.R_rel[i].T, tw[:3], tw[3:], J, b))
         return rows
 
-    def solve_task(self, t, J, rhs):
-        """J_C^-1 rhs, with a clear error where J_C is singular (Hadamard ratio, as in the planar controllers)."""
-        x, abs_det = solve_with_abs_det(J, rhs)
-        norms = np.sqrt(np.einsum("ij,ij->i", J, J))
-        if abs_det < 1e-6 * float(np.multiply.reduce(norms)):
-            raise NumericalError(f"{self.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
-        return x
+    #: J_C^-1 rhs with the planar controllers' clear error where J_C is singular
+    solve_task = Controller.solve_task
 
     def task_acceleration_to_command(self, t, J, Jdv, a_task, wrench_task):
         """The command giving the controlled frames the accelerations ``a_task`` while they apply ``wrench_task`` (Eq. 5b, 16, 19).
 
         Fixed or actuated base: Q = H J_C^-1 (a - Jdot qdot) + C + J_C^T wrench.
         Free-floating: the generalised Jacobian J* = J_m - J_b H_b^-1 H_bm and
-        H*, C* (see the planar :meth:`~micbench.controllers.base.Controller.task_acceleration_to_command`).
+        H*, C* (:func:`~micbench.controllers.base.free_floating_command`, shared with the planar controllers).
         """
         rob = self.robot
         H, C = rob.H, rob.C
@@ -248,17 +239,7 @@ class SpatialController:
                 Jbb = rob.base_terms()[1][:, :6]
                 return np.concatenate([np.linalg.solve(Jbb.T, Q[:6]), Q[6:]])
             return Q
-        b, j = np.arange(6), np.arange(6, rob.n)
-        Hb_inv = solve(H[np.ix_(b, b)], np.column_stack([H[np.ix_(b, j)], C[b], J[:, b].T]))
-        nj = len(j)
-        Hbm_part, Cb_part, Jb_part = Hb_inv[:, :nj], Hb_inv[:, nj], Hb_inv[:, nj + 1:]
-        H_star = H[np.ix_(j, j)] - H[np.ix_(j, b)] @ Hbm_part
-        C_star = C[j] - H[np.ix_(j, b)] @ Cb_part
-        J_b = J[:, b]
-        J_star = J[:, j] - J_b @ Hbm_part
-        base_bias = J_b @ (Cb_part + Jb_part @ wrench_task)
-        qdd_m = self.solve_task(t, J_star, a_task - Jdv + base_bias)
-        return H_star @ qdd_m + C_star + J_star.T @ wrench_task
+        return free_floating_command(self, t, H, C, J, np.arange(6), np.arange(6, rob.n), a_task - Jdv, wrench_task)
 
     def command(self, t, m, per_body):
         """Stack per-body (a, wrench) in :meth:`body_rows` order and map them to the command."""
