@@ -55,9 +55,9 @@ def _mutate(data, path, how, value):
 
 
 @st.composite
-def mutated(draw):
-    name = draw(st.sampled_from(sorted(BASES)))
-    data = copy.deepcopy(BASES[name])
+def mutated(draw, bases=BASES):
+    name = draw(st.sampled_from(sorted(bases)))
+    data = copy.deepcopy(bases[name])
     for _ in range(draw(st.integers(1, 3))):
         paths = [p for p in _paths(data) if p]
         if not paths:
@@ -66,6 +66,27 @@ def mutated(draw):
         value = draw(st.sampled_from([0, -1, 0.5, 2, 10, 1e3, 1e-3, 1e6]) if how == "scale" else junk)
         _mutate(data, draw(st.sampled_from(paths)), how, value)
     return name, data
+
+
+def _run_or_reject(name, data, controller, root="."):
+    """The property: a ScenarioError of one line (at load or at the plant), or a run with a status."""
+    sim = data.get("simulation") if isinstance(data, dict) else None
+    if isinstance(sim, dict) and isinstance(sim.get("duration"), (int, float)) and not isinstance(sim.get("duration"), bool):
+        sim["duration"] = min(sim["duration"], 0.004) if math.isfinite(sim["duration"]) else sim["duration"]  # a few samples
+    try:
+        scn = scenario_from_dict(data, source=f"{name} (mutated)", root=root)
+    except ScenarioError as exc:
+        assert str(exc).count("\n") == 0
+        event("rejected at load")
+        return
+    try:
+        res = simulate(scn, controller, source=name)
+    except ScenarioError as exc:
+        assert str(exc).count("\n") == 0
+        event("rejected at the plant")
+        return
+    assert res.status in ("ok", "diverged", "failed")
+    event(f"ran: {res.status}")
 
 
 # 500 examples, the same ones every run (CI must not turn red by chance); explore more with
@@ -77,66 +98,18 @@ _PROFILE = {"max_examples": 5000, "derandomize": False} if EXPLORE else {"max_ex
 @settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large], **_PROFILE)
 @given(mutated(), st.sampled_from(["mic", "oic", "ic"]))
 def test_mutated_scenarios_run_or_raise_scenario_error(case, controller):
-    name, data = case
-    sim = data.get("simulation") if isinstance(data, dict) else None
-    if isinstance(sim, dict) and isinstance(sim.get("duration"), (int, float)) and not isinstance(sim.get("duration"), bool):
-        sim["duration"] = min(sim["duration"], 0.004) if math.isfinite(sim["duration"]) else sim["duration"]  # a few samples
-    try:
-        scn = scenario_from_dict(data, source=f"{name} (mutated)")
-    except ScenarioError as exc:
-        assert str(exc).count("\n") == 0
-        event("rejected at load")
-        return
-    try:
-        res = simulate(scn, controller, source=name)
-    except ScenarioError as exc:
-        assert str(exc).count("\n") == 0
-        event("rejected at the plant")
-        return
-    assert res.status in ("ok", "diverged", "failed")
-    event(f"ran: {res.status}")
+    _run_or_reject(*case, controller)
 
 
 SPATIAL_BASES = {name: yaml.safe_load(open(f"scenarios/spatial/{name}.yaml"))
                  for name in ("spatial_impact", "spatial_urdf_impact", "spatial_flexible_object")}
 
 
-@st.composite
-def mutated_spatial(draw):
-    name = draw(st.sampled_from(sorted(SPATIAL_BASES)))
-    data = copy.deepcopy(SPATIAL_BASES[name])
-    for _ in range(draw(st.integers(1, 3))):
-        paths = [p for p in _paths(data) if p]
-        if not paths:
-            break
-        how = draw(st.sampled_from(["replace", "delete", "add_key", "scale", "scale", "scale"]))
-        value = draw(st.sampled_from([0, -1, 0.5, 2, 10, 1e3, 1e-3, 1e6]) if how == "scale" else junk)
-        _mutate(data, draw(st.sampled_from(paths)), how, value)
-    return name, data
-
-
 _SPATIAL_PROFILE = {"max_examples": 1500, "derandomize": False} if EXPLORE else {"max_examples": 150, "derandomize": True}
 
 
 @settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large], **_SPATIAL_PROFILE)
-@given(mutated_spatial(), st.sampled_from(["mic", "oic", "ic"]))
+@given(mutated(SPATIAL_BASES), st.sampled_from(["mic", "oic", "ic"]))
 def test_mutated_spatial_scenarios_run_or_raise_scenario_error(case, controller):
     """The same property on the spatial schema (URDF paths resolved against scenarios/spatial)."""
-    name, data = case
-    sim = data.get("simulation") if isinstance(data, dict) else None
-    if isinstance(sim, dict) and isinstance(sim.get("duration"), (int, float)) and not isinstance(sim.get("duration"), bool):
-        sim["duration"] = min(sim["duration"], 0.004) if math.isfinite(sim["duration"]) else sim["duration"]
-    try:
-        scn = scenario_from_dict(data, source=f"{name} (mutated)", root="scenarios/spatial")
-    except ScenarioError as exc:
-        assert str(exc).count("\n") == 0
-        event("rejected at load")
-        return
-    try:
-        res = simulate(scn, controller, source=name)
-    except ScenarioError as exc:
-        assert str(exc).count("\n") == 0
-        event("rejected at the plant")
-        return
-    assert res.status in ("ok", "diverged", "failed")
-    event(f"ran: {res.status}")
+    _run_or_reject(*case, controller, root="scenarios/spatial")
