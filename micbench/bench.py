@@ -2,10 +2,13 @@
 
 Measures, on this machine:
 
-- the cost of one control step, split into the plant (sensing, the KKT
+- the real-time factor of ``micbench run scenarios/impact.yaml --no-plot``
+  (the whole command, one core) on the compiled and on the Python engine,
+  and where the compiled engine's time goes;
+- the cost of one Python-engine control step, split into the plant (sensing, the KKT
   solves and the RK stages of :func:`~micbench.sim.integrate_sample`) and the
   controller (its ``step`` alone, on recorded measurements), per controller;
-- the real-time factor of every scenario (``simulate`` alone);
+- the real-time factor of every scenario (``simulate`` alone), on both engines;
 - the wall time of the whole ``micbench compare ic oic mic``;
 - how the step cost grows with the number of arms (2, 3, 4) and of joints
   per arm (2 to 7), on generated scenarios.
@@ -26,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["step_cost", "real_time_factors", "compare_wall_time", "generated_scenario", "scaling", "machine",
+__all__ = ["step_cost", "real_time_factors", "command_real_time_factor", "engine_profile", "compare_wall_time", "generated_scenario", "scaling", "machine",
            "write_bench", "TARGET_REAL_TIME", "TARGET_COMPARE_SECONDS"]
 
 TARGET_REAL_TIME = 20.0
@@ -106,8 +109,12 @@ def step_cost(scenario, controller, *, samples=300, repeats=5):
     return {"plant": statistics.median(plant_times), "controller": statistics.median(ctrl_times), "samples": len(seen)}
 
 
-def real_time_factors(scenario_paths, controller="mic", *, repeats=1):
-    """``{scenario name: simulated time / wall time}`` of ``simulate`` (median of ``repeats``)."""
+def real_time_factors(scenario_paths, controller="mic", *, repeats=1, engine="auto"):
+    """``{scenario name: simulated time / wall time}`` of ``simulate`` (median of ``repeats``) on ``engine``."""
+    return {name: rtf for name, (rtf, _) in _real_time_factors(scenario_paths, controller, repeats=repeats, engine=engine).items()}
+
+
+def _real_time_factors(scenario_paths, controller, *, repeats, engine):
     from .scenario import load_scenario
     from .sim import simulate
 
@@ -116,10 +123,66 @@ def real_time_factors(scenario_paths, controller="mic", *, repeats=1):
         scn = load_scenario(path)
         walls = []
         for _ in range(repeats):
-            res = simulate(scn, controller, source=str(path))
+            res = simulate(scn, controller, source=str(path), engine=engine)
             walls.append(res.wall_time)
-        out[scn.name] = res.simulated_time / statistics.median(walls) if res.simulated_time else float("nan")
+        out[scn.name] = (res.simulated_time / statistics.median(walls) if res.simulated_time else float("nan"), res.extras["engine"])
     return out
+
+
+class _one_core:
+    """Pin this process to one core while timing (the issue's "on one core"); a no-op where affinity is unsupported."""
+
+    def __enter__(self):
+        self.before = None
+        try:
+            self.before = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {min(self.before)})
+        except (AttributeError, OSError):
+            self.before = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.before is not None:
+            os.sched_setaffinity(0, self.before)
+
+
+def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="auto", repeats=3):
+    """Simulated time / wall time of the whole ``micbench run SCENARIO --no-plot`` (load, simulate, metrics,
+    files), in process on one core, median of ``repeats`` after one warm-up; and the manifest's engine."""
+    import json
+    import tempfile
+
+    from .cli import main
+    from .scenario import load_scenario
+
+    duration = load_scenario(scenario_path).simulation.duration
+    walls = []
+    with tempfile.TemporaryDirectory() as tmp, _one_core():
+        for r in range(repeats + 1):
+            start = time.perf_counter()
+            try:
+                main(["run", str(scenario_path), "--no-plot", "--quiet", "--engine", engine, "--out", tmp])
+            except SystemExit as exc:
+                if exc.code:
+                    raise RuntimeError(f"micbench run {scenario_path} exited with {exc.code}") from None
+            if r:  # the first is the warm-up (imports)
+                walls.append(time.perf_counter() - start)
+        used = json.loads((Path(tmp) / "manifest.json").read_text())["engine"]
+    return duration / statistics.median(walls), used
+
+
+def engine_profile(scenario_path="scenarios/impact.yaml", controller="mic"):
+    """Where the compiled engine's time goes in one ``simulate``: seconds in the plant (sensing, KKT solves, RK
+    stages), the controller, the record, and outside the C++ loop (set-up, desired-motion tables, columns)."""
+    from .scenario import load_scenario
+    from .sim import simulate
+
+    with _one_core():
+        res = simulate(load_scenario(scenario_path), controller, engine="compiled")
+    timing = dict(res.extras["engine_timing"])
+    timing["wall"] = res.wall_time
+    timing["samples"] = len(res.signals["t"])
+    return timing
 
 
 def compare_wall_time(jobs=2):
@@ -232,7 +295,7 @@ def profile_run(scenario_path="scenarios/impact.yaml", controller="mic", top=12)
     scn = load_scenario(scenario_path)
     prof = cProfile.Profile()
     prof.enable()
-    simulate(scn, controller)
+    simulate(scn, controller, engine="python")
     prof.disable()
     stats = pstats.Stats(prof)
     total = sum(v[2] for v in stats.stats.values())
@@ -261,9 +324,35 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     w("Medians of repeated timings on a shared machine: expect ±20 % between runs. "
       "Targets (issue 6): at least 20x real time on impact.yaml; the full three-controller comparison under 60 s on 2 cores.\n\n")
 
-    progress("step cost per controller ...")
+    progress("micbench run scenarios/impact.yaml --no-plot ...")
+    from . import fastloop
+
+    w("## `micbench run scenarios/impact.yaml --no-plot` on one core (issue 2's target: 20x real time)\n\n"
+      "The whole command in process (load, simulate, metrics, the four files), median of 3 after a warm-up.\n\n"
+      "| engine | real-time factor | 10 s simulated in (s) | target 20x |\n|---|---|---|---|\n")
+    engines = ("compiled", "python") if fastloop.available() else ("python",)
+    for eng in engines:
+        f, _ = command_real_time_factor("scenarios/impact.yaml", engine=eng, repeats=2 if quick else 3)
+        w(f"| {eng} | {f:.1f}x | {10.0 / f:.2f} | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
+    if not fastloop.available():
+        w(f"\nThe compiled engine is not available here: {fastloop.unavailable_reason()}\n")
+    else:
+        prof = engine_profile()
+        n = prof["samples"]
+        w("\nWhere the compiled engine's time goes (`simulate` of impact.yaml with MIC, one core):\n\n"
+          "| part | total (ms) | per control sample (µs) | share |\n|---|---|---|---|\n")
+        parts = [("plant: sensing, two KKT solves, three more RK4 stages (Pinocchio C++)", prof["plant"]),
+                 ("controller: MIC's object and system levels, its estimator", prof["controller"]),
+                 ("record: end-effector kinematics and the logged row", prof["record"]),
+                 ("outside the C++ loop: set-up, desired-motion tables, columns (Python)", prof["outside_loop"])]
+        rest = prof["wall"] - sum(t for _, t in parts)
+        parts.append(("the loop's own bookkeeping", rest))
+        for label, sec in parts:
+            w(f"| {label} | {1e3 * sec:.1f} | {1e6 * sec / n:.1f} | {100 * sec / prof['wall']:.0f} % |\n")
+
+    progress("step cost per controller (Python engine) ...")
     impact = load_scenario("scenarios/impact.yaml")
-    w("## One control step on impact.yaml (1 kHz, RK4 at 1 ms: four plant evaluations per step)\n\n")
+    w("\n## One Python-engine control step on impact.yaml (1 kHz, RK4 at 1 ms: four plant evaluations per step)\n\n")
     w("| controller | plant (µs) | controller (µs) | total (µs) | real-time factor of the loop | budget at 20x (µs) |\n"
       "|---|---|---|---|---|---|\n")
     for ctrl in (("ic", "mic") if quick else ("ic", "oic", "mic")):
@@ -276,10 +365,14 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     paths = scenario_files()
     if quick:
         paths = [p for p in paths if Path(p).stem in ("impact", "rigid_impact", "free_motion")]
-    rtf = real_time_factors(paths, "mic")
-    w("\n## Real-time factor of `simulate` per scenario (MIC)\n\n| scenario | real-time factor | target 20x |\n|---|---|---|\n")
-    for name, f in rtf.items():
-        w(f"| {name} | {f:.2f}x | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
+    rtf_auto = _real_time_factors(paths, "mic", repeats=1, engine="auto")
+    rtf_python = _real_time_factors(paths, "mic", repeats=1, engine="python")
+    w("\n## Real-time factor of `simulate` per scenario (MIC)\n\n"
+      "`auto` is what `micbench run` uses: the compiled engine where it can run the scenario.\n\n"
+      "| scenario | auto | engine | python | speed-up | target 20x (auto) |\n|---|---|---|---|---|---|\n")
+    for name, (f, eng) in rtf_auto.items():
+        fp = rtf_python[name][0]
+        w(f"| {name} | {f:.2f}x | {eng} | {fp:.2f}x | {f / fp:.1f}x | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
 
     progress("spatial scenarios ...")
     from .plant import make_plant
@@ -318,7 +411,7 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
         w(f"| {r['arms']} | {r['joints per arm']} | {r['coordinates']} | {r['plant (µs)']:.0f} | {ctrl} | {r['note']} |\n")
 
     progress("profile ...")
-    w("\n## Where the time goes (cProfile of one impact.yaml run with MIC, own time)\n\n| function | calls | share |\n|---|---|---|\n")
+    w("\n## Where the Python engine's time goes (cProfile of one impact.yaml run with MIC, own time)\n\n| function | calls | share |\n|---|---|---|\n")
     for where, calls, share in profile_run():
         w(f"| `{where}` | {calls} | {100 * share:.1f} % |\n")
     atomic_write_text(Path(out), text.getvalue())

@@ -59,6 +59,9 @@ def run(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: results/SCENARIO/CONTROLLER/)."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip figure.png (faster)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
+    engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it can run the scenario "
+                               "(planar, rigid object, ideal sensors, built-in controllers), else the Python loop; "
+                               "compiled or python to insist on one. manifest.json records which ran."),
 ):
     """Run one scenario with one controller.
 
@@ -82,7 +85,7 @@ def run(
         bar.start()
         progress = lambda k, n: bar.update(task, completed=k)  # noqa: E731
     try:
-        result = simulate(scn, controller, progress=progress, source=str(scenario))
+        result = simulate(scn, controller, progress=progress, source=str(scenario), engine=engine)
     finally:
         if progress is not None:
             bar.stop()

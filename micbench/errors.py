@@ -1,6 +1,6 @@
 """Exceptions raised by micbench, each with a message that says what to do next."""
 
-__all__ = ["MicbenchError", "ScenarioError", "RegistrationError", "ControllerError", "NumericalError"]
+__all__ = ["MicbenchError", "ScenarioError", "RegistrationError", "ControllerError", "NumericalError", "EngineError"]
 
 
 class MicbenchError(Exception):
@@ -37,4 +37,11 @@ class NumericalError(ControllerError):
 
     The simulator reports it as divergence ("diverged at t = 2.31 s: ..."),
     a result of the run, not a failure to run it.
+    """
+
+
+class EngineError(MicbenchError, ValueError):
+    """The engine asked for cannot run this scenario (``simulate(..., engine="compiled")``, ``--engine``).
+
+    The message says why; ``engine="auto"`` runs it on the Python engine.
     """

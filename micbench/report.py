@@ -141,6 +141,9 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
         "simulated_time": result.simulated_time,
         "wall_time": result.wall_time,
         "real_time_factor": result.real_time_factor,
+        # which loop ran it (micbench.fastloop), and why not the compiled one when it did not
+        "engine": result.extras.get("engine", "python"),
+        "engine_note": result.extras.get("engine_note", ""),
         "python": platform.python_version(),
         "numpy": numpy.__version__,
         "pinocchio": pinocchio.__version__,

@@ -32,7 +32,7 @@ import pinocchio as pin
 
 from .controllers import make_controller
 from .controllers.base import Measurement
-from .errors import ControllerError, NumericalError
+from .errors import ControllerError, EngineError, NumericalError
 from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
 from .sensors import SensorModel
 from .task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
@@ -241,7 +241,7 @@ def _log_desired(rec, columns, traj, grasp_points, offsets, n_arms):
     rec[:, dde:dde + w] = (a_des - rec[:, dde:dde + w].reshape(n, n_arms, 3)).reshape(n, w)
 
 
-def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
+def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None, engine="auto"):
     """Run one scenario with one controller.
 
     Parameters
@@ -253,15 +253,33 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         An already built controller (overrides ``controller``).
     progress : callable, optional
         Called as ``progress(k, n_samples)`` every 100 samples.
+    engine : {"auto", "compiled", "python"}
+        Which loop runs it. ``"compiled"`` is the C++ loop of
+        :mod:`micbench.fastloop` (planar, rigid object, ideal sensors, the
+        built-in controllers and estimators); ``"python"`` the loop below,
+        which runs everything; ``"auto"`` the compiled one where it can.
+        The result's ``extras["engine"]`` says which ran.
 
     Returns
     -------
     SimulationResult
+
+    Raises
+    ------
+    EngineError
+        An unknown ``engine``, or ``engine="compiled"`` where the compiled
+        engine cannot run the scenario or is not built (the message says why).
     """
+    if engine not in ("auto", "compiled", "python"):
+        raise EngineError(f"engine must be one of auto, compiled, python, got {engine!r}")
     if getattr(scenario, "space", "planar") == "spatial":
+        if engine == "compiled":
+            raise EngineError(f"engine compiled cannot run {scenario.name}: it runs planar scenarios only; use engine auto or python")
         from .spatial_sim import simulate_spatial
 
-        return simulate_spatial(scenario, controller, controller_obj=controller_obj, progress=progress, source=source)
+        result = simulate_spatial(scenario, controller, controller_obj=controller_obj, progress=progress, source=source)
+        result.extras.setdefault("engine", "python")
+        return result
     plant = Plant(scenario)
     plant.check_initial_grasps(source=source)
     if controller_obj is None:
@@ -279,6 +297,17 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in plant.grasps], float)
 
     n = N + 1
+    compiled, engine_note = None, ""
+    if engine != "python":
+        from . import fastloop
+
+        engine_note = fastloop.unavailable_reason() or fastloop.unsupported_reason(scenario, ctrl)
+        if engine_note and engine == "compiled":
+            raise EngineError(f"engine compiled cannot run {scenario.name} with {name}: {engine_note}; use engine auto or python")
+        if not engine_note:
+            compiled = fastloop.simulate_compiled(plant, ctrl, sensors, scenario, progress)
+            if compiled is None:  # the controller cannot act on the plant: the Python loop reports it
+                engine_note = "the first sample failed; the Python engine reports why"
     tau_names = []
     if scenario.base.mode == "free_flying":
         tau_names += ["f_base_x", "f_base_y", "n_base"]
@@ -298,6 +327,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         base_hold = np.asarray(scenario.base.desired_pose if scenario.base.desired_pose is not None else scenario.base.pose, float)
     columns += [f"contact{w + 1}_{kk + 1}_{c}" for w, wall in enumerate(plant.walls)
                 for kk in range(len(wall.contact_points)) for c in ("x", "y")]
+    if compiled is not None:
+        return _compiled_result(scenario, plant, name, compiled, columns, traj, grasp_points, n_arms, base_moves,
+                                base_hold if base_moves else None, tau_names, cmd_names)
     record = np.full((n, len(columns)), np.nan)
 
     q, v = plant.initial_state()
@@ -373,4 +405,39 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
                                                    "sensor_state": sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None,
                                                    "u_held": u_held.copy()},
                                     "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
-                                    "n_arms": n_arms})
+                                    "n_arms": n_arms, "engine": "python", "engine_note": engine_note})
+
+
+def _compiled_result(scenario, plant, name, out, columns, traj, grasp_points, n_arms, base_moves, base_hold, tau_names, cmd_names):
+    """The compiled engine's records (:func:`micbench.fastloop.simulate_compiled`) as :func:`simulate`'s result."""
+    sim = scenario.simulation
+    k_done = int(out["k_done"])
+    m = k_done + 1
+    q, v, qdd = out["q"], out["v"], out["qdd"]
+    obj = plant.layout.segments[0]
+    t = (np.arange(m) / sim.control_rate)[:, None]
+    ee_p = out["ee_pose"]
+    blocks = [t, q[:, obj], q[:, obj], v[:, obj], qdd[:, obj], out["contact_force"], out["contact_force_estimate"],
+              out["constraint_drift"], out["u"], out["u_cmd"], ee_p, ee_p, out["ee_velocity"], out["ee_acceleration"],
+              out["grasp_force"]]
+    if base_moves:
+        b = plant.layout.base
+        blocks += [q[:, b], base_hold - q[:, b], -v[:, b], -qdd[:, b]]
+    blocks.append(out["contact_points"])
+    record = np.hstack(blocks) if m else np.empty((0, len(columns)))
+    assert record.shape[1] == len(columns)
+    offsets = grasp_offsets(scenario, ee_p[0].reshape(n_arms, 3), q[0, obj]) if m else None
+    _log_desired(record, columns, traj, grasp_points, offsets, n_arms)
+    sig = {c: record[:, i].copy() for i, c in enumerate(columns)}
+    wall_time = out["wall_time"]
+    q_end, v_end = np.array(out["final_q"]), np.array(out["final_v"])
+    return SimulationResult(scenario=scenario, controller=name, status=out["status"], message=out["message"], signals=sig,
+                            wall_time=wall_time, simulated_time=max(k_done, 0) * sim.control_period,
+                            extras={"final_state": (q_end, v_end),
+                                    "loop_state": {"t": k_done / sim.control_rate, "q": q_end.copy(), "v": v_end.copy(),
+                                                   "controller_state": np.array(out["controller_state"]),
+                                                   "sensor_state": None, "u_held": np.array(out["u_held"])},
+                                    "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
+                                    "n_arms": n_arms, "engine": "compiled", "engine_note": "",
+                                    # seconds in the loop's parts, and in the set-up and tables around it
+                                    "engine_timing": {**out["timing"], "outside_loop": wall_time - out["timing"]["loop"]}})

@@ -166,7 +166,7 @@ def _interrupt(cmd, ready, timeout=120):
 def test_ctrl_c_during_compare_keeps_the_finished_runs(tmp_path):
     out = tmp_path / "cmp"
     cmd = [sys.executable, "-m", "micbench.cli", "compare", "mic", "ic", "--scenario", "scenarios/impact.yaml",
-           "--scenario", "scenarios/free_motion.yaml", "--set", "simulation.duration=3", "--jobs", "1", "--no-plot",
+           "--scenario", "scenarios/free_motion.yaml", "--set", "simulation.duration=60", "--jobs", "1", "--no-plot",
            "--out", str(out)]
     code, err = _interrupt(cmd, lambda: len(list((out / "runs").glob("*.json"))) >= 1)
     assert code == 130, err
@@ -183,8 +183,9 @@ def test_ctrl_c_during_run_leaves_no_partial_file(tmp_path):
 
     out = tmp_path / "run"
     start = time.time()
-    code, err = _interrupt([sys.executable, "-m", "micbench.cli", "run", "scenarios/impact.yaml", "--no-plot", "--out", str(out)],
-                           lambda: time.time() - start > 2.5)
+    # 150 s simulated: several seconds of loop even on the compiled engine, so the signal lands inside it
+    code, err = _interrupt([sys.executable, "-m", "micbench.cli", "run", "scenarios/impact.yaml", "--no-plot", "--out", str(out),
+                            "--set", "simulation.duration=150"], lambda: time.time() - start > 2.5)
     assert code == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert not out.exists() or list(out.rglob("*")) == []

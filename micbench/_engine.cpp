@@ -1,0 +1,790 @@
+// micbench's compiled loop: the planar plant, the built-in controllers (MIC, OIC, IC), their
+// contact-force estimators and the sampled loop of micbench/sim.py, in C++ on Pinocchio's
+// own algorithms (the same ones the Python plant calls through its bindings).
+//
+// It is an engine, not a second model: every constant comes from the Python objects
+// (micbench/fastloop.py reads them off the Plant and the Controller and passes them here), and
+// the model is rebuilt joint by joint and frame by frame from the Python Pinocchio model, so
+// frame ids, inertias and placements are the same numbers. What is here is only what the Python
+// hot path does per sample: Plant._terms/_qdd/solve, sim._rk_step, Controller.step of the three
+// built-ins and the estimators of controllers/estimators.py. tests/test_engine.py runs every
+// scenario on both engines and compares them sample by sample.
+//
+// Header-only Pinocchio (no PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION): the extension links to no
+// Pinocchio library, so it does not depend on the ABI of the installed `pin` wheel.
+
+#if __has_include(<pinocchio/multibody.hpp>)  // Pinocchio 4's layout
+#include <pinocchio/multibody.hpp>
+#else                                         // Pinocchio 3's
+#include <pinocchio/multibody/model.hpp>
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/joint/joints.hpp>
+#endif
+#include <pinocchio/algorithm/compute-all-terms.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/contact-dynamics.hpp>
+
+#include <pybind11/pybind11.h>
+#include <pybind11/eigen.h>
+#include <pybind11/stl.h>
+#include <pybind11/numpy.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+#include <stdexcept>
+
+namespace py = pybind11;
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+using Vec2 = Eigen::Vector2d;
+using Vec3 = Eigen::Vector3d;
+typedef Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> RowMatrixXd;
+
+namespace {
+
+const pinocchio::ReferenceFrame LWA = pinocchio::LOCAL_WORLD_ALIGNED;
+const int TASK_ROWS[3] = {0, 1, 5};
+
+// --- small helpers -------------------------------------------------------------------------
+
+template<typename T> T get(const py::dict & d, const char * key) { return d[key].cast<T>(); }
+
+double wrap_angle(double a) {
+  // Python's (a + pi) % (2 pi) - pi: the remainder takes the divisor's sign
+  const double two_pi = 2.0 * M_PI;
+  double r = std::fmod(a + M_PI, two_pi);
+  if (r != 0.0 && (r < 0.0) != (two_pi < 0.0)) r += two_pi;
+  return r - M_PI;
+}
+
+std::string fmt3(double t) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.3f", t);
+  return buf;
+}
+
+std::string fmtg(double x) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%g", x);
+  return buf;
+}
+
+// seconds since ``start`` (the loop's own profile: plant, controller, record)
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+struct NumericalFailure : std::runtime_error { using std::runtime_error::runtime_error; };
+
+// the model, rebuilt from the Python model's joints, bodies and frames (same order, same ids)
+pinocchio::Model build_model(const py::dict & spec) {
+  pinocchio::Model model;
+  auto joints = spec["joints"].cast<py::list>();
+  for (auto item : joints) {
+    auto j = item.cast<py::dict>();
+    std::string type = get<std::string>(j, "type");
+    int parent = get<int>(j, "parent");
+    Eigen::Matrix4d P = get<Eigen::Matrix4d>(j, "placement");
+    pinocchio::SE3 placement(P.topLeftCorner<3, 3>(), P.topRightCorner<3, 1>());
+    std::string name = get<std::string>(j, "name");
+    pinocchio::JointIndex id;
+    if (type == "PX") id = model.addJoint(parent, pinocchio::JointModelPX(), placement, name);
+    else if (type == "PY") id = model.addJoint(parent, pinocchio::JointModelPY(), placement, name);
+    else if (type == "RZ") id = model.addJoint(parent, pinocchio::JointModelRZ(), placement, name);
+    else throw std::invalid_argument("micbench engine: unsupported joint type " + type);
+    Vec3 lever = get<Vec3>(j, "lever");
+    Eigen::Matrix3d I = get<Eigen::Matrix3d>(j, "inertia");
+    model.inertias[id] = pinocchio::Inertia(get<double>(j, "mass"), lever, I);
+  }
+  auto frames = spec["frames"].cast<py::list>();
+  for (auto item : frames) {
+    auto f = item.cast<py::dict>();
+    Eigen::Matrix4d P = get<Eigen::Matrix4d>(f, "placement");
+    pinocchio::SE3 placement(P.topLeftCorner<3, 3>(), P.topRightCorner<3, 1>());
+    int type = get<int>(f, "type");
+    model.addFrame(pinocchio::Frame(get<std::string>(f, "name"), get<int>(f, "parent_joint"), get<int>(f, "parent_frame"),
+                                    placement, static_cast<pinocchio::FrameType>(type)));
+  }
+  Eigen::Matrix<double, 6, 1> g = get<Eigen::Matrix<double, 6, 1>>(spec, "gravity");
+  model.gravity = pinocchio::Motion(g);
+  return model;
+}
+
+// LU with partial pivoting (LAPACK dgesv's algorithm) and |det| from its diagonal
+struct LUSolve {
+  Eigen::PartialPivLU<MatrixXd> lu;
+  double abs_det;
+  explicit LUSolve(const MatrixXd & A) : lu(A) {
+    abs_det = std::abs(lu.matrixLU().diagonal().prod());
+  }
+};
+
+// --- the plant (Plant._terms / _qdd / solve of micbench/plant/model.py) --------------------
+
+struct GraspTerm {
+  int kind;  // 0 pivot, 1 rigid, 2 rcc (end-effector frame), 3 rcc_inertial
+  int fe, fg;
+  Vec2 K, B, rest;   // rcc: stiffness, damping; rest offset d0 (inertial) or centre (end-effector frame)
+  double rest_angle; // rigid: the relative angle to hold
+};
+
+struct WallTerm {
+  Vec2 point, normal;
+  double k, b;
+  std::vector<int> frames;
+};
+
+struct Terms {
+  VectorXd tau_ext;
+  MatrixXd Jc;
+  VectorXd gamma;
+  std::vector<VectorXd> grasp_forces;
+  Vec3 contact;
+  MatrixXd contact_points;  // (n_contacts, 2)
+  double constraint_error;
+};
+
+double frame_angle(const Eigen::Matrix3d & R) { return std::atan2(R(1, 0), R(0, 0)); }
+
+struct Plant {
+  pinocchio::Model model;
+  pinocchio::Data data;
+  int nq, nu, n_lambda, n_contacts;
+  double bg_d, bg_p;
+  std::vector<GraspTerm> grasps;
+  std::vector<WallTerm> walls;
+  VectorXd tau_external, limit;
+  std::vector<int> actuated, robot, object;  // object: the rigid object's pose coordinates (x, y, theta)
+  std::vector<std::array<int, 3>> lambda_rows;  // (grasp, first row, end row)
+  MatrixXd J6a, J6b, Jw;
+
+  explicit Plant(const py::dict & spec) : model(build_model(spec["model"].cast<py::dict>())), data(model) {
+    nq = model.nv;
+    actuated = get<std::vector<int>>(spec, "actuated");
+    robot = get<std::vector<int>>(spec, "robot");
+    object = get<std::vector<int>>(spec, "object");
+    nu = static_cast<int>(actuated.size());
+    bg_d = get<double>(spec, "baumgarte_d");
+    bg_p = get<double>(spec, "baumgarte_p");
+    tau_external = get<VectorXd>(spec, "tau_external");
+    limit = get<VectorXd>(spec, "command_limit");
+    int row = 0;
+    for (auto item : spec["grasps"].cast<py::list>()) {
+      auto g = item.cast<py::dict>();
+      GraspTerm t;
+      std::string kind = get<std::string>(g, "kind");
+      t.kind = kind == "pivot" ? 0 : kind == "rigid" ? 1 : kind == "rcc" ? 2 : kind == "rcc_inertial" ? 3 : -1;
+      if (t.kind < 0) throw std::invalid_argument("micbench engine: unsupported grasp " + kind);
+      t.fe = get<int>(g, "ee_frame");
+      t.fg = get<int>(g, "grasp_frame");
+      t.K = get<Vec2>(g, "K");
+      t.B = get<Vec2>(g, "B");
+      t.rest = get<Vec2>(g, "rest");
+      t.rest_angle = get<double>(g, "rest_angle");
+      if (t.kind <= 1) {
+        int k = t.kind == 0 ? 2 : 3;
+        lambda_rows.push_back({static_cast<int>(grasps.size()), row, row + k});
+        row += k;
+      }
+      grasps.push_back(t);
+    }
+    n_lambda = row;
+    n_contacts = 0;
+    for (auto item : spec["walls"].cast<py::list>()) {
+      auto w = item.cast<py::dict>();
+      WallTerm t;
+      t.point = get<Vec2>(w, "point");
+      t.normal = get<Vec2>(w, "normal");
+      t.k = get<double>(w, "stiffness");
+      t.b = get<double>(w, "damping");
+      t.frames = get<std::vector<int>>(w, "frames");
+      n_contacts += static_cast<int>(t.frames.size());
+      walls.push_back(t);
+    }
+    J6a = MatrixXd::Zero(6, nq);
+    J6b = MatrixXd::Zero(6, nq);
+    Jw = MatrixXd::Zero(6, nq);
+  }
+
+  void frame_jacobian(int fid, MatrixXd & J) {
+    J.setZero();
+    pinocchio::getFrameJacobian(model, data, fid, LWA, J);
+  }
+
+  // every torque-independent term at (q, v); ``full`` adds the sensors' extras
+  void terms(const VectorXd & q, const VectorXd & v, bool full, Terms & out) {
+    pinocchio::computeAllTerms(model, data, q, v);
+    pinocchio::updateFramePlacements(model, data);
+    out.tau_ext = tau_external;
+    out.Jc.resize(n_lambda, nq);
+    out.gamma.resize(n_lambda);
+    out.grasp_forces.assign(grasps.size(), VectorXd());
+    double err2 = 0.0;
+    int row = 0;
+    for (std::size_t i = 0; i < grasps.size(); ++i) {
+      const GraspTerm & g = grasps[i];
+      frame_jacobian(g.fe, J6a);
+      frame_jacobian(g.fg, J6b);
+      const auto & Me = data.oMf[g.fe];
+      const auto & Mg = data.oMf[g.fg];
+      if (g.kind == 2) {  // RCC on the wrist: its compliance centre is fixed in the end-effector frame
+        Vec2 pe = Me.translation().head<2>(), pg = Mg.translation().head<2>();
+        Vec2 arm = Me.rotation().topLeftCorner<2, 2>() * g.rest;
+        Vec2 pc = pe + arm;
+        MatrixXd J_centre = J6a.topRows(2);
+        J_centre.row(0) += -arm(1) * J6a.row(5);
+        J_centre.row(1) += arm(0) * J6a.row(5);
+        Vec2 f = g.K.cwiseProduct(pc - pg) + g.B.cwiseProduct((J_centre - J6b.topRows(2)) * v);
+        Vec2 r = pg - pe;
+        MatrixXd Jf = J6b.topRows(2) - J6a.topRows(2);
+        Jf.row(0) -= -r(1) * J6a.row(5);
+        Jf.row(1) -= r(0) * J6a.row(5);
+        out.tau_ext.noalias() += Jf.transpose() * f;
+        out.grasp_forces[i] = f;
+        continue;
+      }
+      MatrixXd dJ = J6a - J6b;
+      double g0 = Me.translation()(0) - Mg.translation()(0);
+      double g1 = Me.translation()(1) - Mg.translation()(1);
+      VectorXd dv = dJ * v;
+      if (g.kind == 3) {  // the spec's RCC: f = K (p_E - p_g - d0) + B (v_E - v_g), d0 inertial
+        Vec2 f(g.K(0) * (g0 - g.rest(0)) + g.B(0) * dv(0), g.K(1) * (g1 - g.rest(1)) + g.B(1) * dv(1));
+        out.tau_ext.noalias() -= dJ.topRows(2).transpose() * f;
+        out.grasp_forces[i] = f;
+        continue;
+      }
+      pinocchio::Motion drift = pinocchio::getFrameClassicalAcceleration(model, data, g.fe, LWA)
+                                - pinocchio::getFrameClassicalAcceleration(model, data, g.fg, LWA);
+      const auto a = drift.toVector();
+      if (full) err2 += g0 * g0 + g1 * g1;
+      out.Jc.row(row) = dJ.row(0);
+      out.Jc.row(row + 1) = dJ.row(1);
+      out.gamma(row) = a(0) + bg_d * dv(0) + bg_p * g0;
+      out.gamma(row + 1) = a(1) + bg_d * dv(1) + bg_p * g1;
+      row += 2;
+      if (g.kind == 1) {
+        double ang_err = wrap_angle(frame_angle(Me.rotation()) - frame_angle(Mg.rotation()) - g.rest_angle);
+        if (full) err2 += ang_err * ang_err;
+        out.Jc.row(row) = dJ.row(5);
+        out.gamma(row) = a(5) + bg_d * dv(5) + bg_p * ang_err;
+        row += 1;
+      }
+    }
+    if (full) {
+      out.contact.setZero();
+      out.contact_points.resize(n_contacts, 2);
+    }
+    int c = 0;
+    for (const WallTerm & w : walls) {
+      for (int fid : w.frames) {
+        Vec2 p = data.oMf[fid].translation().head<2>();
+        if (full) out.contact_points.row(c) = p.transpose();
+        double depth = (w.point - p).dot(w.normal);
+        if (depth > 0.0) {
+          frame_jacobian(fid, Jw);
+          double fn = std::max(w.k * depth - w.b * (Jw.topRows(2) * v).dot(w.normal), 0.0);  // unilateral
+          if (fn > 0.0) {
+            Vec2 f = fn * w.normal;
+            out.tau_ext.noalias() += Jw.topRows(2).transpose() * f;
+            if (full) {
+              Vec2 r = p - Vec2(q(object[0]), q(object[1]));
+              out.contact += Vec3(f(0), f(1), r(0) * f(1) - r(1) * f(0));
+            }
+          }
+        }
+        ++c;
+      }
+    }
+    out.constraint_error = std::sqrt(err2);
+  }
+
+  // generalised accelerations under command u (the exact grasps' multipliers in data.lambda_c)
+  VectorXd qdd(const Terms & t, const VectorXd & u) {
+    VectorXd tau = t.tau_ext;
+    for (int i = 0; i < nu; ++i) tau(actuated[i]) += u(i);
+    if (n_lambda) return pinocchio::forwardDynamics(model, data, tau, t.Jc, t.gamma, 0.0);
+    MatrixXd H = data.M;
+    H.triangularView<Eigen::StrictlyLower>() = H.transpose();
+    return H.partialPivLu().solve(tau - data.nle);
+  }
+
+  std::vector<VectorXd> solved_grasp_forces(const Terms & t) {
+    std::vector<VectorXd> forces = t.grasp_forces;
+    for (const auto & r : lambda_rows) forces[r[0]] = -data.lambda_c.segment(r[1], r[2] - r[1]);
+    return forces;
+  }
+
+  VectorXd acceleration(const VectorXd & q, const VectorXd & v, const VectorXd & u, Terms & scratch) {
+    terms(q, v, false, scratch);
+    return qdd(scratch, u);
+  }
+
+  VectorXd clip(const VectorXd & u) const { return u.cwiseMax(-limit).cwiseMin(limit); }
+};
+
+// --- the controllers' robot model (RobotModel of model.py) ---------------------------------
+
+struct RobotModel {
+  pinocchio::Model model;
+  pinocchio::Data data;
+  int n;
+  std::vector<int> ee_frames;
+  MatrixXd J6;
+
+  explicit RobotModel(const py::dict & spec)
+      : model(build_model(spec["model"].cast<py::dict>())), data(model), n(model.nv),
+        ee_frames(get<std::vector<int>>(spec, "ee_frames")), J6(MatrixXd::Zero(6, model.nv)) {}
+
+  void update(const VectorXd & q, const VectorXd & v) {
+    pinocchio::computeAllTerms(model, data, q, v);
+    pinocchio::updateFramePlacements(model, data);
+  }
+
+  MatrixXd H() const {
+    MatrixXd M = data.M;
+    M.triangularView<Eigen::StrictlyLower>() = M.transpose();
+    return M;
+  }
+
+  // poses (n_arms, 3), J (3 n_arms, n), bias (3 n_arms)
+  void ee_terms(MatrixXd & poses, MatrixXd & J, VectorXd & bias) {
+    const int na = static_cast<int>(ee_frames.size());
+    poses.resize(na, 3);
+    J.resize(3 * na, n);
+    bias.resize(3 * na);
+    for (int a = 0; a < na; ++a) {
+      int fid = ee_frames[a];
+      const auto & M = data.oMf[fid];
+      poses(a, 0) = M.translation()(0);
+      poses(a, 1) = M.translation()(1);
+      poses(a, 2) = frame_angle(M.rotation());
+      J6.setZero();
+      pinocchio::getFrameJacobian(model, data, fid, LWA, J6);
+      const auto acc = pinocchio::getFrameClassicalAcceleration(model, data, fid, LWA).toVector();
+      for (int r = 0; r < 3; ++r) {
+        J.row(3 * a + r) = J6.row(TASK_ROWS[r]);
+        bias(3 * a + r) = acc(TASK_ROWS[r]);
+      }
+    }
+  }
+};
+
+// --- estimators (controllers/estimators.py) --------------------------------------------------
+
+struct Estimator {
+  int type;  // 0 finite difference, 1 low-pass, 2 exact
+  bool second_difference;
+  int m, history;
+  double dt, alpha;
+  int ring_size() const { return type == 2 ? 0 : 3 * history; }
+
+  // Fc_hat and the new state (ring newest first, then the filter's output for the low-pass)
+  Vec3 estimate(VectorXd & state, const Vec3 & x, const Vec3 & xd, const Eigen::Matrix3d & M, const Vec3 & F_omega,
+                const Vec3 & F_o, const Vec3 & G_Fe, const Vec3 & true_force) const {
+    if (type == 2) return true_force;
+    const int n = ring_size();
+    Vec3 xdd;
+    if (second_difference)
+      xdd = (x - 2.0 * state.segment<3>(3 * (m - 1)) + state.segment<3>(3 * (2 * m - 1))) / (dt * dt);
+    else
+      xdd = (xd - state.segment<3>(3 * (m - 1))) / dt;
+    Vec3 raw = M * xdd + F_omega - F_o - G_Fe;
+    VectorXd ring(n);
+    ring.head<3>() = second_difference ? x : xd;
+    ring.tail(n - 3) = state.head(n - 3);
+    state.head(n) = ring;
+    if (type == 0) return raw;
+    Vec3 y_prev = state.segment<3>(n);
+    Vec3 y = y_prev + alpha * (raw - y_prev);
+    state.segment<3>(n) = y;
+    return y;
+  }
+};
+
+// --- the built-in controllers (controllers/base.py, mic.py, oic.py, ic.py) -------------------
+
+struct Controller {
+  std::string name;
+  int kind;  // 0 mic, 1 oic, 2 ic
+  RobotModel robot;
+  Estimator est;
+  bool floating, base_actuated;
+  int n_base_rows, n_base;  // rows of x~ for the base; the base's coordinates in the robot's q
+  std::vector<int> ee_index, ufc_index, angle_rows, grasp_kind;  // grasp_kind: 1 rigid, 0 force only
+  Vec3 M_d, K_d, K_p, F_o;
+  VectorXd md_t, kd_t, kp_t, W, F_int;
+  bool has_F_int;
+  Eigen::Matrix3d M_obj;
+  MatrixXd grasp_points;  // (n_arms, 2)
+  Vec3 base_hold;
+
+  Controller(const py::dict & spec)
+      : name(get<std::string>(spec, "name")), robot(spec["robot"].cast<py::dict>()) {
+    std::string k = get<std::string>(spec, "kind");
+    kind = k == "mic" ? 0 : k == "oic" ? 1 : k == "ic" ? 2 : -1;
+    if (kind < 0) throw std::invalid_argument("micbench engine: unsupported controller " + k);
+    auto e = spec["estimator"].cast<py::dict>();
+    std::string et = get<std::string>(e, "type");
+    est.type = et == "finite_difference" ? 0 : et == "low_pass" ? 1 : et == "exact" ? 2 : -1;
+    if (est.type < 0) throw std::invalid_argument("micbench engine: unsupported estimator " + et);
+    est.second_difference = get<std::string>(e, "formula") == "second_difference";
+    est.m = get<int>(e, "m");
+    est.history = est.second_difference ? 2 * est.m : est.m;
+    est.dt = get<double>(e, "dt");
+    est.alpha = get<double>(e, "alpha");
+    floating = get<bool>(spec, "floating");
+    base_actuated = get<bool>(spec, "base_actuated");
+    n_base_rows = get<int>(spec, "n_base_rows");
+    n_base = get<int>(spec, "n_base");
+    ee_index = get<std::vector<int>>(spec, "ee_index");
+    ufc_index = get<std::vector<int>>(spec, "ufc_index");
+    angle_rows = get<std::vector<int>>(spec, "angle_rows");
+    grasp_kind = get<std::vector<int>>(spec, "grasp_rigid");
+    M_d = get<Vec3>(spec, "M_d");
+    K_d = get<Vec3>(spec, "K_d");
+    K_p = get<Vec3>(spec, "K_p");
+    F_o = get<Vec3>(spec, "F_o");
+    md_t = get<VectorXd>(spec, "md_t");
+    kd_t = get<VectorXd>(spec, "kd_t");
+    kp_t = get<VectorXd>(spec, "kp_t");
+    W = get<VectorXd>(spec, "W");
+    F_int = get<VectorXd>(spec, "F_int");
+    has_F_int = get<bool>(spec, "has_F_int");
+    M_obj = get<Eigen::Matrix3d>(spec, "M_object");
+    grasp_points = get<MatrixXd>(spec, "grasp_points");
+    base_hold = get<Vec3>(spec, "base_hold");
+  }
+
+  // Eq. 7's grasp matrix G(theta), shape (3, sum k_i)
+  MatrixXd grasp_matrix(double theta) const {
+    const double c = std::cos(theta), s = std::sin(theta);
+    int k = 0;
+    for (int r : grasp_kind) k += r ? 3 : 2;
+    MatrixXd G = MatrixXd::Zero(3, k);
+    int col = 0;
+    for (int a = 0; a < grasp_points.rows(); ++a) {
+      double x0 = grasp_points(a, 0), y0 = grasp_points(a, 1);
+      double rx = c * x0 - s * y0, ry = s * x0 + c * y0;
+      G(0, col) = 1.0; G(1, col + 1) = 1.0;
+      G(2, col) = -ry; G(2, col + 1) = rx;
+      if (grasp_kind[a]) { G(2, col + 2) = 1.0; col += 3; } else { col += 2; }
+    }
+    return G;
+  }
+
+  // J_C^-1 rhs with the Hadamard-ratio singularity test of Controller.solve_task
+  VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const {
+    LUSolve s(J);
+    double norms = J.rowwise().norm().prod();
+    if (!(s.abs_det >= 1e-6 * norms))
+      throw NumericalFailure(name + ": J_C is singular at t = " + fmt3(t) + " s (an arm is at a kinematic singularity)");
+    return s.lu.solve(rhs);
+  }
+
+  VectorXd command(double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J, const VectorXd & Jdv,
+                   const VectorXd & a_task, const VectorXd & wrench) const {
+    if (!floating) {
+      VectorXd Q = H * solve_task(t, J, a_task - Jdv) + C + J.transpose() * wrench;
+      if (base_actuated || n_base == 0) return Q;
+      return Q.tail(Q.size() - n_base);
+    }
+    // free_floating_command: the generalised-Jacobian law on an unactuated base
+    const int n = static_cast<int>(H.rows()), nb = 3, nj = n - 3;
+    MatrixXd rhs_b(nb, nj + 1 + J.rows());
+    rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
+    LUSolve hb(H.topLeftCorner(nb, nb));
+    if (hb.abs_det == 0.0) throw NumericalFailure("singular matrix (the base's mass matrix)");
+    MatrixXd Hb_inv_Hbm = hb.lu.solve(rhs_b);
+    MatrixXd Hbm_part = Hb_inv_Hbm.leftCols(nj);
+    VectorXd Cb_part = Hb_inv_Hbm.col(nj);
+    MatrixXd Jb_part = Hb_inv_Hbm.rightCols(J.rows());
+    MatrixXd H_star = H.bottomRightCorner(nj, nj) - H.block(nb, 0, nj, nb) * Hbm_part;
+    VectorXd C_star = C.tail(nj) - H.block(nb, 0, nj, nb) * Cb_part;
+    MatrixXd J_b = J.leftCols(nb);
+    MatrixXd J_star = J.rightCols(nj) - J_b * Hbm_part;
+    VectorXd base_bias = J_b * (Cb_part + Jb_part * wrench);
+    VectorXd qdd_m = solve_task(t, J_star, a_task - Jdv + base_bias);
+    return H_star * qdd_m + C_star + J_star.transpose() * wrench;
+  }
+
+  // one sample: the command (before limits) and the contact-force estimate; ``state`` in place
+  VectorXd step(double t, const VectorXd & q, const VectorXd & v, const Vec3 & x, const Vec3 & xd,
+                const std::vector<VectorXd> & grasp_forces, const Vec3 & true_force, VectorXd & state,
+                const Vec3 & x_des, const Vec3 & xd_des, const Vec3 & xdd_des, const VectorXd & xt_des, const VectorXd & vt_des,
+                const VectorXd & at_des, Vec3 & Fc_hat) {
+    int k_total = 0;
+    for (const auto & f : grasp_forces) k_total += static_cast<int>(f.size());
+    VectorXd Fe(k_total);
+    int off = 0;
+    for (const auto & f : grasp_forces) { Fe.segment(off, f.size()) = f; off += static_cast<int>(f.size()); }
+
+    Vec3 a_cmd = Vec3::Zero();
+    VectorXd F_e_req;
+    if (kind != 2) {  // object level, Eq. 11-15
+      Vec3 e = x_des - x, ed = xd_des - xd;
+      MatrixXd G = grasp_matrix(x(2));
+      Vec3 G_Fe = G * Fe;
+      Fc_hat = est.estimate(state, x, xd, M_obj, Vec3::Zero(), F_o, G_Fe, true_force);
+      a_cmd = xdd_des + (K_d.cwiseProduct(ed) + K_p.cwiseProduct(e) + Fc_hat).cwiseQuotient(M_d);
+      MatrixXd GW = G * W.cwiseInverse().asDiagonal();
+      MatrixXd A = GW * G.transpose();
+      LUSolve s(A);
+      if (s.abs_det == 0.0) throw NumericalFailure("singular matrix (G W^-1 G^T)");
+      MatrixXd G_pinv = s.lu.solve(GW).transpose();
+      F_e_req = G_pinv * (M_obj * a_cmd - (Fc_hat + F_o));
+      if (has_F_int) F_e_req = F_e_req + F_int - G_pinv * (G * F_int);
+    } else {
+      Fc_hat.setConstant(std::numeric_limits<double>::quiet_NaN());
+    }
+
+    robot.update(q, v);
+    MatrixXd poses, J_all, H = robot.H();
+    VectorXd bias_all;
+    robot.ee_terms(poses, J_all, bias_all);
+    const int n_ee = static_cast<int>(ee_index.size());
+    const int n_rows = n_base_rows + n_ee;
+    VectorXd x_t(n_rows), Jdv(n_rows);
+    MatrixXd J = MatrixXd::Zero(n_rows, robot.n);
+    for (int b = 0; b < n_base_rows; ++b) { x_t(b) = q(b); J(b, b) = 1.0; Jdv(b) = 0.0; }
+    for (int i = 0; i < n_ee; ++i) {
+      int idx = ee_index[i];
+      x_t(n_base_rows + i) = poses(idx / 3, idx % 3);
+      J.row(n_base_rows + i) = J_all.row(idx);
+      Jdv(n_base_rows + i) = bias_all(idx);
+    }
+    VectorXd a_t(n_rows), wrench = VectorXd::Zero(n_rows);
+    if (kind == 0 || kind == 2) {
+      VectorXd e_t = xt_des - x_t;
+      for (int r : angle_rows) e_t(r) = wrap_angle(e_t(r));
+      VectorXd ed_t = vt_des - J * v;
+      VectorXd force(n_rows);
+      if (kind == 0) {
+        for (int r = 0; r < n_rows; ++r) force(r) = Fc_hat(ufc_index[r]);
+        wrench.tail(n_ee) = F_e_req;
+      } else {  // IC: each end-effector's own interaction force, F_ext = -F_e
+        force.setZero();
+        force.tail(n_ee) = -Fe;
+        wrench = -force;
+      }
+      a_t = at_des + (kd_t.cwiseProduct(ed_t) + kp_t.cwiseProduct(e_t) + force).cwiseQuotient(md_t);
+    } else {  // OIC: the end-effector accelerations the commanded object motion implies
+      const double c = std::cos(x(2)), s = std::sin(x(2)), omega = xd(2), alpha = a_cmd(2);
+      for (int i = 0; i < n_ee; ++i) {
+        int idx = ee_index[i], a = idx / 3, comp = idx % 3;
+        double x0 = grasp_points(a, 0), y0 = grasp_points(a, 1);
+        double rx = x0 * c + y0 * (-s), ry = x0 * s + y0 * c;  // rows R(theta) r^0 (as r0 @ [[c, s], [-s, c]])
+        double rpx = -ry, rpy = rx;                              // z x r
+        double a_pt = comp == 0 ? alpha * rpx - (omega * omega) * rx : alpha * rpy - (omega * omega) * ry;
+        a_t(n_base_rows + i) = comp == 2 ? a_cmd(2) : a_cmd(comp) + a_pt;
+      }
+      for (int b = 0; b < n_base_rows; ++b) {
+        double base_e = base_hold(b) - x_t(b);
+        double base_ed = -(J.row(b) * v)(0);
+        a_t(b) = (K_d(b) * base_ed + K_p(b) * base_e) / M_d(b);
+      }
+      wrench.tail(n_ee) = F_e_req;
+    }
+    return command(t, H, robot.data.nle, J, Jdv, a_t, wrench);
+  }
+};
+
+// --- the loop (micbench/sim.py simulate) -----------------------------------------------------
+
+py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::dict & loop, py::object progress) {
+  Plant plant(plant_spec);
+  Controller ctrl(ctrl_spec);
+  const int N = get<int>(loop, "samples");
+  const double rate = get<double>(loop, "control_rate");
+  const double h = get<double>(loop, "step");
+  const int substeps = get<int>(loop, "substeps");
+  const std::string method = get<std::string>(loop, "integrator");
+  const double divergence_speed = get<double>(loop, "divergence_speed");
+  const double divergence_drift = get<double>(loop, "divergence_drift");
+  const double control_period = get<double>(loop, "control_period");
+  RowMatrixXd tab_x = get<RowMatrixXd>(loop, "x_des"), tab_xd = get<RowMatrixXd>(loop, "xd_des"),
+              tab_xdd = get<RowMatrixXd>(loop, "xdd_des");
+  RowMatrixXd tab_pt = get<RowMatrixXd>(loop, "xt_des"), tab_vt = get<RowMatrixXd>(loop, "vt_des"),
+              tab_at = get<RowMatrixXd>(loop, "at_des");
+  VectorXd q = get<VectorXd>(loop, "q0"), v = get<VectorXd>(loop, "v0");
+  VectorXd state = get<VectorXd>(loop, "controller_state0");
+  const int n = N + 1, nq = plant.nq, nu = plant.nu;
+  const int n_arms = static_cast<int>(ctrl.robot.ee_frames.size());
+  const std::vector<int> plant_ee = get<std::vector<int>>(plant_spec, "ee_frames");
+  const int nr = static_cast<int>(plant.robot.size());
+
+  RowMatrixXd rec_q(n, nq), rec_v(n, nq), rec_qdd(n, nq), rec_u(n, nu), rec_ucmd(n, nu), rec_fc(n, 3), rec_est(n, 3),
+      rec_drift(n, 1), rec_eep(n, 3 * n_arms), rec_eev(n, 3 * n_arms), rec_eea(n, 3 * n_arms), rec_fe(n, 2 * n_arms),
+      rec_cp(n, 2 * plant.n_contacts);
+  VectorXd u_held = VectorXd::Zero(nu), state_in = state;
+  std::string status = "ok", message;
+  int k_done = -1;
+  Terms prepared, scratch;
+  MatrixXd J6 = MatrixXd::Zero(6, nq);
+  double time_plant = 0.0, time_controller = 0.0, time_record = 0.0;
+  const auto loop_start = std::chrono::steady_clock::now();
+  {
+    py::gil_scoped_release release;
+    for (int k = 0; k < n; ++k) {
+      const double t = k / rate;
+      state_in = state;
+      // -- one sample (control_sample): sense under the held command, compute, clip
+      auto tick = std::chrono::steady_clock::now();
+      plant.terms(q, v, true, prepared);
+      VectorXd qdd_sensed = plant.qdd(prepared, u_held);
+      std::vector<VectorXd> sensed_forces = plant.solved_grasp_forces(prepared);
+      Vec3 x_obj(q(plant.object[0]), q(plant.object[1]), q(plant.object[2]));
+      Vec3 xd_obj(v(plant.object[0]), v(plant.object[1]), v(plant.object[2]));
+      VectorXd q_r(nr), v_r(nr);
+      for (int i = 0; i < nr; ++i) { q_r(i) = q(plant.robot[i]); v_r(i) = v(plant.robot[i]); }
+      Vec3 Fc_hat;
+      VectorXd u_cmd;
+      time_plant += seconds_since(tick);
+      tick = std::chrono::steady_clock::now();
+      try {
+        u_cmd = ctrl.step(t, q_r, v_r, x_obj, xd_obj, sensed_forces, prepared.contact, state,
+                          tab_x.row(k).transpose(), tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(),
+                          tab_pt.row(k).transpose(), tab_vt.row(k).transpose(), tab_at.row(k).transpose(), Fc_hat);
+        if (!u_cmd.allFinite())
+          throw NumericalFailure(ctrl.name + " returned a non-finite command (a singular matrix in its model?)");
+      } catch (const NumericalFailure & exc) {
+        status = "diverged";
+        message = "diverged at t = " + fmt3(t) + " s: " + exc.what();
+        break;
+      }
+      time_controller += seconds_since(tick);
+      tick = std::chrono::steady_clock::now();
+      VectorXd u = plant.clip(u_cmd);
+      VectorXd qdd = plant.qdd(prepared, u);  // just after the new command (RK's first stage)
+      time_plant += seconds_since(tick);
+      tick = std::chrono::steady_clock::now();
+
+      // -- log: the plant's truth at t_k
+      rec_q.row(k) = q.transpose();
+      rec_v.row(k) = v.transpose();
+      rec_qdd.row(k) = qdd.transpose();
+      rec_u.row(k) = u.transpose();
+      rec_ucmd.row(k) = u_cmd.transpose();
+      rec_fc.row(k) = prepared.contact.transpose();
+      rec_est.row(k) = Fc_hat.transpose();
+      rec_drift(k, 0) = prepared.constraint_error;
+      for (int a = 0; a < n_arms; ++a) {
+        int fid = plant_ee[a];
+        const auto & M = plant.data.oMf[fid];
+        rec_eep(k, 3 * a) = M.translation()(0);
+        rec_eep(k, 3 * a + 1) = M.translation()(1);
+        rec_eep(k, 3 * a + 2) = frame_angle(M.rotation());
+        plant.frame_jacobian(fid, J6);
+        const auto acc = pinocchio::getFrameClassicalAcceleration(plant.model, plant.data, fid, LWA).toVector();
+        for (int r = 0; r < 3; ++r) {
+          rec_eev(k, 3 * a + r) = J6.row(TASK_ROWS[r]).dot(v);
+          rec_eea(k, 3 * a + r) = J6.row(TASK_ROWS[r]).dot(qdd) + acc(TASK_ROWS[r]);
+        }
+        rec_fe(k, 2 * a) = sensed_forces[a](0);
+        rec_fe(k, 2 * a + 1) = sensed_forces[a](1);
+      }
+      for (int c = 0; c < plant.n_contacts; ++c) {
+        rec_cp(k, 2 * c) = prepared.contact_points(c, 0);
+        rec_cp(k, 2 * c + 1) = prepared.contact_points(c, 1);
+      }
+      k_done = k;
+      time_record += seconds_since(tick);
+      if (k % 100 == 0 && !progress.is_none()) {
+        py::gil_scoped_acquire acquire;
+        progress(k, n);
+      }
+      if (k % 100 == 0) {
+        py::gil_scoped_acquire acquire;
+        if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+      }
+      if (k == N) break;
+
+      // -- integrate to the next sample under the held command (integrate_sample, _rk_step)
+      tick = std::chrono::steady_clock::now();
+      VectorXd k1 = qdd;
+      for (int s = 0; s < substeps; ++s) {
+        if (s) k1 = plant.acceleration(q, v, u, scratch);
+        if (method == "euler") {
+          VectorXd v1 = v + h * k1;
+          q = q + h * v1;
+          v = v1;
+        } else if (method == "rk2") {
+          VectorXd qm = q + 0.5 * h * v, vm = v + 0.5 * h * k1;
+          VectorXd am = plant.acceleration(qm, vm, u, scratch);
+          q = q + h * vm;
+          v = v + h * am;
+        } else {
+          const double hh = 0.5 * h;
+          VectorXd v2 = v + hh * k1;
+          VectorXd a2 = plant.acceleration(q + hh * v, v2, u, scratch);
+          VectorXd v3 = v + hh * a2;
+          VectorXd a3 = plant.acceleration(q + hh * v2, v3, u, scratch);
+          VectorXd v4 = v + h * a3;
+          VectorXd a4 = plant.acceleration(q + h * v3, v4, u, scratch);
+          VectorXd q_new = q + (h / 6.0) * (v + 2.0 * (v2 + v3) + v4);
+          VectorXd v_new = v + (h / 6.0) * (k1 + 2.0 * (a2 + a3) + a4);
+          q = q_new;
+          v = v_new;
+        }
+      }
+      time_plant += seconds_since(tick);
+      // -- divergence (sim.divergence)
+      if (!(q.allFinite() && v.allFinite()) || v.cwiseAbs().maxCoeff() > divergence_speed) {
+        status = "diverged";
+        message = "diverged at t = " + fmt3((k + 1) * control_period) + " s (a rate exceeded " + fmtg(divergence_speed) +
+                  " or became non-finite)";
+        break;
+      }
+      if (prepared.constraint_error > divergence_drift) {
+        char buf[64];
+        std::snprintf(buf, sizeof buf, "%.3g", prepared.constraint_error);
+        status = "diverged";
+        message = "diverged at t = " + fmt3(k * control_period) + " s (the exact grasps drifted " + buf +
+                  " m, beyond divergence_drift = " + fmtg(divergence_drift) + " m)";
+        break;
+      }
+      u_held = u;
+    }
+  }
+  const double time_loop = seconds_since(loop_start);
+  const int m = k_done + 1;
+  py::dict out;
+  py::dict timing;
+  timing["plant"] = time_plant;
+  timing["controller"] = time_controller;
+  timing["record"] = time_record;
+  timing["loop"] = time_loop;
+  out["timing"] = timing;
+  out["status"] = status;
+  out["message"] = message;
+  out["k_done"] = k_done;
+  out["q"] = RowMatrixXd(rec_q.topRows(m));
+  out["v"] = RowMatrixXd(rec_v.topRows(m));
+  out["qdd"] = RowMatrixXd(rec_qdd.topRows(m));
+  out["u"] = RowMatrixXd(rec_u.topRows(m));
+  out["u_cmd"] = RowMatrixXd(rec_ucmd.topRows(m));
+  out["contact_force"] = RowMatrixXd(rec_fc.topRows(m));
+  out["contact_force_estimate"] = RowMatrixXd(rec_est.topRows(m));
+  out["constraint_drift"] = RowMatrixXd(rec_drift.topRows(m));
+  out["ee_pose"] = RowMatrixXd(rec_eep.topRows(m));
+  out["ee_velocity"] = RowMatrixXd(rec_eev.topRows(m));
+  out["ee_acceleration"] = RowMatrixXd(rec_eea.topRows(m));
+  out["grasp_force"] = RowMatrixXd(rec_fe.topRows(m));
+  out["contact_points"] = RowMatrixXd(rec_cp.topRows(m));
+  out["final_q"] = q;
+  out["final_v"] = v;
+  out["controller_state"] = state_in;
+  out["u_held"] = u_held;
+  return out;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_engine, m) {
+  m.doc() = "micbench's compiled loop (see micbench/fastloop.py)";
+  m.def("run", &run, py::arg("plant"), py::arg("controller"), py::arg("loop"), py::arg("progress") = py::none(),
+        "Run the sampled loop; returns the per-sample records as arrays (see micbench.fastloop.simulate_compiled).");
+  m.attr("pinocchio_version") = PINOCCHIO_VERSION;
+}

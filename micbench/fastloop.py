@@ -1,0 +1,213 @@
+"""The compiled engine: the planar loop of :func:`micbench.sim.simulate` in C++.
+
+``micbench/_engine.cpp`` runs the same sampled loop as the Python engine
+(sense under the held command, the controller, the actuator limits, the
+fixed-step integration, the divergence checks) with Pinocchio's C++
+algorithms, the same ones the Python plant calls through its bindings. It
+is built at install time (``setup.py``, header-only Pinocchio, pybind11).
+
+It is an engine, not a second model: every number it uses is read here off
+the Python :class:`~micbench.plant.Plant` and the built controller (after
+its :meth:`~micbench.controllers.Controller.initial_state`), and its
+Pinocchio model is rebuilt joint by joint and frame by frame from the
+Python one. The desired motion (object and every controlled end-effector
+coordinate) is tabulated here, with the functions the controllers use.
+
+It runs what it reproduces exactly and nothing else
+(:func:`unsupported_reason`): planar scenarios with a rigid object, ideal
+sensors, and the built-in ``ic``, ``oic`` and ``mic`` (the
+classes themselves, not subclasses) with the built-in estimators. Anything
+else runs on the Python engine. ``tests/test_engine.py`` runs every
+supported scenario on both engines and compares them sample by sample.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["available", "unavailable_reason", "unsupported_reason", "simulate_compiled", "ENGINES"]
+
+#: the values of ``simulate(..., engine=)`` and ``micbench run --engine``
+ENGINES = ("auto", "compiled", "python")
+
+_module = None
+_import_error = None
+
+
+def _engine():
+    global _module, _import_error
+    if _module is None and _import_error is None:
+        try:
+            from . import _engine as module
+        except ImportError as exc:  # not built (no compiler at install time)
+            _import_error = str(exc)
+        else:
+            _module = module
+    return _module
+
+
+def available():
+    """Whether the compiled engine was built with this installation."""
+    return _engine() is not None
+
+
+def unavailable_reason():
+    """Why the compiled engine cannot be imported ("" when it can)."""
+    _engine()
+    if _module is not None:
+        return ""
+    return (f"the compiled engine is not built ({_import_error}); reinstall with a C++17 compiler "
+            f"(`pip install -e .` builds micbench/_engine.cpp)")
+
+
+def unsupported_reason(scenario, ctrl):
+    """Why the compiled engine cannot run this scenario with this controller ("" when it can)."""
+    from .controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
+    from .controllers.ic import ImpedanceController
+    from .controllers.mic import MultipleImpedanceController
+    from .controllers.oic import ObjectImpedanceController
+    from .plant.model import ObjectModel, RobotModel
+
+    if getattr(scenario, "space", "planar") != "planar":
+        return "it runs planar scenarios only"
+    if scenario.object.flexible is not None:
+        return "it has no flexible object"
+    s = scenario.sensors
+    if (np.any(s.pose_noise) or np.any(s.pose_bias) or np.any(s.rate_noise) or s.wrench_noise != 0 or np.any(s.wrench_bias)
+            or int(round(s.delay * scenario.simulation.control_rate)) != 0):
+        return "it has ideal sensors only (no noise, bias or delay)"
+    if type(ctrl) not in (MultipleImpedanceController, ObjectImpedanceController, ImpedanceController):
+        return f"it runs the built-in ic, oic and mic only, not {type(ctrl).__module__}:{type(ctrl).__qualname__}"
+    if type(ctrl.robot) is not RobotModel or type(ctrl.object) is not ObjectModel:
+        return "it runs the built-in robot and object models only"
+    est = ctrl.estimator
+    inner = est.inner if type(est) is LowPassEstimator else est
+    if ctrl.uses_estimator and not (type(inner) in (FiniteDifferenceEstimator, ExactEstimator) and getattr(inner, "dim", 3) == 3):
+        return f"it runs the built-in estimators only, not {type(est).__qualname__}"
+    return ""
+
+
+def _model_spec(model):
+    """The joints (with their bodies' inertias) and frames of a planar Pinocchio model, in order."""
+    joints = []
+    for j in range(1, model.njoints):
+        shortname = model.joints[j].shortname()
+        kind = {"JointModelPX": "PX", "JointModelPY": "PY", "JointModelRZ": "RZ"}.get(shortname)
+        if kind is None:
+            raise ValueError(f"the compiled engine has no joint of type {shortname}")
+        Y = model.inertias[j]
+        joints.append({"type": kind, "parent": int(model.parents[j]), "placement": model.jointPlacements[j].homogeneous,
+                       "name": model.names[j], "mass": float(Y.mass), "lever": np.array(Y.lever), "inertia": np.array(Y.inertia)})
+    frames = [{"name": f.name, "parent_joint": int(f.parentJoint), "parent_frame": int(f.parentFrame),
+               "placement": f.placement.homogeneous, "type": int(f.type)} for f in list(model.frames)[1:]]
+    return {"joints": joints, "frames": frames, "gravity": np.array(model.gravity.vector)}
+
+
+def _plant_spec(plant):
+    # (a rotor, object.rotor_momentum, adds nothing here: in the plane its gyroscopic moment has no z row,
+    # see plant.model.gyroscopic_moment, and neither the plant nor F_omega of the controllers carries more)
+    grasps = []
+    for kind, fe, fg, K, B, rest in plant._grasp_terms:
+        vec = (lambda a: np.zeros(2) if a is None or np.ndim(a) == 0 else np.asarray(a, float))
+        grasps.append({"kind": kind, "ee_frame": int(fe), "grasp_frame": int(fg), "K": vec(K), "B": vec(B), "rest": vec(rest),
+                       "rest_angle": float(rest) if kind == "rigid" else 0.0})
+    walls = [{"point": p, "normal": n, "stiffness": float(k), "damping": float(b), "frames": [int(f) for f in fids]}
+             for p, n, k, b, fids in plant._wall_terms]
+    L = plant.layout
+    return {"model": _model_spec(plant.model), "actuated": [int(i) for i in L.actuated], "robot": [int(i) for i in L.robot],
+            "object": [int(i) for i in L.segments[0]], "baumgarte_d": float(plant._bg_d), "baumgarte_p": float(plant._bg_p),
+            "tau_external": plant._tau_external.astype(float), "command_limit": plant.command_limit.astype(float),
+            "grasps": grasps, "walls": walls, "ee_frames": [int(f) for f in plant.frames["ee"]]}
+
+
+def _controller_spec(ctrl, x0):
+    from .controllers.estimators import ExactEstimator, LowPassEstimator
+    from .controllers.ic import ImpedanceController
+    from .controllers.mic import MultipleImpedanceController
+
+    est = ctrl.estimator
+    inner = est.inner if type(est) is LowPassEstimator else est
+    if not ctrl.uses_estimator or type(inner) is ExactEstimator:
+        estimator = {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0}
+    else:
+        estimator = {"type": "low_pass" if type(est) is LowPassEstimator else "finite_difference", "formula": inner.formula,
+                     "m": int(inner.m), "dt": float(inner.dt), "alpha": float(getattr(est, "alpha", 0.0))}
+    if type(est) is LowPassEstimator and type(inner) is ExactEstimator:
+        raise ValueError("a low-pass filter over the exact estimate has no compiled form")
+    object_level = not isinstance(ctrl, ImpedanceController)
+    k = sum(3 if t == "rigid" else 2 for t in ctrl.grasp_types)
+    F_int = getattr(ctrl, "_F_int", None)
+    rob = ctrl.robot
+    return {
+        "name": ctrl.name,
+        "kind": "mic" if isinstance(ctrl, MultipleImpedanceController) else ("oic" if object_level else "ic"),
+        "robot": {"model": _model_spec(rob.model), "ee_frames": [int(f) for f in rob.frames["ee"]]},
+        "estimator": estimator,
+        "floating": bool(ctrl._floating), "base_actuated": bool(rob.base_actuated), "n_base_rows": int(ctrl._n_base_rows),
+        "n_base": len(rob.layout.base),
+        "ee_index": [int(i) for i in ctrl._ee_index], "ufc_index": [int(i) for i in ctrl._ufc_index],
+        "angle_rows": [int(i) for i in ctrl._angle_rows], "grasp_rigid": [int(t == "rigid") for t in ctrl.grasp_types],
+        "M_d": ctrl.M_d, "K_d": ctrl.K_d, "K_p": ctrl.K_p, "F_o": ctrl.F_o,
+        "md_t": ctrl._md_t, "kd_t": ctrl._kd_t, "kp_t": ctrl._kp_t,
+        "W": np.asarray(getattr(ctrl, "_W", np.ones(k)), float), "F_int": np.zeros(k) if F_int is None else np.asarray(F_int, float),
+        "has_F_int": F_int is not None,
+        "M_object": np.asarray(ctrl.object.mass_matrix(x0), float) if object_level else np.eye(3),
+        "grasp_points": ctrl.grasp_points,
+        "base_hold": np.asarray(ctrl.base_hold, float) if ctrl.base_hold is not None and len(ctrl.base_hold) == 3 else np.zeros(3),
+    }
+
+
+def _desired_tables(ctrl, n, rate):
+    """The desired object motion and x~_des, its rate and acceleration at every sample time, shape (n, .)."""
+    from .task import desired_ee_motion_table, trajectory_table
+
+    t = np.arange(n) / rate  # the simulator's sample times k / rate
+    x, xd, xdd = trajectory_table(ctrl.trajectory, t)
+    p, v, a = desired_ee_motion_table(x, xd, xdd, ctrl.grasp_points, ctrl.offsets)
+    idx = ctrl._ee_index
+    p, v, a = (arr.reshape(n, -1)[:, idx] for arr in (p, v, a))
+    if ctrl._n_base_rows:
+        z = np.zeros((n, 3))
+        p = np.hstack([np.broadcast_to(ctrl.base_hold, (n, 3)), p])
+        v, a = np.hstack([z, v]), np.hstack([z, a])
+    return {"x_des": x, "xd_des": xd, "xdd_des": xdd, "xt_des": np.ascontiguousarray(p), "vt_des": np.ascontiguousarray(v),
+            "at_des": np.ascontiguousarray(a)}
+
+
+def simulate_compiled(plant, ctrl, sensors, scenario, progress=None):
+    """Run the loop on the compiled engine.
+
+    Returns ``None`` when the first sample's controller cannot act on the
+    plant (J_C not square, ...): the Python engine then reports that failure
+    the way it always does. Otherwise a dict with the records as arrays (see
+    :func:`micbench.sim.simulate`, which turns them into its columns) and
+    ``wall_time`` (from here, tables and set-up included).
+    """
+    from .controllers.base import Measurement
+    from .errors import ControllerError, NumericalError
+
+    engine = _engine()
+    start = time.perf_counter()
+    sim = scenario.simulation
+    q0, v0 = plant.initial_state()
+    # the first sample's measurement, as control_sample takes it (nothing commanded before t = 0)
+    sensed = plant.solve(plant.prepare(q0, v0), np.zeros(plant.nu))
+    x0, xd0 = plant.object_pose(q0, v0)
+    robot = plant._robot_index
+    meas = Measurement(0.0, q0[robot].copy(), v0[robot].copy(), x0, xd0, tuple(sensed.grasp_forces), sensed.contact_force)
+    try:
+        state0 = np.asarray(ctrl.initial_state(meas), float)
+        ctrl.robot.update(meas.q, meas.v)
+        ctrl.task_jacobian(0.0, meas.q)
+    except (ControllerError, NumericalError, ValueError, np.linalg.LinAlgError):
+        return None
+    n = sim.samples + 1
+    loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
+            "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
+            "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
+            "q0": q0, "v0": v0, "controller_state0": state0, **_desired_tables(ctrl, n, sim.control_rate)}
+    out = engine.run(_plant_spec(plant), _controller_spec(ctrl, x0), loop, progress)
+    out["wall_time"] = time.perf_counter() - start
+    return out

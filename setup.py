@@ -1,0 +1,59 @@
+"""Builds micbench's compiled engine (micbench/_engine.cpp); everything else is in pyproject.toml.
+
+The engine is C++ on Pinocchio's header-only algorithms, bound with pybind11.
+The headers come from the build environment (pyproject's build-system
+requires): Pinocchio's and Boost's from the ``libpinocchio`` wheel's cmeel
+prefix, Eigen's from ``cmeel-eigen``. Nothing links to a Pinocchio library,
+so the extension does not depend on the ABI of the installed ``pin``.
+
+The extension is optional: without a C++17 compiler the install goes on and
+``micbench.fastloop.available()`` is False (every run then takes the Python
+engine, and ``micbench bench`` says so).
+"""
+
+import os
+import sys
+from importlib import metadata
+
+from pybind11.setup_helpers import Pybind11Extension, build_ext
+from setuptools import setup
+
+
+def _cmeel_include():
+    """The cmeel prefix's include directory that holds Pinocchio's headers."""
+    candidates = []
+    for dist in ("libpinocchio", "pin", "cmeel-eigen"):
+        try:
+            candidates.append(str(metadata.distribution(dist).locate_file("cmeel.prefix/include")))
+        except metadata.PackageNotFoundError:
+            pass
+    candidates += [os.path.join(p, "cmeel.prefix", "include") for p in sys.path]
+    for inc in candidates:
+        if os.path.isdir(os.path.join(inc, "pinocchio")) and os.path.isdir(os.path.join(inc, "eigen3")):
+            return inc
+    for inc in candidates:
+        if os.path.isdir(os.path.join(inc, "pinocchio")):
+            return inc
+    return None
+
+
+include = _cmeel_include()
+ext_modules = []
+if include is not None:
+    ext_modules.append(Pybind11Extension(
+        "micbench._engine",
+        ["micbench/_engine.cpp"],
+        include_dirs=[include, os.path.join(include, "eigen3")],
+        # Pinocchio's own interface definitions (its CMake target's), without template instantiation: header-only
+        define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+                       ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
+                       ("NDEBUG", None)],
+        extra_compile_args=["-O2", "-w"],
+        cxx_std=17,
+    ))
+    ext_modules[0].optional = True  # no compiler: install without it (the Python engine runs everything)
+else:
+    print("micbench: Pinocchio's headers were not found in the build environment; building without the compiled engine",
+          file=sys.stderr)
+
+setup(ext_modules=ext_modules, cmdclass={"build_ext": build_ext})

@@ -1,0 +1,172 @@
+"""The compiled engine (micbench/_engine.cpp, micbench.fastloop) against the Python loop.
+
+The two engines run the same loop with the same Pinocchio algorithms; what
+may differ is the order of floating-point operations (Eigen's products and
+LU against numpy's and LAPACK's), so the records agree to rounding, not
+bit for bit. Every planar scenario the compiled engine supports is run on
+both, with each built-in controller, through its impact (2 s), and every
+signal is compared sample by sample.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from micbench import fastloop
+from micbench.compare import scenario_files
+from micbench.errors import EngineError
+from micbench.scenario import load_scenario
+from micbench.sim import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = [Path(p) for p in scenario_files(str(ROOT / "scenarios"))]
+
+
+def test_the_compiled_engine_is_built():
+    # an install with a C++17 compiler builds it (setup.py); without one every run takes the Python engine
+    assert fastloop.available(), fastloop.unavailable_reason()
+
+
+needs_engine = pytest.mark.skipif(not fastloop.available(), reason="the compiled engine is not built")
+
+
+def assert_same_run(python, compiled, rel=1e-8):
+    """Status, message, sample count and every signal equal to rounding (relative to each signal's scale)."""
+    assert python.extras["engine"] == "python" and compiled.extras["engine"] == "compiled"
+    assert (compiled.status, compiled.message) == (python.status, python.message)
+    assert compiled.signals.keys() == python.signals.keys()
+    for name, a in python.signals.items():
+        b = compiled.signals[name]
+        assert a.shape == b.shape, name
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        scale = 1.0 + np.nanmax(np.abs(a)) if a.size and not np.isnan(a).all() else 1.0
+        worst = np.nanmax(np.abs(a - b)) if a.size and not np.isnan(a).all() else 0.0
+        assert worst <= rel * scale, f"{name}: the engines differ by {worst:.3g} (scale {scale:.3g})"
+    assert compiled.simulated_time == python.simulated_time
+
+
+@needs_engine
+@pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_engines_agree_on_every_supported_scenario(path, controller):
+    scn = load_scenario(path, ["simulation.duration=2.0"])
+    python = simulate(scn, controller, engine="python")
+    from micbench.sim import build_controller
+
+    reason = fastloop.unsupported_reason(scn, build_controller(scn, controller))
+    if reason:
+        auto = simulate(scn, controller)
+        assert auto.extras["engine"] == "python" and reason in auto.extras["engine_note"]
+        pytest.skip(f"not on the compiled engine: {reason}")
+    assert_same_run(python, simulate(scn, controller, engine="compiled"))
+
+
+@needs_engine
+@pytest.mark.slow
+def test_engines_agree_over_the_whole_impact_run():
+    scn = load_scenario(ROOT / "scenarios/impact.yaml")
+    python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic")
+    assert compiled.extras["engine"] == "compiled"  # auto picks it
+    assert_same_run(python, compiled)
+    mp, mc = python.metrics(), compiled.metrics()
+    assert mc.keys() == mp.keys()
+    for key in mp:
+        if key in ("wall_time", "real_time_factor"):
+            continue
+        if isinstance(mp[key], (str, list)):  # the status; saturation intervals (sample times, to the ms)
+            assert mc[key] == mp[key], key
+            continue
+        assert mc[key] == pytest.approx(mp[key], rel=1e-9, abs=1e-12), key
+    assert compiled.real_time_factor > python.real_time_factor  # (the benchmark measures by how much)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["simulation.divergence_speed=0.5"], "diverged at t = 0.033 s (a rate exceeded 0.5 or became non-finite)"),
+    # 100 Hz with a 10 ms step: the pin's Baumgarte correction cannot keep up
+    (["simulation.step=0.01", "simulation.control_rate=100"],
+     "diverged at t = 0.060 s (the exact grasps drifted 0.0606 m, beyond divergence_drift = 0.01 m)"),
+    # arm 2 starts stretched out (its RCC grasp need not close): J_C singular at the first sample
+    (["arms.1.q0=[1.0, 0.0]"], "diverged at t = 0.000 s: mic: J_C is singular at t = 0.000 s (an arm is at a kinematic singularity)"),
+])
+@needs_engine
+def test_engines_stop_the_same_way(overrides, message):
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", overrides + ["simulation.duration=1.0"])
+    python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic", engine="compiled")
+    assert (python.status, python.message) == ("diverged", message)
+    assert_same_run(python, compiled)
+
+
+@needs_engine
+def test_unsupported_runs_take_the_python_engine_and_say_why():
+    scn = load_scenario(ROOT / "scenarios/sensor_noise.yaml", ["simulation.duration=0.05"])
+    auto = simulate(scn, "mic")
+    assert auto.extras["engine"] == "python"
+    assert "ideal sensors" in auto.extras["engine_note"]
+    with pytest.raises(EngineError, match="engine compiled cannot run sensor_noise with mic: it has ideal sensors only"):
+        simulate(scn, "mic", engine="compiled")
+    with pytest.raises(EngineError, match="engine must be one of"):
+        simulate(scn, "mic", engine="fast")
+
+
+@needs_engine
+def test_a_controller_that_cannot_act_is_reported_by_the_python_engine():
+    # three joints per arm: J_C is not square, the run fails at t = 0 the way the Python loop says
+    from micbench.bench import generated_scenario
+
+    scn = generated_scenario(2, 3, duration=0.1)
+    res = simulate(scn, "mic")
+    assert res.status == "failed" and "not square" in res.message
+    assert res.extras["engine"] == "python"
+
+
+@needs_engine
+def test_compiled_runs_are_repeatable_and_report_progress():
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=1.5"])
+    seen = []
+    a = simulate(scn, "mic", engine="compiled", progress=lambda k, n: seen.append((k, n)))
+    b = simulate(scn, "mic", engine="compiled")
+    for name in a.signals:
+        assert a.signals[name].tobytes() == b.signals[name].tobytes(), name
+    assert seen[0] == (0, 1501) and seen[-1] == (1500, 1501) and len(seen) == 16
+
+
+@needs_engine
+def test_the_loop_state_matches_for_the_linearisation():
+    # stability and sweeps read extras["loop_state"]: the same (q, v, controller state, held command) from both engines
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=1.2"])
+    p, c = simulate(scn, "mic", engine="python"), simulate(scn, "mic", engine="compiled")
+    for key in ("q", "v", "controller_state", "u_held"):
+        np.testing.assert_allclose(c.extras["loop_state"][key], p.extras["loop_state"][key], rtol=1e-8, atol=1e-9, err_msg=key)
+    assert c.extras["loop_state"]["t"] == p.extras["loop_state"]["t"]
+
+
+def _cli(*args, cwd=ROOT):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", "from micbench.cli import main; main()", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+@needs_engine
+def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
+    import json
+
+    p = _cli("run", "scenarios/impact.yaml", "--set", "simulation.duration=0.5", "--no-plot", "-q", "--out", str(tmp_path / "a"))
+    assert p.returncode == 0, p.stderr
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert (manifest["engine"], manifest["engine_note"]) == ("compiled", "")
+    p = _cli("run", "scenarios/sensor_noise.yaml", "--set", "simulation.duration=0.05", "--no-plot", "-q", "--out", str(tmp_path / "b"))
+    assert p.returncode == 0, p.stderr
+    manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
+    assert manifest["engine"] == "python" and "ideal sensors" in manifest["engine_note"]
+    p = _cli("run", "scenarios/sensor_noise.yaml", "--engine", "compiled", "--no-plot", "-q", "--out", str(tmp_path / "c"))
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "Traceback" not in p.stderr
+    assert "engine compiled cannot run sensor_noise with mic: it has ideal sensors only" in p.stderr
+    assert not (tmp_path / "c").exists()
+    p = _cli("run", "scenarios/impact.yaml", "--engine", "fast", "--no-plot", "-q", "--out", str(tmp_path / "d"))
+    assert p.returncode == 2 and "engine must be one of auto, compiled, python" in p.stderr
