@@ -1,6 +1,7 @@
 // micbench's compiled loop: the planar plant, the built-in controllers (MIC, OIC, IC), their
 // contact-force estimators and the sampled loop of micbench/sim.py, in C++ on Pinocchio's
-// own algorithms (the same ones the Python plant calls through its bindings).
+// own algorithms (the Python plant calls them through its bindings; see dynamics_terms for the one
+// place where the set of algorithms differs, not the quantities).
 //
 // It is an engine, not a second model: every constant comes from the Python objects
 // (micbench/fastloop.py reads them off the Plant and the Controller and passes them here), and
@@ -20,7 +21,10 @@
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/joint/joints.hpp>
 #endif
-#include <pinocchio/algorithm/compute-all-terms.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/contact-dynamics.hpp>
 
@@ -29,6 +33,7 @@
 #include <pybind11/stl.h>
 #include <pybind11/numpy.h>
 
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -113,6 +118,20 @@ pinocchio::Model build_model(const py::dict & spec) {
   return model;
 }
 
+// What the plant and the controllers' model read at (q, v): the same quantities as the Python side's
+// pinocchio.computeAllTerms + updateFramePlacements (M's upper triangle, nle, joint placements and Jacobians,
+// frame placements, the velocities and bias accelerations behind getFrameClassicalAcceleration), from the
+// algorithms that compute just these; computeAllTerms also fills the centroidal quantities, the CoM and its
+// Jacobian, the energies and dJ, which nothing here reads (and which took half the plant's time)
+void dynamics_terms(const pinocchio::Model & model, pinocchio::Data & data, const VectorXd & q, const VectorXd & v,
+                    const VectorXd & zero) {
+  pinocchio::nonLinearEffects(model, data, q, v);
+  pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+  pinocchio::forwardKinematics(model, data, q, v, zero);  // (after crba: data.a is the bias acceleration)
+  pinocchio::computeJointJacobians(model, data);
+  pinocchio::updateFramePlacements(model, data);
+}
+
 // LU with partial pivoting (LAPACK dgesv's algorithm) and |det| from its diagonal
 struct LUSolve {
   Eigen::PartialPivLU<MatrixXd> lu;
@@ -159,7 +178,9 @@ struct Plant {
   VectorXd tau_external, limit;
   std::vector<int> actuated, robot, object;  // object: the rigid object's pose coordinates (x, y, theta)
   std::vector<std::array<int, 3>> lambda_rows;  // (grasp, first row, end row)
-  MatrixXd J6a, J6b, Jw;
+  MatrixXd J6a, J6b, Jw, dJ;  // scratch, sized once
+  VectorXd tau, zero;
+  double time_kinematics = 0.0, time_kkt = 0.0;  // profile: dynamics_terms; the KKT solves
 
   explicit Plant(const py::dict & spec) : model(build_model(spec["model"].cast<py::dict>())), data(model) {
     nq = model.nv;
@@ -207,6 +228,9 @@ struct Plant {
     J6a = MatrixXd::Zero(6, nq);
     J6b = MatrixXd::Zero(6, nq);
     Jw = MatrixXd::Zero(6, nq);
+    dJ = MatrixXd::Zero(6, nq);
+    tau = VectorXd::Zero(nq);
+    zero = VectorXd::Zero(nq);
   }
 
   void frame_jacobian(int fid, MatrixXd & J) {
@@ -216,12 +240,13 @@ struct Plant {
 
   // every torque-independent term at (q, v); ``full`` adds the sensors' extras
   void terms(const VectorXd & q, const VectorXd & v, bool full, Terms & out) {
-    pinocchio::computeAllTerms(model, data, q, v);
-    pinocchio::updateFramePlacements(model, data);
+    const auto tick = std::chrono::steady_clock::now();
+    dynamics_terms(model, data, q, v, zero);
+    time_kinematics += seconds_since(tick);
     out.tau_ext = tau_external;
     out.Jc.resize(n_lambda, nq);
     out.gamma.resize(n_lambda);
-    out.grasp_forces.assign(grasps.size(), VectorXd());
+    if (full) out.grasp_forces.assign(grasps.size(), VectorXd());  // (the integrator's stages need none)
     double err2 = 0.0;
     int row = 0;
     for (std::size_t i = 0; i < grasps.size(); ++i) {
@@ -243,17 +268,17 @@ struct Plant {
         Jf.row(0) -= -r(1) * J6a.row(5);
         Jf.row(1) -= r(0) * J6a.row(5);
         out.tau_ext.noalias() += Jf.transpose() * f;
-        out.grasp_forces[i] = f;
+        if (full) out.grasp_forces[i] = f;
         continue;
       }
-      MatrixXd dJ = J6a - J6b;
+      dJ = J6a - J6b;
       double g0 = Me.translation()(0) - Mg.translation()(0);
       double g1 = Me.translation()(1) - Mg.translation()(1);
-      VectorXd dv = dJ * v;
+      const Eigen::Matrix<double, 6, 1> dv = dJ * v;
       if (g.kind == 3) {  // the spec's RCC: f = K (p_E - p_g - d0) + B (v_E - v_g), d0 inertial
         Vec2 f(g.K(0) * (g0 - g.rest(0)) + g.B(0) * dv(0), g.K(1) * (g1 - g.rest(1)) + g.B(1) * dv(1));
         out.tau_ext.noalias() -= dJ.topRows(2).transpose() * f;
-        out.grasp_forces[i] = f;
+        if (full) out.grasp_forces[i] = f;
         continue;
       }
       pinocchio::Motion drift = pinocchio::getFrameClassicalAcceleration(model, data, g.fe, LWA)
@@ -303,9 +328,14 @@ struct Plant {
 
   // generalised accelerations under command u (the exact grasps' multipliers in data.lambda_c)
   VectorXd qdd(const Terms & t, const VectorXd & u) {
-    VectorXd tau = t.tau_ext;
+    tau = t.tau_ext;
     for (int i = 0; i < nu; ++i) tau(actuated[i]) += u(i);
-    if (n_lambda) return pinocchio::forwardDynamics(model, data, tau, t.Jc, t.gamma, 0.0);
+    if (n_lambda) {
+      const auto tick = std::chrono::steady_clock::now();
+      VectorXd out = pinocchio::forwardDynamics(model, data, tau, t.Jc, t.gamma, 0.0);
+      time_kkt += seconds_since(tick);
+      return out;
+    }
     MatrixXd H = data.M;
     H.triangularView<Eigen::StrictlyLower>() = H.transpose();
     return H.partialPivLu().solve(tau - data.nle);
@@ -333,15 +363,13 @@ struct RobotModel {
   int n;
   std::vector<int> ee_frames;
   MatrixXd J6;
+  VectorXd zero;
 
   explicit RobotModel(const py::dict & spec)
       : model(build_model(spec["model"].cast<py::dict>())), data(model), n(model.nv),
-        ee_frames(get<std::vector<int>>(spec, "ee_frames")), J6(MatrixXd::Zero(6, model.nv)) {}
+        ee_frames(get<std::vector<int>>(spec, "ee_frames")), J6(MatrixXd::Zero(6, model.nv)), zero(VectorXd::Zero(model.nv)) {}
 
-  void update(const VectorXd & q, const VectorXd & v) {
-    pinocchio::computeAllTerms(model, data, q, v);
-    pinocchio::updateFramePlacements(model, data);
-  }
+  void update(const VectorXd & q, const VectorXd & v) { dynamics_terms(model, data, q, v, zero); }
 
   MatrixXd H() const {
     MatrixXd M = data.M;
@@ -753,6 +781,8 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   py::dict out;
   py::dict timing;
   timing["plant"] = time_plant;
+  timing["plant_kinematics"] = plant.time_kinematics;
+  timing["plant_kkt"] = plant.time_kkt;
   timing["controller"] = time_controller;
   timing["record"] = time_record;
   timing["loop"] = time_loop;
@@ -760,24 +790,44 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   out["status"] = status;
   out["message"] = message;
   out["k_done"] = k_done;
-  out["q"] = RowMatrixXd(rec_q.topRows(m));
-  out["v"] = RowMatrixXd(rec_v.topRows(m));
-  out["qdd"] = RowMatrixXd(rec_qdd.topRows(m));
-  out["u"] = RowMatrixXd(rec_u.topRows(m));
-  out["u_cmd"] = RowMatrixXd(rec_ucmd.topRows(m));
-  out["contact_force"] = RowMatrixXd(rec_fc.topRows(m));
-  out["contact_force_estimate"] = RowMatrixXd(rec_est.topRows(m));
-  out["constraint_drift"] = RowMatrixXd(rec_drift.topRows(m));
-  out["ee_pose"] = RowMatrixXd(rec_eep.topRows(m));
-  out["ee_velocity"] = RowMatrixXd(rec_eev.topRows(m));
-  out["ee_acceleration"] = RowMatrixXd(rec_eea.topRows(m));
-  out["grasp_force"] = RowMatrixXd(rec_fe.topRows(m));
-  out["contact_points"] = RowMatrixXd(rec_cp.topRows(m));
+  const std::pair<const char *, RowMatrixXd *> records[] = {
+      {"q", &rec_q}, {"v", &rec_v}, {"qdd", &rec_qdd}, {"u", &rec_u}, {"u_cmd", &rec_ucmd}, {"contact_force", &rec_fc},
+      {"contact_force_estimate", &rec_est}, {"constraint_drift", &rec_drift}, {"ee_pose", &rec_eep},
+      {"ee_velocity", &rec_eev}, {"ee_acceleration", &rec_eea}, {"grasp_force", &rec_fe}, {"contact_points", &rec_cp}};
+  for (const auto & rec : records) out[rec.first] = RowMatrixXd(rec.second->topRows(m));
   out["final_q"] = q;
   out["final_v"] = v;
   out["controller_state"] = state_in;
   out["u_held"] = u_held;
   return out;
+}
+
+// A float table as CSV rows, each value as Python's "%.<precision>g" % value gives it (std::to_chars with a
+// precision is specified as printf's %g in the C locale; NaN of either sign is "nan", as Python writes it)
+py::bytes format_rows(py::array_t<double, py::array::c_style | py::array::forcecast> table, int precision) {
+  if (table.ndim() != 2) throw std::invalid_argument("format_rows: the table must be 2-D");
+  auto r = table.unchecked<2>();
+  const py::ssize_t rows = r.shape(0), cols = r.shape(1);
+  std::string out;
+  {
+    py::gil_scoped_release release;
+    out.reserve(static_cast<std::size_t>(rows * cols * (precision + 8)));
+    char buf[64];
+    for (py::ssize_t i = 0; i < rows; ++i) {
+      for (py::ssize_t j = 0; j < cols; ++j) {
+        if (j) out.push_back(',');
+        const double x = r(i, j);
+        if (std::isnan(x)) {
+          out.append("nan");
+          continue;
+        }
+        auto res = std::to_chars(buf, buf + sizeof buf, x, std::chars_format::general, precision);
+        out.append(buf, res.ptr);
+      }
+      out.push_back('\n');
+    }
+  }
+  return py::bytes(out);
 }
 
 }  // namespace
@@ -786,5 +836,7 @@ PYBIND11_MODULE(_engine, m) {
   m.doc() = "micbench's compiled loop (see micbench/fastloop.py)";
   m.def("run", &run, py::arg("plant"), py::arg("controller"), py::arg("loop"), py::arg("progress") = py::none(),
         "Run the sampled loop; returns the per-sample records as arrays (see micbench.fastloop.simulate_compiled).");
+  m.def("format_rows", &format_rows, py::arg("table"), py::arg("precision") = 10,
+        "CSV rows of a 2-D float table, byte for byte numpy.savetxt(fmt='%.<precision>g', delimiter=',').");
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
 }

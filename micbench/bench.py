@@ -149,6 +149,8 @@ class _one_core:
 def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="auto", repeats=3):
     """Simulated time / wall time of the whole ``micbench run SCENARIO --no-plot`` (load, simulate, metrics,
     files), in process on one core, median of ``repeats`` after one warm-up; and the manifest's engine."""
+    import contextlib
+    import io
     import json
     import tempfile
 
@@ -161,7 +163,8 @@ def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="a
         for r in range(repeats + 1):
             start = time.perf_counter()
             try:
-                main(["run", str(scenario_path), "--no-plot", "--quiet", "--engine", engine, "--out", tmp])
+                with contextlib.redirect_stdout(io.StringIO()):  # (--quiet prints the output folder)
+                    main(["run", str(scenario_path), "--no-plot", "--quiet", "--engine", engine, "--out", tmp])
             except SystemExit as exc:
                 if exc.code:
                     raise RuntimeError(f"micbench run {scenario_path} exited with {exc.code}") from None

@@ -465,7 +465,8 @@ def sweep(
 
 @app.command("list")
 def list_():
-    """List the controllers (name, summary, source) and the scenarios under scenarios/ (spatial ones in scenarios/spatial/)."""
+    """List the controllers (name, summary, source), the scenarios under scenarios/ (spatial ones in scenarios/spatial/)
+    and whether the compiled engine is built."""
     from rich.console import Console
     from rich.table import Table
 
@@ -491,6 +492,12 @@ def list_():
             desc = "(not valid YAML)"
         table.add_row(str(path), desc)
     console.print(table)
+    from . import fastloop
+
+    if fastloop.available():
+        console.print("engine: compiled (micbench/_engine.cpp is built; --engine python for the Python loop)")
+    else:
+        console.print(f"engine: python only ({fastloop.unavailable_reason()})")
 
 
 @app.command("check-controller")

@@ -3,8 +3,12 @@
 ``micbench/_engine.cpp`` runs the same sampled loop as the Python engine
 (sense under the held command, the controller, the actuator limits, the
 fixed-step integration, the divergence checks) with Pinocchio's C++
-algorithms, the same ones the Python plant calls through its bindings. It
-is built at install time (``setup.py``, header-only Pinocchio, pybind11).
+algorithms, which the Python plant calls through its bindings (the C++
+side computes the mass matrix, nonlinear terms, Jacobians and frame
+accelerations with ``crba``, ``nonLinearEffects``, ``forwardKinematics``
+and ``computeJointJacobians`` instead of ``computeAllTerms``, which adds
+quantities nothing reads). It is built at install time (``setup.py``,
+header-only Pinocchio, pybind11).
 
 It is an engine, not a second model: every number it uses is read here off
 the Python :class:`~micbench.plant.Plant` and the built controller (after
@@ -182,8 +186,9 @@ def simulate_compiled(plant, ctrl, sensors, scenario, progress=None):
     Returns ``None`` when the first sample's controller cannot act on the
     plant (J_C not square, ...): the Python engine then reports that failure
     the way it always does. Otherwise a dict with the records as arrays (see
-    :func:`micbench.sim.simulate`, which turns them into its columns) and
-    ``wall_time`` (from here, tables and set-up included).
+    :func:`micbench.sim.simulate`, which turns them into its columns), the
+    loop's own ``timing`` and ``start`` (``time.perf_counter()`` at the
+    start of the set-up here: the run's wall time counts from it).
     """
     from .controllers.base import Measurement
     from .errors import ControllerError, NumericalError
@@ -209,5 +214,5 @@ def simulate_compiled(plant, ctrl, sensors, scenario, progress=None):
             "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
             "q0": q0, "v0": v0, "controller_state0": state0, **_desired_tables(ctrl, n, sim.control_rate)}
     out = engine.run(_plant_spec(plant), _controller_spec(ctrl, x0), loop, progress)
-    out["wall_time"] = time.perf_counter() - start
+    out["start"] = start
     return out

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from . import __version__
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "format_value", "default_out_dir"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "format_value", "format_rows", "default_out_dir"]
 
 
 def atomic_write_bytes(path, data: bytes):
@@ -70,6 +70,25 @@ def _json_clean(v):
     return v
 
 
+def format_rows(columns, precision=10):
+    """The CSV rows (bytes) of equal-length float columns, each value as ``"%.10g"`` formats it.
+
+    The compiled engine's formatter where it is built (about five times
+    faster), else numpy's ``savetxt``; the two give the same bytes
+    (``tests/test_engine.py``).
+    """
+    import numpy as np
+
+    table = np.column_stack(columns) if len(columns) else np.zeros((0, 0))
+    from . import fastloop
+
+    if fastloop.available():
+        return fastloop._engine().format_rows(table, precision)
+    buf = io.StringIO()
+    np.savetxt(buf, table, fmt=f"%.{precision}g", delimiter=",")
+    return buf.getvalue().encode()
+
+
 def default_out_dir(scenario_name, controller):
     """``results/<scenario>/<controller>/`` (a ``module:Class`` name is made path-safe)."""
     safe = controller.replace(":", "_").replace("/", "_")
@@ -106,15 +125,9 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
     atomic_write_text(out / "metrics.csv", buf.getvalue())
     written.append(out / "metrics.csv")
 
-    # numpy's writer: four times faster than pandas' for a float table, same text
-    import numpy as np
-
     columns = list(result.signals)
-    table = np.column_stack([result.signals[c] for c in columns]) if columns else np.zeros((0, 0))
-    buf = io.StringIO()
-    buf.write(",".join(columns) + "\n")
-    np.savetxt(buf, table, fmt="%.10g", delimiter=",")
-    atomic_write_text(out / "timeseries.csv", buf.getvalue())
+    atomic_write_bytes(out / "timeseries.csv", (",".join(columns) + "\n").encode() + format_rows(
+        [result.signals[c] for c in columns]))
     written.append(out / "timeseries.csv")
 
     if plot:

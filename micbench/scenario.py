@@ -823,7 +823,14 @@ def load_scenario(path, overrides=()) -> Scenario:
     except OSError as exc:
         raise ScenarioError(f"cannot read ({exc.strerror})", source=source) from None
     try:
-        data = yaml.safe_load(raw_text)
+        try:
+            # libyaml's parser with the same safe constructor and resolver as yaml.safe_load (the same values,
+            # ten times faster); a file it rejects is parsed again by safe_load, for the error and its line
+            data = yaml.load(raw_text, Loader=yaml.CSafeLoader) if getattr(yaml, "__with_libyaml__", False) else None
+        except yaml.YAMLError:
+            data = None
+        if data is None:
+            data = yaml.safe_load(raw_text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else None

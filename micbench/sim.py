@@ -289,7 +289,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     name = getattr(ctrl, "name", controller)
     sim = scenario.simulation
-    T, N = sim.control_period, sim.samples
+    N = sim.samples
     L = plant.layout
     n_arms = len(L.arms)
     ncmd = plant.nu
@@ -396,16 +396,25 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         u_held = u
     _log_desired(record[: k_done + 1], columns, traj, grasp_points, offsets, n_arms)
     wall_time = time.perf_counter() - wall_start
-    sig = {c: record[: k_done + 1, i].copy() for i, c in enumerate(columns)}
+    return _result(scenario, plant, name, status, message, record[: k_done + 1], columns, wall_time, k_done, q, v,
+                   None if state_in is None else np.array(state_in),
+                   sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None, u_held,
+                   tau_names, cmd_names, n_arms, engine="python", engine_note=engine_note)
+
+
+def _result(scenario, plant, name, status, message, record, columns, wall_time, k_done, q, v, controller_state, sensor_state,
+            u_held, tau_names, cmd_names, n_arms, **engine):
+    """The :class:`SimulationResult` of either engine's loop (``engine``: its extras ``engine``, ``engine_note``...)."""
+    sim = scenario.simulation
+    sig = {c: record[:, i].copy() for i, c in enumerate(columns)}
     return SimulationResult(scenario=scenario, controller=name, status=status, message=message, signals=sig,
-                            wall_time=wall_time, simulated_time=max(k_done, 0) * T,
+                            wall_time=wall_time, simulated_time=max(k_done, 0) * sim.control_period,
                             extras={"final_state": (q.copy(), v.copy()),
                                     "loop_state": {"t": k_done / sim.control_rate, "q": q.copy(), "v": v.copy(),
-                                                   "controller_state": None if state_in is None else np.array(state_in),
-                                                   "sensor_state": sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None,
+                                                   "controller_state": controller_state, "sensor_state": sensor_state,
                                                    "u_held": u_held.copy()},
                                     "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
-                                    "n_arms": n_arms, "engine": "python", "engine_note": engine_note})
+                                    "n_arms": n_arms, **engine})
 
 
 def _compiled_result(scenario, plant, name, out, columns, traj, grasp_points, n_arms, base_moves, base_hold, tau_names, cmd_names):
@@ -428,16 +437,8 @@ def _compiled_result(scenario, plant, name, out, columns, traj, grasp_points, n_
     assert record.shape[1] == len(columns)
     offsets = grasp_offsets(scenario, ee_p[0].reshape(n_arms, 3), q[0, obj]) if m else None
     _log_desired(record, columns, traj, grasp_points, offsets, n_arms)
-    sig = {c: record[:, i].copy() for i, c in enumerate(columns)}
-    wall_time = out["wall_time"]
-    q_end, v_end = np.array(out["final_q"]), np.array(out["final_v"])
-    return SimulationResult(scenario=scenario, controller=name, status=out["status"], message=out["message"], signals=sig,
-                            wall_time=wall_time, simulated_time=max(k_done, 0) * sim.control_period,
-                            extras={"final_state": (q_end, v_end),
-                                    "loop_state": {"t": k_done / sim.control_rate, "q": q_end.copy(), "v": v_end.copy(),
-                                                   "controller_state": np.array(out["controller_state"]),
-                                                   "sensor_state": None, "u_held": np.array(out["u_held"])},
-                                    "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
-                                    "n_arms": n_arms, "engine": "compiled", "engine_note": "",
-                                    # seconds in the loop's parts, and in the set-up and tables around it
-                                    "engine_timing": {**out["timing"], "outside_loop": wall_time - out["timing"]["loop"]}})
+    wall_time = time.perf_counter() - out["start"]  # from the compiled engine's set-up to the finished record
+    timing = {**out["timing"], "outside_loop": wall_time - out["timing"]["loop"]}  # seconds in the loop's parts, and around it
+    return _result(scenario, plant, name, out["status"], out["message"], record, columns, wall_time, k_done,
+                   np.array(out["final_q"]), np.array(out["final_v"]), np.array(out["controller_state"]), None,
+                   np.array(out["u_held"]), tau_names, cmd_names, n_arms, engine="compiled", engine_note="", engine_timing=timing)

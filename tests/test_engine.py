@@ -170,3 +170,17 @@ def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
     assert not (tmp_path / "c").exists()
     p = _cli("run", "scenarios/impact.yaml", "--engine", "fast", "--no-plot", "-q", "--out", str(tmp_path / "d"))
     assert p.returncode == 2 and "engine must be one of auto, compiled, python" in p.stderr
+
+
+@needs_engine
+def test_the_compiled_csv_rows_are_numpys_byte_for_byte():
+    import io
+
+    rng = np.random.default_rng(7)
+    table = rng.standard_normal((200, 9)) * 10.0 ** rng.integers(-320, 300, (200, 9))
+    table[0] = [np.nan, -np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324, 1e-5, 123456789012.0]
+    table[1] = [0.1, 1 / 3, 2.0, 1e16, 1e-4, 99999.99999, 9999999999.5, -1.0, 1e100]
+    buf = io.StringIO()
+    np.savetxt(buf, table, fmt="%.10g", delimiter=",")
+    assert fastloop._engine().format_rows(table, 10) == buf.getvalue().encode()
+    assert fastloop._engine().format_rows(np.zeros((0, 3)), 10) == b""

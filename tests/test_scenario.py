@@ -255,3 +255,16 @@ def test_cli_run_bad_input_exits_2_with_one_line(kind, impact_raw, impact_path, 
     for frag in fragments:
         assert frag in lines[0], (frag, lines[0])
     assert not (tmp_path / "results").exists()  # nothing was run or written
+
+
+def test_the_fast_yaml_parser_reads_every_scenario_as_safe_load_does():
+    # load_scenario parses with libyaml (yaml.CSafeLoader) where PyYAML has it: the values must be safe_load's
+    import glob
+
+    if not getattr(yaml, "__with_libyaml__", False):
+        pytest.skip("this PyYAML has no libyaml")
+    files = sorted(glob.glob("scenarios/**/*.yaml", recursive=True))
+    assert len(files) >= 15
+    for f in files:
+        text = open(f).read()
+        assert yaml.load(text, Loader=yaml.CSafeLoader) == yaml.safe_load(text), f
