@@ -344,7 +344,11 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
         n = prof["samples"]
         w("\nWhere the compiled engine's time goes (`simulate` of impact.yaml with MIC, one core):\n\n"
           "| part | total (ms) | per control sample (µs) | share |\n|---|---|---|---|\n")
-        parts = [("plant: sensing, two KKT solves, three more RK4 stages (Pinocchio C++)", prof["plant"]),
+        kin, kkt = prof["plant_kinematics"], prof["plant_kkt"]
+        parts = [("plant, Pinocchio's algorithms: crba, nonLinearEffects, forwardKinematics, computeJointJacobians, "
+                  "frames (4 evaluations per sample)", kin),
+                 ("plant, the KKT solves (pinocchio::forwardDynamics, 5 per sample)", kkt),
+                 ("plant, the rest: grasp, RCC and wall forces, frame Jacobians, RK4 arithmetic", prof["plant"] - kin - kkt),
                  ("controller: MIC's object and system levels, its estimator", prof["controller"]),
                  ("record: end-effector kinematics and the logged row", prof["record"]),
                  ("outside the C++ loop: set-up, desired-motion tables, columns (Python)", prof["outside_loop"])]
