@@ -11,6 +11,7 @@ The extension is optional: without a C++17 compiler the install goes on and
 engine, and ``micbench bench`` says so).
 """
 
+import hashlib
 import os
 import sys
 from importlib import metadata
@@ -37,6 +38,22 @@ def _cmeel_include():
     return None
 
 
+#: the Python code the compiled engine mirrors (micbench/fastloop.py): their hashes are built into it, and
+#: micbench refuses the compiled engine when one of these files has changed since (rebuild: pip install -e .)
+MIRRORED_SOURCES = ["micbench/sim.py", "micbench/plant/model.py", "micbench/controllers/base.py",
+                    "micbench/controllers/mic.py", "micbench/controllers/oic.py", "micbench/controllers/ic.py",
+                    "micbench/controllers/estimators.py", "micbench/task.py", "micbench/_linalg.py"]
+
+
+def _mirrored_hashes():
+    here = os.path.dirname(os.path.abspath(__file__))
+    parts = []
+    for rel in MIRRORED_SOURCES:
+        with open(os.path.join(here, rel), "rb") as f:
+            parts.append(f"{rel}={hashlib.sha256(f.read()).hexdigest()[:16]}")
+    return ";".join(parts)
+
+
 include = _cmeel_include()
 ext_modules = []
 if include is not None:
@@ -47,7 +64,7 @@ if include is not None:
         # Pinocchio's own interface definitions (its CMake target's), without template instantiation: header-only
         define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
                        ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
-                       ("NDEBUG", None)],
+                       ("NDEBUG", None), ("MICBENCH_MIRRORED_SOURCES", f'"{_mirrored_hashes()}"')],
         extra_compile_args=["-O2", "-w"],
         cxx_std=17,
     ))

@@ -41,6 +41,10 @@
 #include <vector>
 #include <stdexcept>
 
+#ifndef MICBENCH_MIRRORED_SOURCES
+#define MICBENCH_MIRRORED_SOURCES ""
+#endif
+
 namespace py = pybind11;
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
@@ -839,4 +843,7 @@ PYBIND11_MODULE(_engine, m) {
   m.def("format_rows", &format_rows, py::arg("table"), py::arg("precision") = 10,
         "CSV rows of a 2-D float table, byte for byte numpy.savetxt(fmt='%.<precision>g', delimiter=',').");
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
+  // "path=sha256[:16];..." of the Python files this engine mirrors, as setup.py found them (micbench.fastloop
+  // refuses the engine when one has changed since); empty for a build outside setup.py
+  m.attr("mirrored_sources") = MICBENCH_MIRRORED_SOURCES;
 }

@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-__all__ = ["available", "unavailable_reason", "unsupported_reason", "simulate_compiled", "ENGINES"]
+__all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "simulate_compiled", "ENGINES"]
 
 #: the values of ``simulate(..., engine=)`` and ``micbench run --engine``
 ENGINES = ("auto", "compiled", "python")
@@ -52,18 +52,51 @@ def _engine():
     return _module
 
 
+_stale = None
+
+
+def stale_sources(recorded):
+    """The files of ``recorded`` ("path=sha256[:16];...", as the build saw them) that differ now, in order.
+
+    The compiled engine mirrors these Python files (setup.py's
+    ``MIRRORED_SOURCES``); one changed since the build (an edited control
+    law, say) would make the two engines disagree, so the engine is then
+    refused. Paths are relative to the folder that holds ``micbench/``.
+    """
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    changed = []
+    for item in filter(None, recorded.split(";")):
+        rel, _, digest = item.partition("=")
+        try:
+            now = hashlib.sha256((root / rel).read_bytes()).hexdigest()[:16]
+        except OSError:
+            now = None
+        if now != digest:
+            changed.append(rel)
+    return changed
+
+
 def available():
-    """Whether the compiled engine was built with this installation."""
-    return _engine() is not None
+    """Whether the compiled engine was built with this installation, from the Python code it mirrors."""
+    return not unavailable_reason()
 
 
 def unavailable_reason():
-    """Why the compiled engine cannot be imported ("" when it can)."""
+    """Why the compiled engine cannot be used ("" when it can): not built, or built from other sources."""
+    global _stale
     _engine()
-    if _module is not None:
-        return ""
-    return (f"the compiled engine is not built ({_import_error}); reinstall with a C++17 compiler "
-            f"(`pip install -e .` builds micbench/_engine.cpp)")
+    if _module is None:
+        return (f"the compiled engine is not built ({_import_error}); reinstall with a C++17 compiler "
+                f"(`pip install -e .` builds micbench/_engine.cpp)")
+    if _stale is None:
+        _stale = stale_sources(getattr(_module, "mirrored_sources", ""))
+    if _stale:
+        return (f"the compiled engine was built from another version of {', '.join(_stale)} (the code it mirrors); "
+                f"rebuild it with `pip install -e .`")
+    return ""
 
 
 def unsupported_reason(scenario, ctrl):

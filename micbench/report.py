@@ -82,8 +82,9 @@ def format_rows(columns, precision=10):
     table = np.column_stack(columns) if len(columns) else np.zeros((0, 0))
     from . import fastloop
 
-    if fastloop.available():
-        return fastloop._engine().format_rows(table, precision)
+    engine = fastloop._engine()  # (the formatter mirrors no Python code: a stale build may format too)
+    if engine is not None:
+        return engine.format_rows(table, precision)
     buf = io.StringIO()
     np.savetxt(buf, table, fmt=f"%.{precision}g", delimiter=",")
     return buf.getvalue().encode()

@@ -30,6 +30,24 @@ def test_the_compiled_engine_is_built():
     assert fastloop.available(), fastloop.unavailable_reason()
 
 
+def test_an_engine_built_from_other_sources_is_refused():
+    # the build records the hashes of the Python files the engine mirrors; an edited control law refuses it
+    import hashlib
+
+    def digest(rel):
+        return hashlib.sha256((ROOT / rel).read_bytes()).hexdigest()[:16]
+
+    same = f"micbench/sim.py={digest('micbench/sim.py')}"
+    assert fastloop.stale_sources(same) == []
+    edited = f"{same};micbench/controllers/mic.py={'0' * 16};micbench/gone.py=0123456789abcdef"
+    assert fastloop.stale_sources(edited) == ["micbench/controllers/mic.py", "micbench/gone.py"]
+    assert fastloop.stale_sources("") == []
+    if fastloop._engine() is not None:  # this install's own record is complete and current
+        recorded = fastloop._engine().mirrored_sources
+        assert "micbench/controllers/mic.py=" in recorded and "micbench/plant/model.py=" in recorded
+        assert fastloop.stale_sources(recorded) == []
+
+
 needs_engine = pytest.mark.skipif(not fastloop.available(), reason="the compiled engine is not built")
 
 
@@ -59,8 +77,10 @@ def test_engines_agree_on_every_supported_scenario(path, controller):
     reason = fastloop.unsupported_reason(scn, build_controller(scn, controller))
     if reason:
         auto = simulate(scn, controller)
+        # not on the compiled engine (a flexible object, noisy sensors): auto takes the Python one and says why
         assert auto.extras["engine"] == "python" and reason in auto.extras["engine_note"]
-        pytest.skip(f"not on the compiled engine: {reason}")
+        assert (auto.status, auto.message) == (python.status, python.message)
+        return
     assert_same_run(python, simulate(scn, controller, engine="compiled"))
 
 
