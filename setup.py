@@ -42,7 +42,8 @@ def _cmeel_include():
 #: micbench refuses the compiled engine when one of these files has changed since (rebuild: pip install -e .)
 MIRRORED_SOURCES = ["micbench/sim.py", "micbench/plant/model.py", "micbench/controllers/base.py",
                     "micbench/controllers/mic.py", "micbench/controllers/oic.py", "micbench/controllers/ic.py",
-                    "micbench/controllers/estimators.py", "micbench/task.py", "micbench/_linalg.py"]
+                    "micbench/controllers/estimators.py", "micbench/task.py", "micbench/_linalg.py",
+                    "micbench/sensors.py"]
 
 
 def _mirrored_hashes():

@@ -33,6 +33,7 @@
 #include <pybind11/stl.h>
 #include <pybind11/numpy.h>
 
+#include <array>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -180,7 +181,15 @@ struct Plant {
   std::vector<GraspTerm> grasps;
   std::vector<WallTerm> walls;
   VectorXd tau_external, limit;
-  std::vector<int> actuated, robot, object;  // object: the rigid object's pose coordinates (x, y, theta)
+  std::vector<int> actuated, robot, object;  // object: the first segment's pose coordinates (x, y, theta)
+  // a flexible object: each segment's pose coordinates and mass, the bushings, how its pose is measured
+  std::vector<std::array<int, 3>> segments;
+  std::vector<double> segment_mass;
+  struct Bushing { int fa, fb; std::array<int, 3> ia, ib; Vec3 K, B; };
+  std::vector<Bushing> bushings;
+  int measure_segment = -1;   // measured_pose "segment": that segment's index; -1 otherwise
+  int line_fa = -1, line_fb = -1;  // the grasp line's end frames (the composite angle)
+  double line_angle0 = 0.0;
   std::vector<std::array<int, 3>> lambda_rows;  // (grasp, first row, end row)
   MatrixXd J6a, J6b, Jw, dJ;  // scratch, sized once
   VectorXd tau, zero;
@@ -217,6 +226,21 @@ struct Plant {
       grasps.push_back(t);
     }
     n_lambda = row;
+    for (auto item : spec["segments"].cast<py::list>()) {
+      auto idx = item.cast<std::vector<int>>();
+      segments.push_back({idx[0], idx[1], idx[2]});
+    }
+    segment_mass = get<std::vector<double>>(spec, "segment_mass");
+    for (auto item : spec["bushings"].cast<py::list>()) {
+      auto b = item.cast<py::dict>();
+      auto ia = get<std::vector<int>>(b, "ia"), ib = get<std::vector<int>>(b, "ib");
+      bushings.push_back({get<int>(b, "fa"), get<int>(b, "fb"), {ia[0], ia[1], ia[2]}, {ib[0], ib[1], ib[2]},
+                          get<Vec3>(b, "K"), get<Vec3>(b, "B")});
+    }
+    measure_segment = get<int>(spec, "measure_segment");
+    line_fa = get<int>(spec, "line_fa");
+    line_fb = get<int>(spec, "line_fb");
+    line_angle0 = get<double>(spec, "line_angle0");
     n_contacts = 0;
     for (auto item : spec["walls"].cast<py::list>()) {
       auto w = item.cast<py::dict>();
@@ -319,7 +343,7 @@ struct Plant {
             Vec2 f = fn * w.normal;
             out.tau_ext.noalias() += Jw.topRows(2).transpose() * f;
             if (full) {
-              Vec2 r = p - Vec2(q(object[0]), q(object[1]));
+              Vec2 r = p - composite_cm(q);
               out.contact += Vec3(f(0), f(1), r(0) * f(1) - r(1) * f(0));
             }
           }
@@ -327,7 +351,70 @@ struct Plant {
         ++c;
       }
     }
+    for (const Bushing & b : bushings) {  // Plant._terms: the exact gradient of the bushing's energy
+      frame_jacobian(b.fa, J6a);
+      frame_jacobian(b.fb, J6b);
+      const Eigen::Matrix2d Ra = data.oMf[b.fa].rotation().topLeftCorner<2, 2>();
+      const Vec2 d = Ra.transpose() * (data.oMf[b.fb].translation().head<2>() - data.oMf[b.fa].translation().head<2>());
+      const Vec2 dd = Ra.transpose() * ((J6b.topRows(2) - J6a.topRows(2)) * v);
+      const Vec2 f = Ra * (b.K.head<2>().cwiseProduct(d) + b.B.head<2>().cwiseProduct(dd));
+      out.tau_ext.noalias() += (J6a.topRows(2) - J6b.topRows(2)).transpose() * f;
+      const double bend = b.K(2) * (q(b.ib[2]) - q(b.ia[2])) + b.B(2) * (v(b.ib[2]) - v(b.ia[2]));
+      out.tau_ext(b.ib[2]) -= bend;
+      out.tau_ext(b.ia[2]) += bend + d(0) * d(1) * (b.K(1) - b.K(0));
+    }
     out.constraint_error = std::sqrt(err2);
+  }
+
+  // Plant._composite_cm: the object's CM (the first segment's origin for a rigid object)
+  Vec2 composite_cm(const VectorXd & q) const {
+    if (segments.size() == 1) return Vec2(q(segments[0][0]), q(segments[0][1]));
+    Vec2 sum = Vec2::Zero();
+    double total = 0.0;
+    for (std::size_t k = 0; k < segments.size(); ++k) {
+      sum += segment_mass[k] * Vec2(q(segments[k][0]), q(segments[k][1]));
+      total += segment_mass[k];
+    }
+    return sum / total;
+  }
+
+  // Plant.object_pose: the measured pose, rate and acceleration (after terms() at (q, v); qdd may be null)
+  void object_pose(const VectorXd & q, const VectorXd & v, const VectorXd * qdd, Vec3 & x, Vec3 & xd, Vec3 & xdd) {
+    if (segments.size() == 1 || measure_segment >= 0) {
+      const auto & idx = segments[segments.size() == 1 ? 0 : measure_segment];
+      for (int i = 0; i < 3; ++i) {
+        x(i) = q(idx[i]);
+        xd(i) = v(idx[i]);
+        if (qdd) xdd(i) = (*qdd)(idx[i]);
+      }
+      return;
+    }
+    double total = 0.0;
+    for (double mk : segment_mass) total += mk;
+    Vec2 c = Vec2::Zero(), cd = Vec2::Zero(), cdd = Vec2::Zero();
+    for (std::size_t k = 0; k < segments.size(); ++k) {
+      const double mk = segment_mass[k] / total;
+      c += mk * Vec2(q(segments[k][0]), q(segments[k][1]));
+      cd += mk * Vec2(v(segments[k][0]), v(segments[k][1]));
+      if (qdd) cdd += mk * Vec2((*qdd)(segments[k][0]), (*qdd)(segments[k][1]));
+    }
+    const Vec2 d = data.oMf[line_fb].translation().head<2>() - data.oMf[line_fa].translation().head<2>();
+    frame_jacobian(line_fb, J6b);
+    frame_jacobian(line_fa, J6a);
+    const MatrixXd J = (J6b - J6a).topRows(2);
+    const Vec2 dd = J * v;
+    const double n2 = d.dot(d);
+    const double cross = d(0) * dd(1) - d(1) * dd(0);
+    const double theta0 = q(segments[0][2]);
+    x = Vec3(c(0), c(1), theta0 + wrap_angle(std::atan2(d(1), d(0)) - line_angle0 - theta0));
+    xd = Vec3(cd(0), cd(1), cross / n2);
+    if (qdd) {
+      const Vec2 bias = pinocchio::getFrameClassicalAcceleration(model, data, line_fb, LWA).linear().head<2>()
+                        - pinocchio::getFrameClassicalAcceleration(model, data, line_fa, LWA).linear().head<2>();
+      const Vec2 ddd = J * (*qdd) + bias;
+      const double thdd = (d(0) * ddd(1) - d(1) * ddd(0)) / n2 - 2.0 * d.dot(dd) * cross / (n2 * n2);
+      xdd = Vec3(cdd(0), cdd(1), thdd);
+    }
   }
 
   // generalised accelerations under command u (the exact grasps' multipliers in data.lambda_c)
@@ -623,6 +710,63 @@ struct Controller {
   }
 };
 
+// --- the sensors (micbench/sensors.py SensorModel) -------------------------------------------
+
+struct Measurement {
+  VectorXd q, v;
+  Vec3 x, xd;
+  std::vector<VectorXd> grasp_forces;
+  Vec3 true_contact_force;
+};
+
+struct Sensors {
+  bool ideal;
+  int delay;  // samples
+  Vec3 pose_bias, pose_noise, rate_noise, wrench_bias;
+  double wrench_noise;
+  RowMatrixXd normals;  // every standard normal draw of the run, a row per sample (SensorModel.noise_table)
+  std::vector<Measurement> ring;  // the last delay + 1 corrupted measurements, by sample index modulo delay + 1
+  Measurement first;
+
+  explicit Sensors(const py::dict & spec)
+      : ideal(get<bool>(spec, "ideal")), delay(get<int>(spec, "delay")), pose_bias(get<Vec3>(spec, "pose_bias")),
+        pose_noise(get<Vec3>(spec, "pose_noise")), rate_noise(get<Vec3>(spec, "rate_noise")),
+        wrench_bias(get<Vec3>(spec, "wrench_bias")), wrench_noise(get<double>(spec, "wrench_noise")),
+        normals(get<RowMatrixXd>(spec, "normals")), ring(delay + 1) {}
+
+  // SensorModel.corrupt with sample k's draws, then the delay line: what the controller reads at sample k
+  const Measurement & read(int k, const Measurement & truth) {
+    Measurement & seen = ring[k % (delay + 1)];
+    seen = truth;
+    const auto draw = normals.row(k);
+    seen.x = (truth.x + pose_bias) + pose_noise.cwiseProduct(Vec3(draw(0), draw(1), draw(2)));
+    seen.xd = truth.xd + rate_noise.cwiseProduct(Vec3(draw(3), draw(4), draw(5)));
+    int c = 6;
+    for (std::size_t i = 0; i < truth.grasp_forces.size(); ++i) {
+      const auto n = truth.grasp_forces[i].size();
+      seen.grasp_forces[i] = (truth.grasp_forces[i] + wrench_bias.head(n)) + wrench_noise * draw.segment(c, n).transpose();
+      c += static_cast<int>(n);
+    }
+    if (k == 0) first = seen;
+    return k >= delay ? ring[(k - delay) % (delay + 1)] : first;
+  }
+
+  // SensorModel.get_state of the delay line as it stood at the start of sample k (oldest first; empty at k = 0)
+  VectorXd delay_line(int k) const {
+    std::vector<double> flat;
+    for (int j = k - delay; j < k && k > 0; ++j) {
+      const Measurement & m = j <= 0 ? first : ring[j % (delay + 1)];
+      flat.insert(flat.end(), m.q.data(), m.q.data() + m.q.size());
+      flat.insert(flat.end(), m.v.data(), m.v.data() + m.v.size());
+      flat.insert(flat.end(), m.x.data(), m.x.data() + 3);
+      flat.insert(flat.end(), m.xd.data(), m.xd.data() + 3);
+      for (const auto & f : m.grasp_forces) flat.insert(flat.end(), f.data(), f.data() + f.size());
+      flat.insert(flat.end(), m.true_contact_force.data(), m.true_contact_force.data() + 3);
+    }
+    return Eigen::Map<VectorXd>(flat.data(), static_cast<Eigen::Index>(flat.size()));
+  }
+};
+
 // --- the loop (micbench/sim.py simulate) -----------------------------------------------------
 
 py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::dict & loop, py::object progress) {
@@ -642,6 +786,8 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
               tab_at = get<RowMatrixXd>(loop, "at_des");
   VectorXd q = get<VectorXd>(loop, "q0"), v = get<VectorXd>(loop, "v0");
   VectorXd state = get<VectorXd>(loop, "controller_state0");
+  Sensors sensors(loop["sensors"].cast<py::dict>());
+  int k_started = 0;
   const int n = N + 1, nq = plant.nq, nu = plant.nu;
   const int n_arms = static_cast<int>(ctrl.robot.ee_frames.size());
   const std::vector<int> plant_ee = get<std::vector<int>>(plant_spec, "ee_frames");
@@ -649,7 +795,7 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
 
   RowMatrixXd rec_q(n, nq), rec_v(n, nq), rec_qdd(n, nq), rec_u(n, nu), rec_ucmd(n, nu), rec_fc(n, 3), rec_est(n, 3),
       rec_drift(n, 1), rec_eep(n, 3 * n_arms), rec_eev(n, 3 * n_arms), rec_eea(n, 3 * n_arms), rec_fe(n, 2 * n_arms),
-      rec_cp(n, 2 * plant.n_contacts);
+      rec_cp(n, 2 * plant.n_contacts), rec_obj(n, 9);
   VectorXd u_held = VectorXd::Zero(nu), state_in = state;
   std::string status = "ok", message;
   int k_done = -1;
@@ -662,21 +808,24 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
     for (int k = 0; k < n; ++k) {
       const double t = k / rate;
       state_in = state;
+      k_started = k;
       // -- one sample (control_sample): sense under the held command, compute, clip
       auto tick = std::chrono::steady_clock::now();
       plant.terms(q, v, true, prepared);
       VectorXd qdd_sensed = plant.qdd(prepared, u_held);
       std::vector<VectorXd> sensed_forces = plant.solved_grasp_forces(prepared);
-      Vec3 x_obj(q(plant.object[0]), q(plant.object[1]), q(plant.object[2]));
-      Vec3 xd_obj(v(plant.object[0]), v(plant.object[1]), v(plant.object[2]));
+      Vec3 x_obj, xd_obj, xdd_unused;
+      plant.object_pose(q, v, nullptr, x_obj, xd_obj, xdd_unused);
       VectorXd q_r(nr), v_r(nr);
       for (int i = 0; i < nr; ++i) { q_r(i) = q(plant.robot[i]); v_r(i) = v(plant.robot[i]); }
+      Measurement truth{q_r, v_r, x_obj, xd_obj, sensed_forces, prepared.contact};
+      const Measurement & m = sensors.ideal ? truth : sensors.read(k, truth);
       Vec3 Fc_hat;
       VectorXd u_cmd;
       time_plant += seconds_since(tick);
       tick = std::chrono::steady_clock::now();
       try {
-        u_cmd = ctrl.step(t, q_r, v_r, x_obj, xd_obj, sensed_forces, prepared.contact, state,
+        u_cmd = ctrl.step(t, m.q, m.v, m.x, m.xd, m.grasp_forces, m.true_contact_force, state,
                           tab_x.row(k).transpose(), tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(),
                           tab_pt.row(k).transpose(), tab_vt.row(k).transpose(), tab_at.row(k).transpose(), Fc_hat);
         if (!u_cmd.allFinite())
@@ -695,6 +844,11 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
 
       // -- log: the plant's truth at t_k
       rec_q.row(k) = q.transpose();
+      {
+        Vec3 x_rec, xd_rec, xdd_rec;
+        plant.object_pose(q, v, &qdd, x_rec, xd_rec, xdd_rec);
+        rec_obj.row(k) << x_rec.transpose(), xd_rec.transpose(), xdd_rec.transpose();
+      }
       rec_v.row(k) = v.transpose();
       rec_qdd.row(k) = qdd.transpose();
       rec_u.row(k) = u.transpose();
@@ -797,11 +951,13 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   const std::pair<const char *, RowMatrixXd *> records[] = {
       {"q", &rec_q}, {"v", &rec_v}, {"qdd", &rec_qdd}, {"u", &rec_u}, {"u_cmd", &rec_ucmd}, {"contact_force", &rec_fc},
       {"contact_force_estimate", &rec_est}, {"constraint_drift", &rec_drift}, {"ee_pose", &rec_eep},
-      {"ee_velocity", &rec_eev}, {"ee_acceleration", &rec_eea}, {"grasp_force", &rec_fe}, {"contact_points", &rec_cp}};
+      {"ee_velocity", &rec_eev}, {"ee_acceleration", &rec_eea}, {"grasp_force", &rec_fe}, {"contact_points", &rec_cp},
+      {"object", &rec_obj}};
   for (const auto & rec : records) out[rec.first] = RowMatrixXd(rec.second->topRows(m));
   out["final_q"] = q;
   out["final_v"] = v;
   out["controller_state"] = state_in;
+  if (!sensors.ideal && sensors.delay > 0 && k_done > 0) out["sensor_state"] = sensors.delay_line(k_started);
   out["u_held"] = u_held;
   return out;
 }

@@ -60,7 +60,7 @@ def run(
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip figure.png (faster)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
     engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it can run the scenario "
-                               "(planar, rigid object, ideal sensors, built-in controllers), else the Python loop; "
+                               "(planar scenarios, built-in controllers), else the Python loop; "
                                "compiled or python to insist on one. manifest.json records which ran."),
 ):
     """Run one scenario with one controller.

@@ -15,11 +15,12 @@ the Python :class:`~micbench.plant.Plant` and the built controller (after
 its :meth:`~micbench.controllers.Controller.initial_state`), and its
 Pinocchio model is rebuilt joint by joint and frame by frame from the
 Python one. The desired motion (object and every controlled end-effector
-coordinate) is tabulated here, with the functions the controllers use.
+coordinate) is tabulated here, with the functions the controllers use, and
+so are the sensors' noise draws (:meth:`~micbench.sensors.SensorModel.noise_table`).
 
 It runs what it reproduces exactly and nothing else
-(:func:`unsupported_reason`): planar scenarios with a rigid object, ideal
-sensors, and the built-in ``ic``, ``oic`` and ``mic`` (the
+(:func:`unsupported_reason`): planar scenarios (rigid or flexible objects,
+any sensors), and the built-in ``ic``, ``oic`` and ``mic`` (the
 classes themselves, not subclasses) with the built-in estimators. Anything
 else runs on the Python engine. ``tests/test_engine.py`` runs every
 supported scenario on both engines and compares them sample by sample.
@@ -109,12 +110,6 @@ def unsupported_reason(scenario, ctrl):
 
     if getattr(scenario, "space", "planar") != "planar":
         return "it runs planar scenarios only"
-    if scenario.object.flexible is not None:
-        return "it has no flexible object"
-    s = scenario.sensors
-    if (np.any(s.pose_noise) or np.any(s.pose_bias) or np.any(s.rate_noise) or s.wrench_noise != 0 or np.any(s.wrench_bias)
-            or int(round(s.delay * scenario.simulation.control_rate)) != 0):
-        return "it has ideal sensors only (no noise, bias or delay)"
     if type(ctrl) not in (MultipleImpedanceController, ObjectImpedanceController, ImpedanceController):
         return f"it runs the built-in ic, oic and mic only, not {type(ctrl).__module__}:{type(ctrl).__qualname__}"
     if type(ctrl.robot) is not RobotModel or type(ctrl.object) is not ObjectModel:
@@ -153,7 +148,18 @@ def _plant_spec(plant):
     walls = [{"point": p, "normal": n, "stiffness": float(k), "damping": float(b), "frames": [int(f) for f in fids]}
              for p, n, k, b, fids in plant._wall_terms]
     L = plant.layout
+    bushings = [{"fa": int(fa), "fb": int(fb), "ia": [int(i) for i in ia], "ib": [int(i) for i in ib], "K": np.asarray(K, float),
+                 "B": np.asarray(B, float)} for fa, fb, ia, ib, K, B in plant._bushing_terms]
+    measured = plant._measure_segment
+    flexible = {"segments": [[int(i) for i in seg] for seg in L.segments], "segment_mass": [float(m) for m in plant._segment_mass],
+                "bushings": bushings,
+                # Plant.object_pose: one segment's pose ("segment"), or the composite CM and the grasp line's angle
+                "measure_segment": -1 if measured is None else next(k for k, seg in enumerate(L.segments)
+                                                                    if np.array_equal(seg, measured)),
+                "line_fa": int(plant._line_frames[0]), "line_fb": int(plant._line_frames[1]),
+                "line_angle0": float(plant._line_angle0)}
     return {"model": _model_spec(plant.model), "actuated": [int(i) for i in L.actuated], "robot": [int(i) for i in L.robot],
+            **flexible,
             "object": [int(i) for i in L.segments[0]], "baumgarte_d": float(plant._bg_d), "baumgarte_p": float(plant._bg_p),
             "tau_external": plant._tau_external.astype(float), "command_limit": plant.command_limit.astype(float),
             "grasps": grasps, "walls": walls, "ee_frames": [int(f) for f in plant.frames["ee"]]}
@@ -235,17 +241,28 @@ def simulate_compiled(plant, ctrl, sensors, scenario, progress=None):
     x0, xd0 = plant.object_pose(q0, v0)
     robot = plant._robot_index
     meas = Measurement(0.0, q0[robot].copy(), v0[robot].copy(), x0, xd0, tuple(sensed.grasp_forces), sensed.contact_force)
+    n = sim.samples + 1
+    sensor_spec = {"ideal": bool(sensors.ideal), "delay": int(sensors.delay), "pose_bias": sensors.pose_bias,
+                   "pose_noise": sensors.pose_noise, "rate_noise": sensors.rate_noise,
+                   "wrench_bias": sensors.wrench_bias, "wrench_noise": float(sensors.spec.wrench_noise),
+                   "normals": np.zeros((0, 0))}
+    if not sensors.ideal:
+        # every draw of the run up front, in SensorModel.read's order; the first sample's reading from its row
+        per_sample = 6 + sum(len(f) for f in meas.grasp_forces)
+        table = sensors.noise_table(n, per_sample)
+        sensor_spec["normals"] = table
+        row = iter(table[0])
+        meas = sensors.corrupt(meas, lambda k: np.array([next(row) for _ in range(k)]))
     try:
         state0 = np.asarray(ctrl.initial_state(meas), float)
         ctrl.robot.update(meas.q, meas.v)
         ctrl.task_jacobian(0.0, meas.q)
     except (ControllerError, NumericalError, ValueError, np.linalg.LinAlgError):
         return None
-    n = sim.samples + 1
     loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
             "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
             "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
-            "q0": q0, "v0": v0, "controller_state0": state0, **_desired_tables(ctrl, n, sim.control_rate)}
+            "q0": q0, "v0": v0, "controller_state0": state0, "sensors": sensor_spec, **_desired_tables(ctrl, n, sim.control_rate)}
     out = engine.run(_plant_spec(plant), _controller_spec(ctrl, x0), loop, progress)
     out["start"] = start
     return out

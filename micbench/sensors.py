@@ -29,6 +29,7 @@ class SensorModel:
 
     def __init__(self, spec, control_rate, seed):
         self.spec = spec
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.delay = int(round(spec.delay * control_rate))
         self.pose_noise = np.asarray(spec.pose_noise, float)
@@ -39,19 +40,35 @@ class SensorModel:
                       and spec.wrench_noise == 0 and not self.wrench_bias.any() and self.delay == 0)
         self._queue = deque()
 
+    def corrupt(self, truth, normal):
+        """The truth with this sensor's bias and noise, ``normal(k)`` giving k standard normal draws.
+
+        The draws are taken in a fixed order: the pose (n), the rate (n),
+        then each grasp's force components (see :meth:`noise_table`).
+        """
+        n = len(truth.x)  # 3 planar, 6 spatial
+        x = truth.x + self.pose_bias + self.pose_noise * normal(n)
+        xd = truth.xd + self.rate_noise * normal(n)
+        forces = []
+        for f in truth.grasp_forces:
+            k = len(f)
+            forces.append(f + self.wrench_bias[:k] + self.spec.wrench_noise * normal(k))
+        return replace(truth, x=x, xd=xd, grasp_forces=tuple(forces))
+
+    def noise_table(self, samples, per_sample):
+        """Every draw :meth:`read` will take over ``samples`` samples, shape (samples, per_sample), in order.
+
+        Drawn from a fresh generator of the same seed, so it holds the same
+        numbers as this model's ``rng`` gives (a generator's standard normal
+        stream does not depend on how it is split into calls).
+        """
+        return np.random.default_rng(self.seed).standard_normal((samples, per_sample))
+
     def read(self, truth):
         """The controller's measurement for this sample, from the plant's truth (a Measurement)."""
         if self.ideal:
             return truth
-        rng = self.rng
-        n = len(truth.x)  # 3 planar, 6 spatial
-        x = truth.x + self.pose_bias + self.pose_noise * rng.standard_normal(n)
-        xd = truth.xd + self.rate_noise * rng.standard_normal(n)
-        forces = []
-        for f in truth.grasp_forces:
-            k = len(f)
-            forces.append(f + self.wrench_bias[:k] + self.spec.wrench_noise * rng.standard_normal(k))
-        seen = replace(truth, x=x, xd=xd, grasp_forces=tuple(forces))
+        seen = self.corrupt(truth, self.rng.standard_normal)
         if self.delay == 0:
             return seen
         self._template = seen

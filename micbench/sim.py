@@ -255,8 +255,8 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         Called as ``progress(k, n_samples)`` every 100 samples.
     engine : {"auto", "compiled", "python"}
         Which loop runs it. ``"compiled"`` is the C++ loop of
-        :mod:`micbench.fastloop` (planar, rigid object, ideal sensors, the
-        built-in controllers and estimators); ``"python"`` the loop below,
+        :mod:`micbench.fastloop` (planar scenarios, the built-in
+        controllers and estimators); ``"python"`` the loop below,
         which runs everything; ``"auto"`` the compiled one where it can.
         The result's ``extras["engine"]`` says which ran.
 
@@ -279,6 +279,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
 
         result = simulate_spatial(scenario, controller, controller_obj=controller_obj, progress=progress, source=source)
         result.extras.setdefault("engine", "python")
+        result.extras.setdefault("engine_note", "the compiled engine runs planar scenarios only")
         return result
     plant = Plant(scenario)
     plant.check_initial_grasps(source=source)
@@ -423,10 +424,10 @@ def _compiled_result(scenario, plant, name, out, columns, traj, grasp_points, n_
     k_done = int(out["k_done"])
     m = k_done + 1
     q, v, qdd = out["q"], out["v"], out["qdd"]
-    obj = plant.layout.segments[0]
+    obj = out["object"]  # the measured pose, rate and acceleration (Plant.object_pose), 9 columns
     t = (np.arange(m) / sim.control_rate)[:, None]
     ee_p = out["ee_pose"]
-    blocks = [t, q[:, obj], q[:, obj], v[:, obj], qdd[:, obj], out["contact_force"], out["contact_force_estimate"],
+    blocks = [t, obj[:, :3], obj[:, :3], obj[:, 3:6], obj[:, 6:], out["contact_force"], out["contact_force_estimate"],
               out["constraint_drift"], out["u"], out["u_cmd"], ee_p, ee_p, out["ee_velocity"], out["ee_acceleration"],
               out["grasp_force"]]
     if base_moves:
@@ -435,10 +436,11 @@ def _compiled_result(scenario, plant, name, out, columns, traj, grasp_points, n_
     blocks.append(out["contact_points"])
     record = np.hstack(blocks) if m else np.empty((0, len(columns)))
     assert record.shape[1] == len(columns)
-    offsets = grasp_offsets(scenario, ee_p[0].reshape(n_arms, 3), q[0, obj]) if m else None
+    offsets = grasp_offsets(scenario, ee_p[0].reshape(n_arms, 3), obj[0, :3]) if m else None
     _log_desired(record, columns, traj, grasp_points, offsets, n_arms)
     wall_time = time.perf_counter() - out["start"]  # from the compiled engine's set-up to the finished record
     timing = {**out["timing"], "outside_loop": wall_time - out["timing"]["loop"]}  # seconds in the loop's parts, and around it
     return _result(scenario, plant, name, out["status"], out["message"], record, columns, wall_time, k_done,
-                   np.array(out["final_q"]), np.array(out["final_v"]), np.array(out["controller_state"]), None,
+                   np.array(out["final_q"]), np.array(out["final_v"]), np.array(out["controller_state"]),
+                   np.array(out["sensor_state"]) if "sensor_state" in out else None,
                    np.array(out["u_held"]), tau_names, cmd_names, n_arms, engine="compiled", engine_note="", engine_timing=timing)

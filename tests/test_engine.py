@@ -121,14 +121,26 @@ def test_engines_stop_the_same_way(overrides, message):
 
 @needs_engine
 def test_unsupported_runs_take_the_python_engine_and_say_why():
-    scn = load_scenario(ROOT / "scenarios/sensor_noise.yaml", ["simulation.duration=0.05"])
-    auto = simulate(scn, "mic")
+    from micbench.controllers.mic import MultipleImpedanceController
+    from micbench.sim import build_controller
+
+    class TunedMIC(MultipleImpedanceController):  # a subclass may change any law: the compiled engine does not run it
+        pass
+
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=0.05"])
+    auto = simulate(scn, controller_obj=TunedMIC(scn))
     assert auto.extras["engine"] == "python"
-    assert "ideal sensors" in auto.extras["engine_note"]
-    with pytest.raises(EngineError, match="engine compiled cannot run sensor_noise with mic: it has ideal sensors only"):
-        simulate(scn, "mic", engine="compiled")
+    assert "it runs the built-in ic, oic and mic only, not " in auto.extras["engine_note"]
+    assert auto.extras["engine_note"].endswith("TunedMIC")
+    with pytest.raises(EngineError, match="engine compiled cannot run impact with mic: it runs the built-in ic, oic and mic only"):
+        simulate(scn, controller_obj=TunedMIC(scn), engine="compiled")
+    assert simulate(scn, controller_obj=build_controller(scn, "mic")).extras["engine"] == "compiled"
     with pytest.raises(EngineError, match="engine must be one of"):
         simulate(scn, "mic", engine="fast")
+    spatial = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", ["simulation.duration=0.01"])
+    assert simulate(spatial, "mic").extras["engine_note"] == "the compiled engine runs planar scenarios only"
+    with pytest.raises(EngineError, match="engine compiled cannot run spatial_impact: it runs planar scenarios only"):
+        simulate(spatial, "mic", engine="compiled")
 
 
 @needs_engine
@@ -179,14 +191,16 @@ def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
     assert p.returncode == 0, p.stderr
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert (manifest["engine"], manifest["engine_note"]) == ("compiled", "")
-    p = _cli("run", "scenarios/sensor_noise.yaml", "--set", "simulation.duration=0.05", "--no-plot", "-q", "--out", str(tmp_path / "b"))
+    p = _cli("run", "scenarios/spatial/spatial_impact.yaml", "--set", "simulation.duration=0.01", "--no-plot", "-q", "--out",
+             str(tmp_path / "b"))
     assert p.returncode == 0, p.stderr
     manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
-    assert manifest["engine"] == "python" and "ideal sensors" in manifest["engine_note"]
-    p = _cli("run", "scenarios/sensor_noise.yaml", "--engine", "compiled", "--no-plot", "-q", "--out", str(tmp_path / "c"))
+    assert (manifest["engine"], manifest["engine_note"]) == ("python", "the compiled engine runs planar scenarios only")
+    p = _cli("run", "scenarios/spatial/spatial_impact.yaml", "--engine", "compiled", "--no-plot", "-q", "--out",
+             str(tmp_path / "c"))
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "Traceback" not in p.stderr
-    assert "engine compiled cannot run sensor_noise with mic: it has ideal sensors only" in p.stderr
+    assert "engine compiled cannot run spatial_impact: it runs planar scenarios only" in p.stderr
     assert not (tmp_path / "c").exists()
     p = _cli("run", "scenarios/impact.yaml", "--engine", "fast", "--no-plot", "-q", "--out", str(tmp_path / "d"))
     assert p.returncode == 2 and "engine must be one of auto, compiled, python" in p.stderr
@@ -204,3 +218,20 @@ def test_the_compiled_csv_rows_are_numpys_byte_for_byte():
     np.savetxt(buf, table, fmt="%.10g", delimiter=",")
     assert fastloop._engine().format_rows(table, 10) == buf.getvalue().encode()
     assert fastloop._engine().format_rows(np.zeros((0, 3)), 10) == b""
+
+
+@needs_engine
+@pytest.mark.parametrize("overrides", [
+    [],  # sensor_noise.yaml: pose and rate noise, wrist noise and bias, a 2 ms delay
+    ["sensors.delay=0.0"],
+    ["sensors.delay=0.005", "sensors.pose_bias=[0.001, -0.002, 0.003]", "estimator.type=exact"],
+])
+def test_engines_agree_with_noisy_biased_delayed_sensors(overrides):
+    scn = load_scenario(ROOT / "scenarios/sensor_noise.yaml", overrides + ["simulation.duration=1.5"])
+    python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic", engine="compiled")
+    assert_same_run(python, compiled)
+    ps, cs = python.extras["loop_state"]["sensor_state"], compiled.extras["loop_state"]["sensor_state"]
+    if scn.sensors.delay:
+        np.testing.assert_allclose(cs, ps, rtol=1e-8, atol=1e-9)
+    else:
+        assert ps is None and cs is None
