@@ -177,8 +177,6 @@ def _controller_spec(ctrl, x0):
     else:
         estimator = {"type": "low_pass" if type(est) is LowPassEstimator else "finite_difference", "formula": inner.formula,
                      "m": int(inner.m), "dt": float(inner.dt), "alpha": float(getattr(est, "alpha", 0.0))}
-    if type(est) is LowPassEstimator and type(inner) is ExactEstimator:
-        raise ValueError("a low-pass filter over the exact estimate has no compiled form")
     object_level = not isinstance(ctrl, ImpedanceController)
     k = sum(3 if t == "rigid" else 2 for t in ctrl.grasp_types)
     F_int = getattr(ctrl, "_F_int", None)
