@@ -144,6 +144,12 @@ struct LUSolve {
   explicit LUSolve(const MatrixXd & A) : lu(A) {
     abs_det = std::abs(lu.matrixLU().diagonal().prod());
   }
+  // _linalg.solve: LAPACK's info (the first exactly zero pivot, 1-based) raises as a singular matrix
+  void require_regular() const {
+    const auto d = lu.matrixLU().diagonal();
+    for (Eigen::Index i = 0; i < d.size(); ++i)
+      if (d(i) == 0.0) throw NumericalFailure("singular matrix (LAPACK dgesv info = " + std::to_string(i + 1) + ")");
+  }
 };
 
 // --- the plant (Plant._terms / _qdd / solve of micbench/plant/model.py) --------------------
@@ -615,7 +621,7 @@ struct Controller {
     MatrixXd rhs_b(nb, nj + 1 + J.rows());
     rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
     LUSolve hb(H.topLeftCorner(nb, nb));
-    if (hb.abs_det == 0.0) throw NumericalFailure("singular matrix (the base's mass matrix)");
+    hb.require_regular();
     MatrixXd Hb_inv_Hbm = hb.lu.solve(rhs_b);
     MatrixXd Hbm_part = Hb_inv_Hbm.leftCols(nj);
     VectorXd Cb_part = Hb_inv_Hbm.col(nj);
@@ -651,7 +657,7 @@ struct Controller {
       MatrixXd GW = G * W.cwiseInverse().asDiagonal();
       MatrixXd A = GW * G.transpose();
       LUSolve s(A);
-      if (s.abs_det == 0.0) throw NumericalFailure("singular matrix (G W^-1 G^T)");
+      s.require_regular();  // weighted_pseudoinverse's solve
       MatrixXd G_pinv = s.lu.solve(GW).transpose();
       F_e_req = G_pinv * (M_obj * a_cmd - (Fc_hat + F_o));
       if (has_F_int) F_e_req = F_e_req + F_int - G_pinv * (G * F_int);

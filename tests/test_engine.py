@@ -110,6 +110,8 @@ def test_engines_agree_over_the_whole_impact_run():
      "diverged at t = 0.060 s (the exact grasps drifted 0.0606 m, beyond divergence_drift = 0.01 m)"),
     # arm 2 starts stretched out (its RCC grasp need not close): J_C singular at the first sample
     (["arms.1.q0=[1.0, 0.0]"], "diverged at t = 0.000 s: mic: J_C is singular at t = 0.000 s (an arm is at a kinematic singularity)"),
+    # both grasps on one point: G W^-1 G^T of Eq. 12 is singular
+    (["object.grasp_points=[[-0.3, 0.0], [-0.3, 0.0]]"], "diverged at t = 0.000 s: singular matrix (LAPACK dgesv info = 3)"),
 ])
 @needs_engine
 def test_engines_stop_the_same_way(overrides, message):
