@@ -237,3 +237,23 @@ def test_engines_agree_with_noisy_biased_delayed_sensors(overrides):
         np.testing.assert_allclose(cs, ps, rtol=1e-8, atol=1e-9)
     else:
         assert ps is None and cs is None
+
+
+@needs_engine
+@pytest.mark.parametrize("controller, overrides", [
+    ("mic", ["grasps.1.compliance_frame=end_effector"]),  # the wrist-mounted RCC
+    ("mic", ["estimator.type=low_pass", "estimator.cutoff=20.0"]),
+    ("mic", ["estimator.formula=velocity_difference"]),  # Eq. 14a
+    ("mic", ["controllers.mic.W=[1.0, 2.0, 0.5, 1.5]", "controllers.mic.F_int=[5.0, 0.0, -5.0, 0.0]"]),  # Eq. 12, 15
+    ("oic", ["controllers.oic.W=[1.0, 2.0, 0.5, 1.5]", "controllers.oic.F_int=[5.0, 0.0, -5.0, 0.0]"]),
+    ("ic", ["controllers.ic.M_d=[5.0, 5.0, 5.0]"]),  # a controller's own impedance
+    ("mic", ["simulation.integrator=rk2"]),
+    ("mic", ["simulation.integrator=euler", "simulation.step=0.0002"]),
+    ("mic", ["simulation.step=0.00025"]),  # four RK4 substeps per sample
+    ("mic", ["gravity=[0.0, -1.0]"]),
+    ("mic", ["external_wrench=[1.0, -2.0, 0.3]"]),  # F_o
+])
+def test_engines_agree_on_every_option_of_the_loop(controller, overrides):
+    # the paths no shipped scenario takes, each through the impact
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", overrides + ["simulation.duration=1.5"])
+    assert_same_run(simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled"))
