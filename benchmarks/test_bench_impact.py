@@ -11,10 +11,9 @@ the real-time factor is simulated time / wall time of the whole command
 the compiled engine (the default) and on the Python one.
 """
 
-import os
-
 import pytest
 
+from micbench.bench import one_core
 from micbench.cli import main
 from micbench.scenario import load_scenario
 from micbench.sim import simulate
@@ -23,15 +22,9 @@ SCENARIO = "scenarios/impact.yaml"
 
 
 @pytest.fixture(autouse=True)
-def one_core():
-    try:
-        before = os.sched_getaffinity(0)
-        os.sched_setaffinity(0, {min(before)})
-    except (AttributeError, OSError):
+def on_one_core():
+    with one_core():  # the issue's "on one core", as micbench bench measures it
         yield
-        return
-    yield
-    os.sched_setaffinity(0, before)
 
 
 def _run_command(out, engine):

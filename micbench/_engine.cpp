@@ -179,6 +179,29 @@ struct Terms {
 
 double frame_angle(const Eigen::Matrix3d & R) { return std::atan2(R(1, 0), R(0, 0)); }
 
+// the mass matrix from the upper triangle crba fills (model.py's _symmetric)
+MatrixXd symmetric_mass_matrix(const pinocchio::Data & data) {
+  MatrixXd H = data.M;
+  H.triangularView<Eigen::StrictlyLower>() = H.transpose();
+  return H;
+}
+
+// a frame's planar task terms (RobotModel.ee_terms, and the simulator's log): its pose (x, y, phi), the
+// TASK_ROWS of its LOCAL_WORLD_ALIGNED Jacobian (J6: 6 x nv scratch) and of its classical acceleration
+void planar_frame_terms(const pinocchio::Model & model, pinocchio::Data & data, int fid, MatrixXd & J6, Vec3 & pose,
+                        MatrixXd & J, Vec3 & bias) {
+  const auto & M = data.oMf[fid];
+  pose = Vec3(M.translation()(0), M.translation()(1), frame_angle(M.rotation()));
+  J6.setZero();
+  pinocchio::getFrameJacobian(model, data, fid, LWA, J6);
+  const auto acc = pinocchio::getFrameClassicalAcceleration(model, data, fid, LWA).toVector();
+  J.resize(3, model.nv);
+  for (int r = 0; r < 3; ++r) {
+    J.row(r) = J6.row(TASK_ROWS[r]);
+    bias(r) = acc(TASK_ROWS[r]);
+  }
+}
+
 struct Plant {
   pinocchio::Model model;
   pinocchio::Data data;
@@ -433,9 +456,7 @@ struct Plant {
       time_kkt += seconds_since(tick);
       return out;
     }
-    MatrixXd H = data.M;
-    H.triangularView<Eigen::StrictlyLower>() = H.transpose();
-    return H.partialPivLu().solve(tau - data.nle);
+    return symmetric_mass_matrix(data).partialPivLu().solve(tau - data.nle);
   }
 
   std::vector<VectorXd> solved_grasp_forces(const Terms & t) {
@@ -459,7 +480,7 @@ struct RobotModel {
   pinocchio::Data data;
   int n;
   std::vector<int> ee_frames;
-  MatrixXd J6;
+  MatrixXd J6, J3;
   VectorXd zero;
 
   explicit RobotModel(const py::dict & spec)
@@ -468,11 +489,7 @@ struct RobotModel {
 
   void update(const VectorXd & q, const VectorXd & v) { dynamics_terms(model, data, q, v, zero); }
 
-  MatrixXd H() const {
-    MatrixXd M = data.M;
-    M.triangularView<Eigen::StrictlyLower>() = M.transpose();
-    return M;
-  }
+  MatrixXd H() const { return symmetric_mass_matrix(data); }
 
   // poses (n_arms, 3), J (3 n_arms, n), bias (3 n_arms)
   void ee_terms(MatrixXd & poses, MatrixXd & J, VectorXd & bias) {
@@ -480,19 +497,12 @@ struct RobotModel {
     poses.resize(na, 3);
     J.resize(3 * na, n);
     bias.resize(3 * na);
+    Vec3 pose, b;
     for (int a = 0; a < na; ++a) {
-      int fid = ee_frames[a];
-      const auto & M = data.oMf[fid];
-      poses(a, 0) = M.translation()(0);
-      poses(a, 1) = M.translation()(1);
-      poses(a, 2) = frame_angle(M.rotation());
-      J6.setZero();
-      pinocchio::getFrameJacobian(model, data, fid, LWA, J6);
-      const auto acc = pinocchio::getFrameClassicalAcceleration(model, data, fid, LWA).toVector();
-      for (int r = 0; r < 3; ++r) {
-        J.row(3 * a + r) = J6.row(TASK_ROWS[r]);
-        bias(3 * a + r) = acc(TASK_ROWS[r]);
-      }
+      planar_frame_terms(model, data, ee_frames[a], J6, pose, J3, b);
+      poses.row(a) = pose.transpose();
+      J.middleRows(3 * a, 3) = J3;
+      bias.segment<3>(3 * a) = b;
     }
   }
 };
@@ -806,7 +816,8 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   std::string status = "ok", message;
   int k_done = -1;
   Terms prepared, scratch;
-  MatrixXd J6 = MatrixXd::Zero(6, nq);
+  MatrixXd J6 = MatrixXd::Zero(6, nq), J3;
+  Vec3 ee_pose, ee_bias;
   double time_plant = 0.0, time_controller = 0.0, time_record = 0.0;
   const auto loop_start = std::chrono::steady_clock::now();
   {
@@ -863,17 +874,10 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
       rec_est.row(k) = Fc_hat.transpose();
       rec_drift(k, 0) = prepared.constraint_error;
       for (int a = 0; a < n_arms; ++a) {
-        int fid = plant_ee[a];
-        const auto & M = plant.data.oMf[fid];
-        rec_eep(k, 3 * a) = M.translation()(0);
-        rec_eep(k, 3 * a + 1) = M.translation()(1);
-        rec_eep(k, 3 * a + 2) = frame_angle(M.rotation());
-        plant.frame_jacobian(fid, J6);
-        const auto acc = pinocchio::getFrameClassicalAcceleration(plant.model, plant.data, fid, LWA).toVector();
-        for (int r = 0; r < 3; ++r) {
-          rec_eev(k, 3 * a + r) = J6.row(TASK_ROWS[r]).dot(v);
-          rec_eea(k, 3 * a + r) = J6.row(TASK_ROWS[r]).dot(qdd) + acc(TASK_ROWS[r]);
-        }
+        planar_frame_terms(plant.model, plant.data, plant_ee[a], J6, ee_pose, J3, ee_bias);
+        rec_eep.block<1, 3>(k, 3 * a) = ee_pose.transpose();
+        rec_eev.block<1, 3>(k, 3 * a) = (J3 * v).transpose();
+        rec_eea.block<1, 3>(k, 3 * a) = (J3 * qdd + ee_bias).transpose();
         rec_fe(k, 2 * a) = sensed_forces[a](0);
         rec_fe(k, 2 * a + 1) = sensed_forces[a](1);
       }

@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["step_cost", "real_time_factors", "command_real_time_factor", "engine_profile", "compare_wall_time", "generated_scenario", "scaling", "machine",
+__all__ = ["step_cost", "real_time_factors", "command_real_time_factor", "engine_profile", "one_core",
+           "compare_wall_time", "generated_scenario", "scaling", "machine",
            "write_bench", "TARGET_REAL_TIME", "TARGET_COMPARE_SECONDS"]
 
 TARGET_REAL_TIME = 20.0
@@ -129,7 +130,7 @@ def _real_time_factors(scenario_paths, controller, *, repeats, engine):
     return out
 
 
-class _one_core:
+class one_core:
     """Pin this process to one core while timing (the issue's "on one core"); a no-op where affinity is unsupported."""
 
     def __enter__(self):
@@ -159,7 +160,7 @@ def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="a
 
     duration = load_scenario(scenario_path).simulation.duration
     walls = []
-    with tempfile.TemporaryDirectory() as tmp, _one_core():
+    with tempfile.TemporaryDirectory() as tmp, one_core():
         for r in range(repeats + 1):
             start = time.perf_counter()
             try:
@@ -180,7 +181,7 @@ def engine_profile(scenario_path="scenarios/impact.yaml", controller="mic"):
     from .scenario import load_scenario
     from .sim import simulate
 
-    with _one_core():
+    with one_core():
         res = simulate(load_scenario(scenario_path), controller, engine="compiled")
     timing = dict(res.extras["engine_timing"])
     timing["wall"] = res.wall_time

@@ -140,9 +140,11 @@ def _model_spec(model):
 def _plant_spec(plant):
     # (a rotor, object.rotor_momentum, adds nothing here: in the plane its gyroscopic moment has no z row,
     # see plant.model.gyroscopic_moment, and neither the plant nor F_omega of the controllers carries more)
+    def vec(a):  # a grasp term's 2-vector (zeros where the kind has none)
+        return np.zeros(2) if a is None or np.ndim(a) == 0 else np.asarray(a, float)
+
     grasps = []
     for kind, fe, fg, K, B, rest in plant._grasp_terms:
-        vec = (lambda a: np.zeros(2) if a is None or np.ndim(a) == 0 else np.asarray(a, float))
         grasps.append({"kind": kind, "ee_frame": int(fe), "grasp_frame": int(fg), "K": vec(K), "B": vec(B), "rest": vec(rest),
                        "rest_angle": float(rest) if kind == "rigid" else 0.0})
     walls = [{"point": p, "normal": n, "stiffness": float(k), "damping": float(b), "frames": [int(f) for f in fids]}
@@ -202,17 +204,11 @@ def _controller_spec(ctrl, x0):
 
 def _desired_tables(ctrl, n, rate):
     """The desired object motion and x~_des, its rate and acceleration at every sample time, shape (n, .)."""
-    from .task import desired_ee_motion_table, trajectory_table
+    from .task import trajectory_table
 
     t = np.arange(n) / rate  # the simulator's sample times k / rate
     x, xd, xdd = trajectory_table(ctrl.trajectory, t)
-    p, v, a = desired_ee_motion_table(x, xd, xdd, ctrl.grasp_points, ctrl.offsets)
-    idx = ctrl._ee_index
-    p, v, a = (arr.reshape(n, -1)[:, idx] for arr in (p, v, a))
-    if ctrl._n_base_rows:
-        z = np.zeros((n, 3))
-        p = np.hstack([np.broadcast_to(ctrl.base_hold, (n, 3)), p])
-        v, a = np.hstack([z, v]), np.hstack([z, a])
+    p, v, a = ctrl.task_desired_table(x, xd, xdd)
     return {"x_des": x, "xd_des": xd, "xdd_des": xdd, "xt_des": np.ascontiguousarray(p), "vt_des": np.ascontiguousarray(v),
             "at_des": np.ascontiguousarray(a)}
 
@@ -227,30 +223,23 @@ def simulate_compiled(plant, ctrl, sensors, scenario, progress=None):
     loop's own ``timing`` and ``start`` (``time.perf_counter()`` at the
     start of the set-up here: the run's wall time counts from it).
     """
-    from .controllers.base import Measurement
     from .errors import ControllerError, NumericalError
+    from .sim import sense
 
     engine = _engine()
     start = time.perf_counter()
     sim = scenario.simulation
     q0, v0 = plant.initial_state()
-    # the first sample's measurement, as control_sample takes it (nothing commanded before t = 0)
-    sensed = plant.solve(plant.prepare(q0, v0), np.zeros(plant.nu))
-    x0, xd0 = plant.object_pose(q0, v0)
-    robot = plant._robot_index
-    meas = Measurement(0.0, q0[robot].copy(), v0[robot].copy(), x0, xd0, tuple(sensed.grasp_forces), sensed.contact_force)
+    # the first sample's measurement, as control_sample takes it (nothing commanded before t = 0); it draws the
+    # first row of the sensors' noise, which noise_table draws again from the seed for the engine
+    _, _, x0, _, meas = sense(plant, sensors, 0.0, q0, v0, np.zeros(plant.nu))
     n = sim.samples + 1
     sensor_spec = {"ideal": bool(sensors.ideal), "delay": int(sensors.delay), "pose_bias": sensors.pose_bias,
                    "pose_noise": sensors.pose_noise, "rate_noise": sensors.rate_noise,
                    "wrench_bias": sensors.wrench_bias, "wrench_noise": float(sensors.spec.wrench_noise),
                    "normals": np.zeros((0, 0))}
-    if not sensors.ideal:
-        # every draw of the run up front, in SensorModel.read's order; the first sample's reading from its row
-        per_sample = 6 + sum(len(f) for f in meas.grasp_forces)
-        table = sensors.noise_table(n, per_sample)
-        sensor_spec["normals"] = table
-        row = iter(table[0])
-        meas = sensors.corrupt(meas, lambda k: np.array([next(row) for _ in range(k)]))
+    if not sensors.ideal:  # every draw of the run up front, in SensorModel.read's order
+        sensor_spec["normals"] = sensors.noise_table(n, 6 + sum(len(f) for f in meas.grasp_forces))
     try:
         state0 = np.asarray(ctrl.initial_state(meas), float)
         ctrl.robot.update(meas.q, meas.v)

@@ -37,7 +37,7 @@ from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_a
 from .sensors import SensorModel
 from .task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
 
-__all__ = ["SimulationResult", "simulate", "control_sample", "integrate_sample", "ControlSample", "build_controller", "guarded_sample",
+__all__ = ["SimulationResult", "simulate", "sense", "control_sample", "integrate_sample", "ControlSample", "build_controller", "guarded_sample",
            "divergence"]
 
 
@@ -142,6 +142,22 @@ def build_controller(scenario, controller, *, source=None):
     return make_controller(controller, scenario, source=source, **models)
 
 
+def sense(plant, sensors, t, q, v, u_held):
+    """The sensors' reading at sample ``t`` (assumption A3: taken with the held command acting).
+
+    Returns ``(prepared, sensed, x_obj, xd_obj, measurement)``: the plant's
+    prepared terms at ``(q, v)``, its evaluation under ``u_held``, the
+    object's true pose and rate, and the controller's :class:`Measurement`.
+    """
+    prepared = plant.prepare(q, v)
+    sensed = plant.solve(prepared, u_held)
+    x_obj, xd_obj = plant.object_pose(q, v)
+    robot = plant._robot_index  # (a slice: copied, as fancy indexing would)
+    meas = sensors.read(Measurement(t, q[robot].copy(), v[robot].copy(), x_obj, xd_obj, tuple(sensed.grasp_forces),
+                                    sensed.contact_force))
+    return prepared, sensed, x_obj, xd_obj, meas
+
+
 def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
     """One sample of the loop (assumption A3): sense under the held command, compute, clip.
 
@@ -153,12 +169,7 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
         When the command is not of the plant's shape or not finite (or the
         controller raises it).
     """
-    prepared = plant.prepare(q, v)
-    sensed = plant.solve(prepared, u_held)  # sensors read with the held command acting (A3)
-    x_obj, xd_obj = plant.object_pose(q, v)
-    robot = plant._robot_index  # (a slice: copied, as fancy indexing would)
-    meas = sensors.read(Measurement(t, q[robot].copy(), v[robot].copy(), x_obj, xd_obj, tuple(sensed.grasp_forces),
-                                    sensed.contact_force))
+    prepared, sensed, x_obj, xd_obj, meas = sense(plant, sensors, t, q, v, u_held)
     if state is None:
         state = ctrl.initial_state(meas)
     u_cmd, state, info = ctrl.step(t, meas, state)

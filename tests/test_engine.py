@@ -69,19 +69,12 @@ def assert_same_run(python, compiled, rel=1e-8):
 @needs_engine
 @pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
-def test_engines_agree_on_every_supported_scenario(path, controller):
-    scn = load_scenario(path, ["simulation.duration=2.0"])
-    python = simulate(scn, controller, engine="python")
+def test_engines_agree_on_every_planar_scenario(path, controller):
     from micbench.sim import build_controller
 
-    reason = fastloop.unsupported_reason(scn, build_controller(scn, controller))
-    if reason:
-        auto = simulate(scn, controller)
-        # not on the compiled engine (a flexible object, noisy sensors): auto takes the Python one and says why
-        assert auto.extras["engine"] == "python" and reason in auto.extras["engine_note"]
-        assert (auto.status, auto.message) == (python.status, python.message)
-        return
-    assert_same_run(python, simulate(scn, controller, engine="compiled"))
+    scn = load_scenario(path, ["simulation.duration=2.0"])
+    assert fastloop.unsupported_reason(scn, build_controller(scn, controller)) == ""  # every shipped planar scenario
+    assert_same_run(simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled"))
 
 
 @needs_engine

@@ -454,6 +454,20 @@ class Controller:
             return np.concatenate([self.base_hold, p]), np.concatenate([z, v]), np.concatenate([z, a])
         return p, v, a
 
+    def task_desired_table(self, x_des, xd_des, xdd_des):
+        """:meth:`task_desired` at many samples at once: inputs shape (N, 3), outputs shape (N, n) each.
+
+        Row k holds the numbers :meth:`task_desired` gives for row k of the
+        inputs (the same table :meth:`_desired_ee_rows` reads).
+        """
+        p, v, a = desired_ee_motion_table(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
+        N, idx = len(x_des), self._ee_index
+        p, v, a = (arr.reshape(N, -1)[:, idx] for arr in (p, v, a))
+        if self._n_base_rows:
+            z = np.zeros((N, 3))
+            return np.hstack([np.broadcast_to(self.base_hold, (N, 3)), p]), np.hstack([z, v]), np.hstack([z, a])
+        return p, v, a
+
     def task_wrench(self, per_arm):
         """Stack per-arm wrenches into the rows of x~ (zeros in the base rows).
 
