@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar
 
-from .errors import ScenarioError
+from .errors import ScenarioError, one_line, shown
 
 __all__ = [
     "LinkSpec",
@@ -61,6 +61,23 @@ class _Invalid(Exception):
 # --------------------------------------------------------------------------
 #: the largest size of any number in a scenario (SI units)
 MAX_MAGNITUDE = 1e12
+#: the smallest value of a strictly positive quantity (a mass, a rate, a step, a time constant): with
+#: MAX_MAGNITUDE it keeps every ratio and product of two of them (a sample count, a frequency) finite
+MIN_POSITIVE = 1e-12
+#: the largest integer (a seed, an index)
+MAX_INTEGER = 2**63 - 1
+#: bounds on the input's size, so that no file or override makes a run take minutes or memory before it fails
+MAX_FILE_BYTES = 1_000_000  # a scenario file (the shipped ones are about 3 kB)
+MAX_DEPTH = 32  # nesting of mappings and lists
+MAX_VALUES = 100_000  # values in the whole tree, aliases expanded
+MAX_LIST = 1000  # entries of any list not bounded more tightly below
+MAX_TEXT = 10_000  # characters of any string
+MAX_ARMS = 16
+MAX_LINKS = 64  # joints per arm
+MAX_POINTS = 64  # grasp points, a wall's contact points, a flexible object's segments
+MAX_WALLS = 64
+#: a scenario's name becomes a folder of results/: one safe path component
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,99}$")
 #: limits that keep a run's memory bounded (the logged samples, the estimator's and the delay line's history)
 MAX_CONTROL_RATE = 1e5  # Hz
 MAX_SUBSTEPS = 1000  # integration steps per control period
@@ -76,12 +93,14 @@ def _number(value, what="a number"):
     if isinstance(value, str) and _FLOAT_TEXT.match(value.strip()):
         value = float(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _Invalid(f"must be {what}, got {value!r}")
+        raise _Invalid(f"must be {what}, got {shown(value)}")
+    if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:  # (float() of a 400-digit integer overflows)
+        raise _Invalid(f"must be {what} of size at most {MAX_MAGNITUDE:g}, got {shown(value)}")
     value = float(value)
     if not math.isfinite(value):
-        raise _Invalid(f"must be {what} (finite), got {value!r}")
+        raise _Invalid(f"must be {what} (finite), got {shown(value)}")
     if abs(value) > MAX_MAGNITUDE:  # beyond anything physical here; squares would overflow downstream
-        raise _Invalid(f"must be {what} of size at most {MAX_MAGNITUDE:g}, got {value!r}")
+        raise _Invalid(f"must be {what} of size at most {MAX_MAGNITUDE:g}, got {shown(value)}")
     return value
 
 
@@ -92,54 +111,71 @@ def real(value):
 def positive(value):
     v = _number(value, "a positive number")
     if v <= 0:
-        raise _Invalid(f"must be a positive number, got {value!r}")
+        raise _Invalid(f"must be a positive number, got {shown(value)}")
+    if v < MIN_POSITIVE:  # a denormal step or rate would make the derived counts infinite
+        raise _Invalid(f"must be a positive number of at least {MIN_POSITIVE:g}, got {shown(value)}")
     return v
 
 
 def nonnegative(value):
     v = _number(value, "a number >= 0")
     if v < 0:
-        raise _Invalid(f"must be a number >= 0, got {value!r}")
+        raise _Invalid(f"must be a number >= 0, got {shown(value)}")
     return v
 
 
 def integer(value):
     if isinstance(value, bool) or not isinstance(value, int):
-        raise _Invalid(f"must be an integer, got {value!r}")
+        raise _Invalid(f"must be an integer, got {shown(value)}")
+    if abs(value) > MAX_INTEGER:
+        raise _Invalid(f"must be an integer of size at most 2**63 - 1, got {shown(value)}")
     return value
 
 
 def nonnegative_integer(value):
     value = integer(value)
     if value < 0:
-        raise _Invalid(f"must be an integer >= 0, got {value!r}")
+        raise _Invalid(f"must be an integer >= 0, got {shown(value)}")
     return value
 
 
 def text(value):
     if not isinstance(value, str):
-        raise _Invalid(f"must be a string, got {value!r}")
+        raise _Invalid(f"must be a string, got {shown(value)}")
+    if len(value) > MAX_TEXT:
+        raise _Invalid(f"must be a string of at most {MAX_TEXT} characters, got {len(value)}")
+    return value
+
+
+def path_component(value):
+    """A name that becomes one folder of a results path: letters, digits, ``.``, ``_`` and ``-``, not hidden."""
+    value = text(value)
+    if not NAME_PATTERN.match(value):
+        raise _Invalid("must be 1 to 100 letters, digits, '.', '_' or '-', not starting with '.' or '-' (it names the "
+                       f"results folder), got {shown(value)}")
     return value
 
 
 def choice(*options):
     def parse(value):
         if value not in options:
-            raise _Invalid(f"must be one of {', '.join(map(str, options))}; got {value!r}")
+            raise _Invalid(f"must be one of {', '.join(map(str, options))}; got {shown(value)}")
         return value
 
     parse.options = options
     return parse
 
 
-def vector(length, element=real, what="numbers"):
+def vector(length, element=real, what="numbers", max_length=MAX_LIST):
     def parse(value):
         if isinstance(value, (int, float)) and not isinstance(value, bool) and length is None:
             value = [value]
         if not isinstance(value, (list, tuple)):
-            raise _Invalid(f"must be a list of {length or 'any number of'} {what}, got {value!r}")
+            raise _Invalid(f"must be a list of {length or 'any number of'} {what}, got {shown(value)}")
+        if length is None and len(value) > max_length:
+            raise _Invalid(f"must be a list of at most {max_length} {what}, got {len(value)}")
         if length is not None and len(value) != length:
-            raise _Invalid(f"must be a list of {length} {what}, got {len(value)}: {value!r}")
+            raise _Invalid(f"must be a list of {length} {what}, got {len(value)}: {shown(value)}")
         out = []
         for i, v in enumerate(value):
             try:
@@ -165,12 +201,14 @@ def nested(cls):
     return parse
 
 
-def list_of(cls, min_length=0):
+def list_of(cls, min_length=0, max_length=MAX_LIST):
     def parse(value):
         if not isinstance(value, list):
-            raise _Invalid(f"must be a list of mappings, got {value!r}")
+            raise _Invalid(f"must be a list of mappings, got {shown(value)}")
         if len(value) < min_length:
             raise _Invalid(f"must have at least {min_length} entries, got {len(value)}")
+        if len(value) > max_length:
+            raise _Invalid(f"must have at most {max_length} entries, got {len(value)}")
         out = []
         for i, v in enumerate(value):
             try:
@@ -188,7 +226,7 @@ def mapping(value):
     if value is None:
         return {}
     if not isinstance(value, dict):
-        raise _Invalid(f"must be a mapping, got {value!r}")
+        raise _Invalid(f"must be a mapping, got {shown(value)}")
     return dict(value)
 
 
@@ -213,15 +251,15 @@ def _f(parser: Callable, default=dataclasses.MISSING, doc: str = "", unit: str =
 def _build(cls, data):
     """Build dataclass ``cls`` from a YAML mapping, strictly."""
     if not isinstance(data, dict):
-        raise _Invalid(f"must be a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls) if 'parse' in f.metadata)}; got {data!r}")
+        raise _Invalid(f"must be a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls) if 'parse' in f.metadata)}; got {shown(data)}")
     # (fields without a parser are internal: set by the loader, never read from YAML)
     fields = {f.name: f for f in dataclasses.fields(cls) if "parse" in f.metadata}
     for key in data:
         if key not in fields:
             close = [n for n in fields if _similar(str(key), n)]
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            shown = str(key) if str(key).isprintable() and str(key).strip() else repr(key)  # the message stays one line
-            raise _FieldInvalid(shown, f"unknown key{hint}; allowed: {', '.join(fields)}")
+            name = one_line(key, 60) if str(key).isprintable() and str(key).strip() else shown(key)  # the message stays one line
+            raise _FieldInvalid(name, f"unknown key{hint}; allowed: {', '.join(fields)}")
     kwargs = {}
     for name, f in fields.items():
         if name not in data:
@@ -341,10 +379,10 @@ class LinkSpec:
 class ArmSpec:
     """An arm: a chain of revolute joints mounted on the base."""
 
-    links: tuple = _f(list_of(LinkSpec, 1), doc="links from the base outward")
-    q0: tuple = _f(vector(None), doc="initial joint angles (q1 from the mount's x axis, then relative)", unit="rad")
+    links: tuple = _f(list_of(LinkSpec, 1, MAX_LINKS), doc="links from the base outward")
+    q0: tuple = _f(vector(None, max_length=MAX_LINKS), doc="initial joint angles (q1 from the mount's x axis, then relative)", unit="rad")
     mount: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="joint 1 pose on the base (x, y, angle)", unit="m, rad")
-    qd0: tuple | None = _f(optional(vector(None)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
+    qd0: tuple | None = _f(optional(vector(None, max_length=MAX_LINKS)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
     name: str | None = _f(optional(text), default=None, doc="label used in tables")
 
     def __post_init__(self):
@@ -412,9 +450,9 @@ class BushingSpec:
 class FlexibleSpec:
     """A flexible object: rigid segments joined by bushings; the controllers keep the rigid model."""
 
-    segments: tuple = _f(list_of(SegmentSpec, 2), doc="the segments, in order")
-    bushings: tuple = _f(list_of(BushingSpec, 1), doc="one per consecutive pair of segments")
-    grasp_segments: tuple = _f(vector(None, integer, "segment numbers"), doc="the segment (1-based) each grasp point is on")
+    segments: tuple = _f(list_of(SegmentSpec, 2, MAX_POINTS), doc="the segments, in order")
+    bushings: tuple = _f(list_of(BushingSpec, 1, MAX_POINTS), doc="one per consecutive pair of segments")
+    grasp_segments: tuple = _f(vector(None, integer, "segment numbers", MAX_POINTS), doc="the segment (1-based) each grasp point is on")
     measured_pose: str = _f(choice("composite", "segment"), default="composite",
                             doc="what the controllers' sensors see: composite (the composite CM and the angle of the line "
                                 "through the first and last grasp points, as a marker-tracking camera would) or segment")
@@ -430,7 +468,7 @@ class ObjectSpec:
 
     mass: float = _f(positive, doc="object mass m", unit="kg")
     inertia: float = _f(positive, doc="moment of inertia I_G about the centre of mass", unit="kg m^2")
-    grasp_points: tuple = _f(vector(None, vector(2), "points [x, y]"), doc="grasp points r_e^0 in the object frame", unit="m")
+    grasp_points: tuple = _f(vector(None, vector(2), "points [x, y]", MAX_POINTS), doc="grasp points r_e^0 in the object frame", unit="m")
     initial: ObjectInitialSpec = _f(nested(ObjectInitialSpec), doc="initial placement")
     rotor_momentum: tuple = _f(vector(3), default=(0.0, 0.0, 0.0),
                                doc="spin angular momentum h of an internal rotor, object frame (x, y, z)", unit="N m s")
@@ -496,7 +534,7 @@ class WallSpec:
     point: tuple = _f(vector(2), doc="a point on the wall", unit="m")
     normal: tuple = _f(vector(2), doc="normal pointing from the wall into free space")
     stiffness: float = _f(positive, doc="penalty stiffness k_w", unit="N/m")
-    contact_points: tuple = _f(vector(None, vector(2), "points [x, y]"), doc="object-frame points that can touch the wall", unit="m")
+    contact_points: tuple = _f(vector(None, vector(2), "points [x, y]", MAX_POINTS), doc="object-frame points that can touch the wall", unit="m")
     damping: float = _f(nonnegative, default=0.0, doc="penalty damping (acts only while in contact, never pulls)", unit="N s/m")
     name: str = _f(text, default="wall", doc="label")
 
@@ -609,6 +647,8 @@ class SimulationSpec:
         if ratio > MAX_SUBSTEPS:
             raise _invalid("step", f"must be at least 1/{MAX_SUBSTEPS} of the control period ({period / MAX_SUBSTEPS:g} s), got {self.step:g} s")
         samples = self.duration * self.control_rate
+        if samples < 1 - 1e-9:
+            raise _invalid("duration", f"must be at least one control period ({period:g} s), got {self.duration:g} s")
         if abs(samples - round(samples)) > 1e-6:
             raise _invalid("duration", f"must be a whole number of control periods ({period:g} s), got {self.duration:g} s")
         if samples > MAX_SAMPLES:
@@ -636,11 +676,11 @@ class Scenario:
     overrides.
     """
 
-    name: str = _f(text, doc="short name (used in result paths)")
+    name: str = _f(path_component, doc="short name: the results folder (letters, digits, . _ -)")
     base: BaseSpec = _f(nested(BaseSpec), doc="spacecraft base")
-    arms: tuple = _f(list_of(ArmSpec, 1), doc="the arms, arm 1 first")
+    arms: tuple = _f(list_of(ArmSpec, 1, MAX_ARMS), doc="the arms, arm 1 first")
     object: ObjectSpec = _f(nested(ObjectSpec), doc="the held object")
-    grasps: tuple = _f(list_of(GraspSpec, 1), doc="one grasp per arm")
+    grasps: tuple = _f(list_of(GraspSpec, 1, MAX_ARMS), doc="one grasp per arm")
     trajectory: TrajectorySpec = _f(nested(TrajectorySpec), doc="desired object motion")
     impedance: ImpedanceSpec = _f(nested(ImpedanceSpec), doc="target impedance")
     estimator: EstimatorSpec = _f(nested(EstimatorSpec), doc="contact-force estimator")
@@ -648,7 +688,7 @@ class Scenario:
     description: str = _f(text, default="", doc="what the scenario tests")
     seed: int = _f(nonnegative_integer, default=0, doc="random seed (noise, sampling); same seed, same numbers")
     gravity: tuple = _f(vector(2), default=(0.0, 0.0), doc="gravity (microgravity by default)", unit="m/s^2")
-    walls: tuple = _f(list_of(WallSpec), default=(), doc="penalty walls")
+    walls: tuple = _f(list_of(WallSpec, 0, MAX_WALLS), default=(), doc="penalty walls")
     external_wrench: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="F_o: other constant wrench on the object", unit="N, N m")
     controllers: dict = _f(mapping, default={}, doc="per-controller options, keyed by controller name")
     sensors: SensorSpec = _f(nested(SensorSpec), default=SensorSpec(), doc="measurement noise, bias and delay")
@@ -724,7 +764,7 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", root=".") -> Scena
             scn = build_spec(SpatialScenario, data, source=source)
             return dataclasses.replace(scn, root=str(root))
         if space != "planar":
-            raise ScenarioError(f"must be planar or spatial, got {space!r}", source=source, field="space")
+            raise ScenarioError(f"must be planar or spatial, got {shown(space)}", source=source, field="space")
         data = {k: v for k, v in data.items() if k != "space"}
     return build_spec(Scenario, data, source=source)
 
@@ -746,19 +786,14 @@ def build_spec(cls, data, *, source):
 
 
 def parse_override(text_: str) -> tuple[list, Any]:
-    """Split ``"a.b.0.c=value"`` into a key path and a ``yaml.safe_load``-ed value."""
-    import yaml
-
+    """Split ``"a.b.0.c=value"`` into a key path and a value read as YAML (:func:`read_yaml`)."""
     if "=" not in text_:
         raise ScenarioError("an override must look like key.path=value (e.g. object.mass=6)", source="--set", field=text_)
     key, _, raw = text_.partition("=")
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
         raise ScenarioError("the key path is empty or has an empty part", source="--set", field=text_)
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"value {raw!r} is not valid YAML ({str(exc).splitlines()[0]})", source="--set", field=key) from None
+    value = read_yaml(raw, source="--set", field=key) if raw.strip() else None
     path = [int(p) if p.lstrip("-").isdigit() else p for p in key.split(".")]
     return path, value
 
@@ -782,14 +817,14 @@ def apply_overrides(data: dict, overrides) -> dict:
                     raise ScenarioError(f"index {part} is out of range (the list has {len(node)} entries)", source="--set", field=where)
                 node = node[part]
             else:
-                raise ScenarioError(f"cannot index {type(node).__name__} with {part!r}", source="--set", field=where)
+                raise ScenarioError(f"cannot index {type(node).__name__} with {shown(part)}", source="--set", field=where)
         last = path[-1]
         if isinstance(node, dict):
             node[last] = value
         elif isinstance(node, list) and isinstance(last, int) and -len(node) <= last < len(node):
             node[last] = value
         else:
-            raise ScenarioError(f"cannot set {last!r} here", source="--set", field=".".join(map(str, path)))
+            raise ScenarioError(f"cannot set {shown(last)} here", source="--set", field=".".join(map(str, path)))
     return data
 
 
@@ -812,33 +847,14 @@ def load_scenario(path, overrides=()) -> Scenario:
     ScenarioError
         One line naming the file, the field and what is allowed.
     """
-    import yaml
-
     path = Path(path)
     source = str(path)
-    try:
-        raw_text = path.read_text()
-    except FileNotFoundError:
-        raise ScenarioError("file not found", source=source) from None
-    except OSError as exc:
-        raise ScenarioError(f"cannot read ({exc.strerror})", source=source) from None
-    try:
-        try:
-            # libyaml's parser with the same safe constructor and resolver as yaml.safe_load (the same values,
-            # ten times faster); a file it rejects is parsed again by safe_load, for the error and its line
-            data = yaml.load(raw_text, Loader=yaml.CSafeLoader) if getattr(yaml, "__with_libyaml__", False) else None
-        except yaml.YAMLError:
-            data = None
-        if data is None:
-            data = yaml.safe_load(raw_text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark else None
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ScenarioError(f"not valid YAML: {problem}", source=source, field=where) from None
+    raw_text = read_text_file(path)
+    data = read_yaml(raw_text, source=source)
     if not isinstance(data, dict):
         raise ScenarioError("must be a YAML mapping of scenario fields", source=source)
-    data.setdefault("name", path.stem)
+    # the file's stem names the results folder unless the file names it: made a safe path component
+    data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]+", "_", path.stem).lstrip(".-") or "scenario")
     data = apply_overrides(data, overrides)
     overridden = [parse_override(o)[0] for o in overrides]
     if overrides:
@@ -852,6 +868,133 @@ def load_scenario(path, overrides=()) -> Scenario:
         if line is None or touched:  # an override's value has no line in the file
             raise
         raise ScenarioError(exc.reason, source=f"{source}: line {line}", field=exc.field) from None
+
+
+def read_text_file(path, *, what="file", max_bytes=MAX_FILE_BYTES):
+    """The text of a UTF-8 input file, or a one-line :class:`ScenarioError` naming it.
+
+    Refuses a missing or unreadable file, one larger than ``max_bytes``, and
+    one that is not UTF-8 text (Latin-1, UTF-16, binary), saying where.
+    """
+    source = str(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise ScenarioError(f"{what} not found", source=source) from None
+    except IsADirectoryError:
+        raise ScenarioError(f"is a folder, not a {what}", source=source) from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read ({exc.strerror})", source=source) from None
+    if len(raw) > max_bytes:
+        raise ScenarioError(f"is larger than {max_bytes} bytes; a {what} this large is not one micbench reads", source=source)
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ScenarioError("is UTF-16 text; save it as UTF-8", source=source)
+    if b"\x00" in raw:
+        raise ScenarioError(f"is a binary file (it holds NUL bytes), not a {what} of text", source=source)
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ScenarioError(f"is not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line}); save it as UTF-8",
+                            source=source) from None
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+def _strict_loader():
+    """PyYAML's safe loader (libyaml's parser where built: the same values as ``yaml.safe_load``) that refuses duplicate keys."""
+    import yaml
+
+    base = yaml.CSafeLoader if getattr(yaml, "__with_libyaml__", False) else yaml.SafeLoader
+
+    class StrictSafeLoader(base):
+        def construct_mapping(self, node, deep=False):
+            if isinstance(node, yaml.MappingNode):
+                first = {}
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":  # '<<' merges: later keys override them, as YAML says
+                        continue
+                    key, mark = self.construct_object(key_node, deep=True), key_node.start_mark
+                    try:
+                        if key in first:
+                            where = (f"line {mark.line + 1}, columns {first[key].column + 1} and {mark.column + 1}"
+                                     if first[key].line == mark.line else f"lines {first[key].line + 1} and {mark.line + 1}")
+                            raise _DuplicateKey(f"key {shown(key)} is given twice ({where}); keep one", mark.line + 1)
+                        first[key] = mark
+                    except TypeError:  # an unhashable key: the constructor's own error says so
+                        continue
+            return super().construct_mapping(node, deep=deep)
+
+    return StrictSafeLoader
+
+
+_LOADER = None
+
+
+def read_yaml(text_, *, source, field=None):
+    """Parse YAML text strictly and safely: the values of ``yaml.safe_load``, or a one-line :class:`ScenarioError`.
+
+    Beyond ``safe_load`` it refuses duplicate keys in a mapping (naming both
+    lines), nesting deeper than ``MAX_DEPTH``, more than ``MAX_VALUES`` values
+    (aliases expanded: no "billion laughs") and text longer than
+    ``MAX_FILE_BYTES``. Errors name the line: ``source: line 12: ...``.
+    """
+    import yaml
+
+    global _LOADER
+    if _LOADER is None:
+        _LOADER = _strict_loader()
+
+    def error(message, line=None):
+        where = ", ".join(p for p in (field, f"line {line}" if line else None) if p) or None
+        return ScenarioError(message, source=source, field=where)
+
+    if len(text_) > MAX_FILE_BYTES:
+        raise error(f"is longer than {MAX_FILE_BYTES} characters")
+    def check_depth(loader):
+        # from the parser's events (iterative), so the recursive composer never meets a deep tree
+        depth = 0
+        for event in yaml.parse(text_, Loader=loader):
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise error(f"is nested deeper than {MAX_DEPTH} levels of mappings and lists", event.start_mark.line + 1)
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
+
+    try:
+        check_depth(_LOADER)
+        data = yaml.load(text_, Loader=_LOADER)
+    except _DuplicateKey as exc:
+        raise error(exc.args[0], exc.args[1]) from None
+    except yaml.YAMLError as exc:
+        if not isinstance(exc, yaml.constructor.ConstructorError):
+            # libyaml's parser errors are terse: the pure-Python parser's (iterative, with the line) say more
+            try:
+                check_depth(yaml.SafeLoader)
+            except yaml.YAMLError as python_exc:
+                exc = python_exc
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise error(f"not valid YAML: {problem}", mark.line + 1 if mark else None) from None
+    except (ValueError, OverflowError) as exc:  # e.g. an integer of more than 4300 digits
+        raise error(f"not valid YAML: {exc}") from None
+    except RecursionError:  # (the depth bound above keeps this out of reach; belt and braces)
+        raise error(f"is nested deeper than {MAX_DEPTH} levels of mappings and lists") from None
+    count, stack = 0, [data]
+    while stack:
+        node = stack.pop()
+        count += 1
+        if count > MAX_VALUES:
+            raise error(f"holds more than {MAX_VALUES} values (aliases expanded)")
+        if isinstance(node, dict):
+            stack.extend(node.values())
+        elif isinstance(node, list):
+            stack.extend(node)
+    return data
 
 
 def _line_of(text, field_path):

@@ -27,9 +27,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .scenario import (EstimatorSpec, ModelErrorSpec, SimulationSpec, _f, _invalid, _plain, check_grasp_assignment, check_histories,
-                       check_segments, check_trajectory_family, choice, integer, list_of, mapping, nested, nonnegative,
-                       nonnegative_integer, optional, positive, real, text, vector)
+from .scenario import (MAX_ARMS, MAX_LINKS, MAX_POINTS, MAX_WALLS, EstimatorSpec, ModelErrorSpec, SimulationSpec, _f, _invalid, _plain,
+                       check_grasp_assignment, check_histories, check_segments, check_trajectory_family, choice, integer, list_of,
+                       mapping, nested, nonnegative, nonnegative_integer, optional, path_component, positive, real, text, vector)
 
 __all__ = ["SpatialScenario", "SpatialBaseSpec", "SpatialArmSpec", "DHLinkSpec", "SpatialObjectSpec", "SpatialObjectInitialSpec",
            "SpatialSegmentSpec", "SpatialBushingSpec", "SpatialFlexibleSpec",
@@ -74,12 +74,12 @@ class DHLinkSpec:
 class SpatialArmSpec:
     """An arm: a revolute chain from DH parameters or a URDF file, mounted on the base."""
 
-    q0: tuple = _f(vector(None), doc="initial joint angles", unit="rad")
+    q0: tuple = _f(vector(None, max_length=MAX_LINKS), doc="initial joint angles", unit="rad")
     mount: tuple = _f(vector(6), default=(0.0,) * 6, doc="joint 1 frame on the base frame (x, y, z, roll, pitch, yaw)", unit="m, rad")
-    dh: tuple | None = _f(optional(list_of(DHLinkSpec, 1)), default=None, doc="links from the base outward (or give urdf)")
+    dh: tuple | None = _f(optional(list_of(DHLinkSpec, 1, MAX_LINKS)), default=None, doc="links from the base outward (or give urdf)")
     urdf: str | None = _f(optional(text), default=None, doc="URDF file of the arm, relative to the scenario file (or give dh)")
     ee_link: str | None = _f(optional(text), default=None, doc="urdf: the link whose frame is the end-effector")
-    qd0: tuple | None = _f(optional(vector(None)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
+    qd0: tuple | None = _f(optional(vector(None, max_length=MAX_LINKS)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
     name: str | None = _f(optional(text), default=None, doc="label used in tables")
 
     def __post_init__(self):
@@ -161,9 +161,9 @@ class SpatialBushingSpec:
 class SpatialFlexibleSpec:
     """A flexible object: rigid segments joined by bushings; the controllers keep the rigid model."""
 
-    segments: tuple = _f(list_of(SpatialSegmentSpec, 2), doc="the segments, in order")
-    bushings: tuple = _f(list_of(SpatialBushingSpec, 1), doc="one per consecutive pair of segments")
-    grasp_segments: tuple = _f(vector(None, integer, "segment numbers"), doc="the segment (1-based) each grasp point is on")
+    segments: tuple = _f(list_of(SpatialSegmentSpec, 2, MAX_POINTS), doc="the segments, in order")
+    bushings: tuple = _f(list_of(SpatialBushingSpec, 1, MAX_POINTS), doc="one per consecutive pair of segments")
+    grasp_segments: tuple = _f(vector(None, integer, "segment numbers", MAX_POINTS), doc="the segment (1-based) each grasp point is on")
     measured_pose: str = _f(choice("composite", "segment"), default="composite",
                             doc="what the controllers' sensors see: composite (the composite CM, with the orientation of "
                                 "measured_segment) or segment (that segment's pose)")
@@ -179,7 +179,7 @@ class SpatialObjectSpec:
 
     mass: float = _f(positive, doc="object mass m", unit="kg")
     inertia: tuple = _f(_principal_inertia, doc="principal moments about the CM, along the object axes", unit="kg m^2")
-    grasp_points: tuple = _f(vector(None, vector(3), "points [x, y, z]"), doc="grasp points r_e^0 in the object frame", unit="m")
+    grasp_points: tuple = _f(vector(None, vector(3), "points [x, y, z]", MAX_POINTS), doc="grasp points r_e^0 in the object frame", unit="m")
     initial: SpatialObjectInitialSpec = _f(nested(SpatialObjectInitialSpec), doc="initial placement")
     flexible: SpatialFlexibleSpec | None = _f(optional(nested(SpatialFlexibleSpec)), default=None,
                                               doc="segments and bushings (default: one rigid body)")
@@ -231,7 +231,7 @@ class SpatialWallSpec:
     point: tuple = _f(vector(3), doc="a point on the plane", unit="m")
     normal: tuple = _f(vector(3), doc="normal pointing from the wall into free space")
     stiffness: float = _f(positive, doc="penalty stiffness k_w", unit="N/m")
-    contact_points: tuple = _f(vector(None, vector(3), "points [x, y, z]"), doc="object-frame points that can touch the wall", unit="m")
+    contact_points: tuple = _f(vector(None, vector(3), "points [x, y, z]", MAX_POINTS), doc="object-frame points that can touch the wall", unit="m")
     damping: float = _f(nonnegative, default=0.0, doc="penalty damping (acts only while in contact, never pulls)", unit="N s/m")
     name: str = _f(text, default="wall", doc="label")
 
@@ -299,11 +299,11 @@ class SpatialScenario:
     """
 
     space: str = _f(choice("spatial"), doc="spatial (this schema); planar scenarios leave it out")
-    name: str = _f(text, doc="short name (used in result paths)")
+    name: str = _f(path_component, doc="short name: the results folder (letters, digits, . _ -)")
     base: SpatialBaseSpec = _f(nested(SpatialBaseSpec), doc="spacecraft base")
-    arms: tuple = _f(list_of(SpatialArmSpec, 1), doc="the arms, arm 1 first")
+    arms: tuple = _f(list_of(SpatialArmSpec, 1, MAX_ARMS), doc="the arms, arm 1 first")
     object: SpatialObjectSpec = _f(nested(SpatialObjectSpec), doc="the held object")
-    grasps: tuple = _f(list_of(SpatialGraspSpec, 1), doc="one grasp per arm")
+    grasps: tuple = _f(list_of(SpatialGraspSpec, 1, MAX_ARMS), doc="one grasp per arm")
     trajectory: SpatialTrajectorySpec = _f(nested(SpatialTrajectorySpec), doc="desired object motion")
     impedance: SpatialImpedanceSpec = _f(nested(SpatialImpedanceSpec), doc="target impedance and orientation representation")
     estimator: EstimatorSpec = _f(nested(EstimatorSpec), doc="contact-force estimator")
@@ -311,7 +311,7 @@ class SpatialScenario:
     description: str = _f(text, default="", doc="what the scenario tests")
     seed: int = _f(nonnegative_integer, default=0, doc="random seed (noise); same seed, same numbers")
     gravity: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="gravity (microgravity by default)", unit="m/s^2")
-    walls: tuple = _f(list_of(SpatialWallSpec), default=(), doc="penalty walls (planes)")
+    walls: tuple = _f(list_of(SpatialWallSpec, 0, MAX_WALLS), default=(), doc="penalty walls (planes)")
     external_wrench: tuple = _f(vector(6), default=(0.0,) * 6, doc="F_o: other constant wrench on the object (world frame, about its CM)", unit="N, N m")
     controllers: dict = _f(mapping, default={}, doc="per-controller options, keyed by controller name")
     sensors: SpatialSensorSpec = _f(nested(SpatialSensorSpec), default=SpatialSensorSpec(), doc="measurement noise, bias and delay")
