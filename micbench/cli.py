@@ -32,13 +32,14 @@ class _UserError(MicbenchError):
 
 
 #: exit codes (also in the README)
-EXIT_OK, EXIT_REGRESSION, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
+EXIT_OK, EXIT_REGRESSION, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED = (
+    0, 1, 2, 3, 4, 5, 130, 143)
 _DEBUG = False
 
 
 @app.callback(epilog="Exit codes: 0 ok; 1 a regression (check); 2 bad input; 3 the run diverged (a result); "
-                     "4 the run could not be done (e.g. a controller that cannot act on the plant); 5 an internal error; "
-                     "130 interrupted.")
+                     "4 the run could not be done (e.g. a controller that cannot act on the plant, a plug-in that raises); "
+                     "5 an internal error; 130 interrupted (Ctrl-C); 143 terminated (SIGTERM).")
 def _root(version: bool = typer.Option(False, "--version", help="Print the micbench version and exit.", is_eager=True),
           debug: bool = typer.Option(False, "--debug", help="On an error, also print its traceback.")):
     global _DEBUG
@@ -609,8 +610,9 @@ def compare(
 
 
 def main(argv=None):
-    """Console entry point: micbench errors become one line and exit code 2."""
-    from .errors import MicbenchError
+    """Console entry point: micbench errors become one line and exit code 2 (4 for a plug-in that cannot be run)."""
+    from .errors import MicbenchError, PluginError, one_line
+    from .interrupts import Terminated, install
 
     try:
         # typer >= 0.20 vendors click; its exceptions live there
@@ -618,6 +620,8 @@ def main(argv=None):
     except ImportError:  # pragma: no cover - older typer with a separate click
         from click.exceptions import ClickException
 
+    install()  # a real Ctrl-C or SIGTERM is told from an interrupt a plug-in raises; SIGTERM cleans up as Ctrl-C does
+    _quiet_warnings()
     try:
         code = app(args=argv, standalone_mode=False)
     except MicbenchError as exc:
@@ -625,12 +629,16 @@ def main(argv=None):
             import traceback
 
             traceback.print_exc()
-        typer.echo(f"micbench: error: {exc}", err=True)
+        if isinstance(exc, PluginError):
+            typer.echo(f"micbench: failed: {one_line(exc)}", err=True)
+            sys.exit(EXIT_FAILED)
+        typer.echo(f"micbench: error: {one_line(exc)}", err=True)
         sys.exit(EXIT_BAD_INPUT)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except (typer.Abort, KeyboardInterrupt):
-        code = 130
+    except (typer.Abort, KeyboardInterrupt) as exc:
+        # (click turns Ctrl-C into an abort, the signal's exception its cause)
+        code = EXIT_TERMINATED if isinstance(exc, Terminated) or isinstance(exc.__cause__, Terminated) else EXIT_INTERRUPTED
     except ClickException as exc:  # usage errors: unknown option, missing argument
         exc.show()
         sys.exit(exc.exit_code)
@@ -638,12 +646,30 @@ def main(argv=None):
         if _DEBUG:
             raise
         text = str(exc).strip().splitlines()
-        typer.echo(f"micbench: internal error: {type(exc).__name__}: {text[0] if text else ''} "
+        typer.echo(f"micbench: internal error: {type(exc).__name__}: {one_line(text[0] if text else '')} "
                    "(a bug in micbench or a plug-in; rerun with --debug for the traceback)", err=True)
         sys.exit(EXIT_INTERNAL)
-    if code == 130:  # click turns Ctrl-C into an abort and returns its exit code
-        typer.echo("micbench: interrupted; files already written are complete, none is half-written", err=True)
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        what = "interrupted" if code == EXIT_INTERRUPTED else "terminated (SIGTERM)"
+        typer.echo(f"micbench: {what}; files already written are complete, none is half-written", err=True)
     sys.exit(code if isinstance(code, int) else 0)
+
+
+def _quiet_warnings():
+    """Warnings print as one line each (``micbench: warning: ...``), once per message, never as a stack excerpt."""
+    import warnings
+
+    seen = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        from .errors import one_line
+
+        text = f"micbench: warning: {category.__name__}: {one_line(message, 200)}"
+        if text not in seen:
+            seen.add(text)
+            print(text, file=sys.stderr)
+
+    warnings.showwarning = show
 
 
 if __name__ == "__main__":

@@ -311,7 +311,8 @@ def _execute(task):
 
     signals = {k: np.asarray(res.signals[k]) for k in PLOT_SIGNALS if k in res.signals}
     return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals,
-            "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time), "traceback": ""}
+            "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time),
+            "traceback": res.extras.get("traceback", "")}  # (a plug-in's own exception, which failed the run)
 
 
 def _stability_metrics(res, spec):

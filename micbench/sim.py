@@ -32,13 +32,14 @@ import pinocchio as pin
 
 from .controllers import make_controller
 from .controllers.base import Measurement
-from .errors import ControllerError, EngineError, NumericalError
+from .errors import ControllerError, EngineError, NumericalError, PluginError, one_line
+from .interrupts import plugin_raised
 from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
 from .sensors import SensorModel
 from .task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
 
 __all__ = ["SimulationResult", "simulate", "sense", "control_sample", "integrate_sample", "ControlSample", "build_controller", "guarded_sample",
-           "divergence"]
+           "divergence", "controller_for_run"]
 
 
 @dataclass
@@ -186,15 +187,53 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
 
 
 def guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held):
-    """:func:`control_sample`, or the run's stop: ``(sample, "ok", "")``, ``(None, "diverged", message)`` for a
-    numerical failure (a singular J_C, a non-finite command), ``(None, "failed", message)`` for a controller that
-    cannot act on the plant."""
+    """:func:`control_sample`, or the run's stop: ``(sample, "ok", "", "")``, ``(None, "diverged", message, "")``
+    for a numerical failure (a singular J_C, a non-finite command), ``(None, "failed", message, traceback)`` for a
+    controller that cannot act on the plant or a plug-in whose code raised (its traceback, else "")."""
     try:
-        return control_sample(plant, ctrl, sensors, t, q, v, state, u_held), "ok", ""
+        return control_sample(plant, ctrl, sensors, t, q, v, state, u_held), "ok", "", ""
     except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
-        return None, "diverged", f"diverged at t = {t:.3f} s: {exc}"
+        return None, "diverged", f"diverged at t = {t:.3f} s: {exc}", ""
     except (ControllerError, ValueError) as exc:
-        return None, "failed", f"controller failed at t = {t:.3f} s: {exc}"
+        return None, "failed", f"controller failed at t = {t:.3f} s: {exc}", getattr(ctrl, "traceback", "")
+    except BaseException as exc:
+        # a plug-in's own bug (SystemExit and a KeyboardInterrupt no signal sent included) fails its run honestly;
+        # in micbench's own controllers it is micbench's bug, and a real Ctrl-C stops the run
+        if _is_builtin(ctrl) or not plugin_raised(exc):
+            raise
+        import traceback
+
+        detail = one_line(exc, 200)
+        return (None, "failed", f"controller failed at t = {t:.3f} s: it raised {type(exc).__name__}" + (f": {detail}" if detail else ""),
+                traceback.format_exc())
+
+
+def _is_builtin(ctrl):
+    return type(ctrl).__module__.split(".")[0] == "micbench" and not isinstance(ctrl, _Unbuilt)
+
+
+class _Unbuilt:
+    """Stands in for a plug-in whose own code raised while it was built: its run fails at the first sample, with the reason."""
+
+    uses_estimator = False
+
+    def __init__(self, name, reason, traceback=""):
+        self.name, self.reason, self.traceback = name, reason, traceback
+
+    def initial_state(self, measurement):
+        raise ControllerError(self.reason)
+
+    def step(self, t, measurement, state):
+        raise ControllerError(self.reason)
+
+
+def controller_for_run(scenario, controller, *, source=None):
+    """:func:`build_controller`, or, when a plug-in's own code raises while it is built (:class:`PluginError`),
+    a stand-in whose run is "failed" with that reason: a result with files, not a crash."""
+    try:
+        return build_controller(scenario, controller, source=source)
+    except PluginError as exc:
+        return _Unbuilt(controller, str(exc), getattr(exc, "traceback", ""))
 
 
 def divergence(sim, k, q, v, constraint_error):
@@ -294,10 +333,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         return result
     plant = Plant(scenario)
     plant.check_initial_grasps(source=source)
-    if controller_obj is None:
-        ctrl = build_controller(scenario, controller, source=source)
-    else:
-        ctrl = controller_obj
+    ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     name = getattr(ctrl, "name", controller)
     sim = scenario.simulation
@@ -348,7 +384,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     u_held = np.zeros(ncmd)  # before t = 0 nothing is commanded
     state = state_in = None
     offsets = None
-    status, message = "ok", ""
+    status, message, failure_trace = "ok", "", ""
     model, data = plant.model, plant.data
     ee_frames = plant.frames["ee"]
     ee_p = np.empty((n_arms, 3))
@@ -362,7 +398,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         state_in = state  # the loop's state at t_k: (q, v, controller state, held command[, sensor delay line])
         if sensors.delay:
             sensor_in = sensors.snapshot()  # flattened once, after the loop
-        step, status, message = guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held)
+        step, status, message, failure_trace = guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held)
         if step is None:
             break
         sensed, after, info, u, u_cmd, state = step.sensed, step.after, step.info, step.u, step.u_cmd, step.state
@@ -411,7 +447,8 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     return _result(scenario, plant, name, status, message, record[: k_done + 1], columns, wall_time, k_done, q, v,
                    None if state_in is None else np.array(state_in),
                    sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None, u_held,
-                   tau_names, cmd_names, n_arms, engine="python", engine_note=engine_note)
+                   tau_names, cmd_names, n_arms, engine="python", engine_note=engine_note,
+                   **({"traceback": failure_trace} if failure_trace else {}))
 
 
 def _result(scenario, plant, name, status, message, record, columns, wall_time, k_done, q, v, controller_state, sensor_state,

@@ -73,12 +73,12 @@ def impedance_residual(representation, M_d, K_d, K_p, meas, des, F_gen):
 def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
     """Run one spatial scenario with one controller (see :func:`micbench.sim.simulate`)."""
     from .plant.spatial_plant import SpatialPlant
-    from .sim import SimulationResult, build_controller, divergence, guarded_sample, integrate_sample
+    from .sim import SimulationResult, controller_for_run, divergence, guarded_sample, integrate_sample
     from .task import make_trajectory
 
     plant = SpatialPlant(scenario, source=source)
     plant.check_initial_grasps(source=source)
-    ctrl = controller_obj if controller_obj is not None else build_controller(scenario, controller, source=source)
+    ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     name = getattr(ctrl, "name", controller)
     sim = scenario.simulation
@@ -121,7 +121,7 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
                      else (data.oMf[base_frame].translation.copy(), data.oMf[base_frame].rotation.copy()))
     u_held = np.zeros(plant.nu)
     state = state_in = None
-    status, message = "ok", ""
+    status, message, failure_trace = "ok", "", ""
     sensor_in = None
     wall_start = time.perf_counter()
     k_done = -1
@@ -139,7 +139,7 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
         state_in = state
         if sensors.delay:
             sensor_in = sensors.snapshot()
-        step, status, message = guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held)
+        step, status, message, failure_trace = guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held)
         if step is None:
             break
         sensed, after, info, u, u_cmd, state = step.sensed, step.after, step.info, step.u, step.u_cmd, step.state
@@ -210,4 +210,4 @@ def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progres
                                                    "sensor_state": sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None,
                                                    "u_held": u_held.copy()},
                                     "tau_names": tau_names, "cmd_names": cmd_names, "limits": plant.command_limit.copy(),
-                                    "n_arms": n_arms})
+                                    "n_arms": n_arms, **({"traceback": failure_trace} if failure_trace else {})})

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from micbench.controllers import controller_names, get_controller, register, unregister
-from micbench.controllers.base import grasp_matrix, weighted_pseudoinverse
+from micbench.controllers.base import Controller, grasp_matrix, weighted_pseudoinverse
 from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
 from micbench.errors import RegistrationError
 from micbench.scenario import load_scenario
@@ -128,13 +128,17 @@ def test_registry_errors():
         get_controller("no_such_module:Thing")
 
     @register("test_dummy")
-    class Dummy:
+    class Dummy(Controller):
         pass
 
     try:
         with pytest.raises(RegistrationError, match="already registered"):
             @register("test_dummy")
-            class Other:
+            class Other(Controller):
                 pass
     finally:
         unregister("test_dummy")
+    with pytest.raises(RegistrationError, match="not a Controller subclass"):
+        register("test_not_a_controller")(type("NotAController", (), {}))
+    with pytest.raises(RegistrationError, match="letters, digits"):
+        register("../escape")

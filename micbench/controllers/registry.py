@@ -11,12 +11,20 @@ from __future__ import annotations
 
 import importlib
 import os
+import re
 import sys
 from importlib import metadata
 
-from ..errors import RegistrationError
+from ..errors import PluginError, RegistrationError, one_line, shown
+from ..interrupts import plugin_raised
 
-__all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP"]
+__all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP",
+           "NAME_PATTERN", "PLUGIN_PATTERN", "did_you_mean"]
+
+#: a registered name: it names result folders (results/<scenario>/<name>/), so one safe path component
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,99}$")
+#: ``package.module:Class`` (the class may be nested: ``module:Outer.Inner``), Python identifiers only
+PLUGIN_PATTERN = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
 
 ENTRY_POINT_GROUP = "micbench.controllers"
 _REGISTRY: dict[str, type] = {}
@@ -39,7 +47,12 @@ def register(name):
         If another class already holds ``name``.
     """
 
+    if not isinstance(name, str) or not NAME_PATTERN.match(name):
+        raise RegistrationError(f"controller name {shown(name)} must be 1 to 100 letters, digits, '.', '_' or '-' "
+                                "(it names result folders), not starting with '.' or '-'")
+
     def deco(cls):
+        _check_controller_class(cls, name)
         existing = _REGISTRY.get(name)
         if existing is not None and existing is not cls and (existing.__module__, existing.__qualname__) != (cls.__module__, cls.__qualname__):
             raise RegistrationError(
@@ -71,28 +84,78 @@ def get_controller(name):
         For an unknown name (the message lists the known ones) or a string
         that does not import.
     """
+    if not isinstance(name, str):
+        raise RegistrationError(f"a controller is named by a string, got {shown(name)}")
     if ":" in name:
+        if not PLUGIN_PATTERN.match(name):
+            raise RegistrationError(f"controller {shown(name)}: a plug-in is named 'package.module:Class' "
+                                    "(dotted Python identifiers on both sides of one ':')")
         module, _, attr = name.partition(":")
         # like "python -m", let a module in the current folder be found
         # (console scripts do not put it on sys.path)
         cwd = os.getcwd()
         if cwd not in sys.path:
             sys.path.append(cwd)
-        try:
-            obj = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as exc:
-            raise RegistrationError(f"cannot load controller {name!r}: {exc}") from None
+        obj = _import_attribute(module, attr, name)
+        _check_controller_class(obj, name)
         return obj
     if name not in _REGISTRY:
         ep = _entry_points().get(name)
         if ep is None:
-            raise RegistrationError(f"unknown controller {name!r}; known: {', '.join(controller_names()) or '(none)'}")
+            raise RegistrationError(f"unknown controller {shown(name)}{did_you_mean(name, controller_names())}; "
+                                    f"known: {', '.join(controller_names()) or '(none)'}")
         try:
             cls = ep.load()
-        except Exception as exc:  # a broken plug-in must not look like a micbench crash
-            raise RegistrationError(f"controller {name!r} ({ep.value}) failed to load: {exc}") from None
+        except BaseException as exc:  # a broken plug-in must not look like a micbench crash, nor end the process
+            if not plugin_raised(exc):
+                raise
+            raise RegistrationError(f"controller {name!r} ({ep.value}) failed to load: {type(exc).__name__}: "
+                                    f"{one_line(exc, 200)}") from None
+        _check_controller_class(cls, name)
         _REGISTRY.setdefault(name, cls)
     return _REGISTRY[name]
+
+
+def did_you_mean(name, known):
+    """`` (did you mean 'mic'?)`` for the closest of ``known`` to a mistyped ``name``, or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), list(known), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _import_attribute(module, attr, name):
+    """``module``'s attribute ``attr`` (dotted), importing the module; a module that is not there is bad input,
+    a module whose own code raises (``SystemExit`` included) is a :class:`PluginError`."""
+    try:
+        obj = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        missing = exc.name or ""
+        if missing == module or module.startswith(missing + "."):
+            raise RegistrationError(f"cannot load controller {name!r}: no module named {missing!r}") from None
+        raise PluginError(f"controller {name!r}: importing {module} failed: {type(exc).__name__}: {one_line(exc, 200)}") from None
+    except BaseException as exc:
+        if not plugin_raised(exc):
+            raise  # a real Ctrl-C
+        raise PluginError(f"controller {name!r}: importing {module} raised {type(exc).__name__}"
+                          + (f": {one_line(exc, 200)}" if str(exc) else "")) from None
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise RegistrationError(f"cannot load controller {name!r}: {module} has no attribute {attr!r}") from None
+    return obj
+
+
+def _check_controller_class(obj, name):
+    """Refuse, before anything calls it, an object that is not a subclass of :class:`~micbench.controllers.base.Controller`."""
+    from .base import Controller  # (the bases import numpy and Pinocchio: only once a controller is looked up)
+    from .spatial import SpatialController
+
+    if not (isinstance(obj, type) and issubclass(obj, (Controller, SpatialController))):
+        what = type(obj).__name__ if not isinstance(obj, type) else f"class {obj.__module__}.{obj.__qualname__}"
+        raise RegistrationError(f"controller {shown(name)} is not a Controller subclass (it is a {what}); a controller "
+                                "derives from micbench.controllers.base.Controller")
 
 
 def describe_controllers():
