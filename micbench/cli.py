@@ -57,7 +57,8 @@ def run(
     controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
                                    help="Override a scenario field (repeatable), e.g. --set object.mass=6; values are YAML."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: results/SCENARIO/CONTROLLER/)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Output folder (default: results/SCENARIO/CONTROLLER/): new, "
+                                      "empty or holding a previous run, which the new one replaces whole."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip figure.png (faster)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
     engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it can run the scenario "
@@ -73,28 +74,30 @@ def run(
     could not be done at all, e.g. a controller that cannot act on this
     plant); bad input exits with code 2.
     """
+    from .folders import output_path, run_folder
+    from .report import default_out_dir, format_value, write_run_files
     from .scenario import load_scenario
     from .sim import simulate
 
     scn = load_scenario(scenario, set_)
-    progress = None
-    if not quiet and sys.stderr.isatty():
-        from rich.progress import Progress
+    out_dir = output_path(out) if out is not None else default_out_dir(scn.name, controller)
+    # the folder is claimed (locked, checked writable) before the simulation, and the run swapped in whole after it
+    with run_folder(out_dir) as stage:
+        progress = None
+        if not quiet and sys.stderr.isatty():
+            from rich.progress import Progress
 
-        bar = Progress(transient=True)
-        task = bar.add_task(f"{scn.name} / {controller}", total=scn.simulation.samples + 1)
-        bar.start()
-        progress = lambda k, n: bar.update(task, completed=k)  # noqa: E731
-    try:
-        result = simulate(scn, controller, progress=progress, source=str(scenario), engine=engine)
-    finally:
-        if progress is not None:
-            bar.stop()
-    from .report import default_out_dir, format_value, write_run
-
-    metrics = result.metrics()
-    out_dir = out or default_out_dir(scn.name, controller)
-    write_run(result, out_dir, metrics=metrics, plot=not no_plot, scenario_path=scenario)
+            bar = Progress(transient=True)
+            task = bar.add_task(f"{scn.name} / {controller}", total=scn.simulation.samples + 1)
+            bar.start()
+            progress = lambda k, n: bar.update(task, completed=k)  # noqa: E731
+        try:
+            result = simulate(scn, controller, progress=progress, source=str(scenario), engine=engine)
+        finally:
+            if progress is not None:
+                bar.stop()
+        metrics = result.metrics()
+        write_run_files(result, stage, metrics=metrics, plot=not no_plot, scenario_path=scenario)
     code = {"ok": EXIT_OK, "diverged": EXIT_DIVERGED}.get(result.status, EXIT_FAILED)
     if quiet:
         typer.echo(str(out_dir))
@@ -103,6 +106,7 @@ def run(
             raise typer.Exit(code)
         return
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from .metrics import METRICS
@@ -125,7 +129,9 @@ def run(
     console = Console()
     console.print(table)
     if result.status != "ok":
-        console.print(f"[bold red]{result.message}[/]")
+        console.print(f"[bold red]{escape(result.message)}[/]")
+    elif result.extras.get("warnings"):
+        console.print(escape(f"note: numpy warned during the run: {'; '.join(result.extras['warnings'][:3])}"))
     console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
     if code:
         raise typer.Exit(code)
@@ -135,7 +141,7 @@ def run(
 def summary(
     controllers: List[str] = typer.Argument(None, metavar="[CONTROLLER]...", help="Controllers (default: ic oic mic)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
-    out: Path = typer.Option(Path("results/summary.md"), "--out", "-o", help="The Markdown file (a .csv is written beside it)."),
+    out: str = typer.Option("results/summary.md", "--out", "-o", help="The Markdown file (a .csv is written beside it)."),
 ):
     """Regenerate results/summary.md: every scenario in scenarios/ x every controller, the key metrics.
 
@@ -143,11 +149,14 @@ def summary(
     """
     from .compare import compare as run_compare
     from .compare import scenario_files
+    from .folders import FolderLock, output_file
     from .summary import write_summary
 
-    result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs)
-    for p in write_summary(result, out):
-        typer.echo(str(p))
+    out = output_file(out)
+    with FolderLock(out.parent, what=str(out.parent)):  # (report writes the same tables)
+        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs)
+        for p in write_summary(result, out):
+            typer.echo(str(p))
 
 
 @app.command()
@@ -173,7 +182,7 @@ def stability(
     poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
     sweep: List[str] = typer.Option([], "--sweep", metavar="KEY=START:STOP:COUNT",
                                     help="Sweep one or two keys (KEY[n]=... broadcasts to an n-vector, e.g. impedance.M_d[3]=5:30:6)."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for the sweep's files (default: results/stability/SCENARIO_CONTROLLER/)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for the sweep's files (default: results/stability/SCENARIO_CONTROLLER/)."),
 ):
     """Linearise the sampled closed loop and report its stability.
 
@@ -189,9 +198,11 @@ def stability(
     exactly (the loop is linear), and a one-key sweep prints where the
     verdict changes.
     """
+    from .folders import output_path
     from .scenario import load_scenario
     from .stability import closed_loop, linearize, stability_report
 
+    out = output_path(out) if out is not None else None
     if model not in ("planar", "two-mass"):
         raise _UserError(f"--model: must be planar or two-mass, got {model!r}")
     if model == "two-mass":
@@ -213,13 +224,15 @@ def stability(
         raise _UserError("give a scenario file (e.g. scenarios/impact.yaml), or --model two-mass")
     scn = load_scenario(scenario, set_)
     if sweep:
-        from .report import default_out_dir
+        from .folders import file_group
+        from .report import safe_component
         from .stability import stability_sweep
 
-        table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
-        folder = out or Path("results") / "stability" / f"{scn.name}_{default_out_dir('x', controller).name}"
-        typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
-        written = _write_sweep(table, sweep, folder)
+        folder = out or Path("results") / "stability" / f"{scn.name}_{safe_component(controller)}"
+        with file_group(folder, "sweep") as group:  # claimed before the sweep's runs
+            table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
+            typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+            written = _write_sweep(table, sweep, group)
         typer.echo("wrote " + ", ".join(str(p) for p in written))
         return
     from .stability import equilibrium, saturated_actuators
@@ -243,23 +256,24 @@ def stability(
         _print_poles(stability_report(sys_c, T_c, loop), poles, 0.0)
 
 
-def _write_sweep(table, sweep, folder, *, value="spectral_radius"):
-    """The sweep's CSV and Markdown tables, and for two keys the map, written atomically; returns the paths."""
+def _write_sweep(table, sweep, group, *, value="spectral_radius"):
+    """The sweep's CSV and Markdown tables, and for two keys the map, into a file group (moved in together); the paths."""
     import io
 
-    from .report import atomic_write_bytes, atomic_write_text
     from .stability import parse_sweep, plot_stability_map
 
-    atomic_write_text(folder / "sweep.csv", table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
-    atomic_write_text(folder / "sweep.md", table.to_markdown(index=False, floatfmt=".6g") + "\n")
-    written = [folder / "sweep.csv", folder / "sweep.md"]
+    (group / "sweep.csv").write_text(table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
+    (group / "sweep.md").write_text(table.to_markdown(index=False, floatfmt=".6g") + "\n")
+    names = ["sweep.csv", "sweep.md"]
     if len(sweep) == 2:
         buf = io.BytesIO()
         plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep], value=value).savefig(
             buf, format="png", dpi=110, metadata={"Software": None})
-        atomic_write_bytes(folder / "map.png", buf.getvalue())
-        written.append(folder / "map.png")
-    return written
+        (group / "map.png").write_bytes(buf.getvalue())
+        names.append("map.png")
+    else:
+        group.remove.append("map.png")  # (a previous two-key sweep's map does not belong to this one)
+    return [group.folder / n for n in names]
 
 
 def _print_poles(rep, poles, dt):
@@ -288,20 +302,22 @@ def _two_mass(controller, set_, sweep, out, poles):
     if not sweep:
         _print_poles(two_mass_report(p), poles, p.period)
         return
-    table = two_mass_sweep(sweep, sets)
-    typer.echo(p.describe())
-    typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
-    if len(sweep) == 1:
-        key = table.columns[0]
-        changes = stability_boundary(table, key)
-        for lo, hi, before, after in changes:
-            typer.echo(f"boundary: {before} at {key} = {lo:g}, {after} at {hi:g}")
-        if not changes:
-            typer.echo(f"no change of verdict over the sweep of {key}")
-    folder = out or Path("results") / "stability" / f"two-mass_{controller}"
-    written = _write_sweep(table, sweep, folder, value="spectral_radius" if not p.continuous else "spectral_abscissa")
-    typer.echo("wrote " + ", ".join(str(p_) for p_ in written))
+    from .folders import file_group
 
+    folder = out or Path("results") / "stability" / f"two-mass_{controller}"
+    with file_group(folder, "sweep") as group:  # claimed before the sweep; the files moved in together at the end
+        table = two_mass_sweep(sweep, sets)
+        typer.echo(p.describe())
+        typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+        if len(sweep) == 1:
+            key = table.columns[0]
+            changes = stability_boundary(table, key)
+            for lo, hi, before, after in changes:
+                typer.echo(f"boundary: {before} at {key} = {lo:g}, {after} at {hi:g}")
+            if not changes:
+                typer.echo(f"no change of verdict over the sweep of {key}")
+        written = _write_sweep(table, sweep, group, value="spectral_radius" if not p.continuous else "spectral_abscissa")
+    typer.echo("wrote " + ", ".join(str(p_) for p_ in written))
 
 
 def _scenario_set(quick, where="scenarios"):
@@ -317,7 +333,7 @@ def _scenario_set(quick, where="scenarios"):
 @app.command()
 def report(
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
-    out: Path = typer.Option(Path("results"), "--out", "-o", help="Folder of the committed tables."),
+    out: str = typer.Option("results", "--out", "-o", help="Folder of the committed tables."),
     quick: bool = typer.Option(False, "--quick", help="Only the quick scenario set (impact, rigid_impact, free_motion)."),
     figures: bool = typer.Option(True, "--figures/--no-figures",
                                  help="Also the figures and per-run files (not committed): OUT/compare/ and OUT/impact/mic/."),
@@ -334,23 +350,36 @@ def report(
     targets beside ours). Deterministic to the last printed digit: the same
     code and scenarios give the same files, byte for byte.
     """
+    import contextlib
+
     from .compare import compare as run_compare
+    from .compare import comparison_stem
+    from .folders import FolderLock, file_group, output_path, run_folder
+    from .report import write_run_files
     from .scenario import load_scenario
     from .sim import simulate
     from .summary import write_report
 
-    result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs)
-    impact = None
-    if scenarios == Path("scenarios"):
-        impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
-    for p in write_report(result, impact, out, source=f"{scenarios.as_posix().rstrip('/')}/"):
-        typer.echo(str(p))
+    out = output_path(out)
+    with contextlib.ExitStack() as claimed:
+        # every folder it writes is claimed (locked, checked writable) before the first run
+        claimed.enter_context(FolderLock(out, what=str(out)))
+        with_impact = scenarios == Path("scenarios")
+        if figures:
+            stem = comparison_stem(["ic", "oic", "mic"])
+            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json"))
+            stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
+        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs)
+        impact = None
+        if with_impact:
+            impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
+        for p in write_report(result, impact, out, source=f"{scenarios.as_posix().rstrip('/')}/"):
+            typer.echo(str(p))
+        if figures:
+            written = result.write_files(group)
+            if impact is not None:
+                written += write_run_files(impact, stage, scenario_path="scenarios/impact.yaml")
     if figures:
-        from .report import write_run
-
-        written = result.write(out / "compare")
-        if impact is not None:
-            written += write_run(impact, out / "impact" / "mic", scenario_path="scenarios/impact.yaml")
         typer.echo(f"and {len(written)} figures and run files under {out / 'compare'}" + (f" and {out / 'impact' / 'mic'}" if impact else ""))
 
 
@@ -360,7 +389,7 @@ def check(
     update: bool = typer.Option(False, "--update", help="Write the fresh numbers into the baseline (tolerances kept) instead of gating."),
     quick: bool = typer.Option(False, "--quick", help="Only the baseline's quick scenario set (what .ci/run gates on)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Also write the table of what moved (Markdown) here."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Also write the table of what moved (Markdown) here."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
                                    help="With --update: overrides for every run, stored in the baseline and reused by every check."),
 ):
@@ -374,8 +403,10 @@ def check(
     writes the baseline instead.
     """
     from .compare import compare as run_compare
+    from .folders import output_file
     from .gate import baseline_from, check_against, load_baseline, write_baseline
 
+    out = output_file(out) if out is not None else None
     previous = load_baseline(baseline) if baseline.exists() or not update else None
     files = _scenario_set(quick)
     if previous is not None and quick:
@@ -404,7 +435,7 @@ def check(
 
 @app.command()
 def bench(
-    out: Path = typer.Option(Path("results/bench.md"), "--out", "-o", help="The Markdown report."),
+    out: str = typer.Option("results/bench.md", "--out", "-o", help="The Markdown report."),
     quick: bool = typer.Option(False, "--quick", help="A short smoke run (fewer controllers, scenarios and sizes)."),
     jobs: int = typer.Option(2, "--jobs", "-j", min=1, help="Workers for the timed comparison."),
 ):
@@ -417,7 +448,9 @@ def bench(
     not tests; a full run takes several minutes.
     """
     from .bench import write_bench
+    from .folders import output_file
 
+    out = output_file(out)
     write_bench(out, quick=quick, jobs=jobs, progress=lambda msg: typer.echo(msg, err=True))
     typer.echo(f"wrote {out}")
 
@@ -432,9 +465,14 @@ def sweep(
     random: List[str] = typer.Option([], "--random", "-r", metavar="KEY=DIST(...)",
                                      help="A random key: uniform(a,b), normal(mean,std), loguniform(a,b), choice(v1,...)."),
     samples: int = typer.Option(0, "--samples", "-n", min=0, help="Random draws (per grid point)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the random draws."),
+    seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1, help="Seed of the random draws (0 to 2**63 - 1)."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field under every point."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="The sweep's folder (default: results/sweep/SCENARIO_CONTROLLER/)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="The sweep's folder (default: results/sweep/SCENARIO_CONTROLLER/)."),
+    max_points: int = typer.Option(100_000, "--max-points", min=1,
+                                   help="Refuse, before any run, a sweep of more points than this."),
+    max_memory: float = typer.Option(2.0, "--max-memory", min=0.001, metavar="GIB",
+                                     help="Refuse, before any run, a sweep whose table would take more memory than this "
+                                          "(GiB; about 16 KiB a point)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted sweep: skip its finished points."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Local worker processes (default: the CPU count; 1: in this process)."),
     executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench[dask]')."),
@@ -449,17 +487,26 @@ def sweep(
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from .report import default_out_dir
+    from .folders import output_path
+    from .report import safe_component
     from .scenario import load_scenario
     from .sweep import run_sweep, sweep_points
 
     scn = load_scenario(scenario, set_)
-    points = sweep_points(grid, random, samples=samples, seed=seed)
-    folder = out or Path("results") / "sweep" / f"{scn.name}_{default_out_dir('x', controller).name}"
-    with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True) as bar:
-        task = bar.add_task("points", total=len(points))
+    points = sweep_points(grid, random, samples=samples, seed=seed, max_points=max_points,
+                          max_table_bytes=int(max_memory * 1024**3))
+    folder = output_path(out) if out is not None else Path("results") / "sweep" / f"{scn.name}_{safe_component(controller)}"
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True) as bar:
+        task = bar.add_task("checking points", total=len(points))
+
+        def checking(done, total):
+            bar.update(task, completed=done)
+
+        def progress(done, total):
+            bar.update(task, description="sweep", completed=done)
+
         result = run_sweep(scenario, controller, points, folder, overrides=set_, resume=resume, executor=executor,
-                           jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done))
+                           jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=progress, checking=checking)
     bad = sum(r.get("status") != "ok" for r in result.rows)
     typer.echo(f"{len(result.rows)} points ({bad} not ok) -> {folder / 'sweep.csv'}, {folder / 'sweep.parquet'}")
 
@@ -547,7 +594,7 @@ def compare(
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
                                    help="Override applied to every scenario (repeatable), e.g. --set simulation.duration=2."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
-    out: Path = typer.Option(Path("results/compare"), "--out", "-o", help="Output folder."),
+    out: str = typer.Option("results/compare", "--out", "-o", help="Output folder (it may hold other comparisons)."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip the overlay figures."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the written files."),
 ):
@@ -558,42 +605,52 @@ def compare(
     <A>_vs_<B>.csv/.md/.json and <scenario>_<A>_vs_<B>.png into the output
     folder. A run that diverges or fails is a row saying so; bad input exits
     with code 2 before any run starts. Each run's status and metrics are also
-    saved as it finishes (OUT/runs/), so Ctrl-C keeps every finished run.
+    saved as it finishes (OUT/runs/A_vs_B/), so Ctrl-C keeps every finished run.
+    The files of one comparison are moved in together at the end; a second
+    micbench writing the same comparison meanwhile is refused (exit 2).
     """
     import json
+    import shutil
 
     from .compare import compare as run_compare
-    from .compare import safe_name, scenario_files
+    from .compare import comparison_stem, safe_name, scenario_files
+    from .folders import file_group, output_path
     from .report import _json_clean, atomic_write_text
 
+    out = output_path(out)
     paths = scenario or scenario_files()
-    bar = None
+    stem = comparison_stem(controllers)
+    runs_dir = out / "runs" / stem
 
     def save(rec):
-        atomic_write_text(out / "runs" / f"{safe_name(rec.scenario)}__{safe_name(rec.controller)}.json",
+        atomic_write_text(runs_dir / f"{safe_name(rec.scenario)}__{safe_name(rec.controller)}.json",
                           json.dumps(_json_clean({"scenario": rec.scenario, "controller": rec.controller, "status": rec.status,
                                                   "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
 
-    if not quiet and sys.stderr.isatty():
-        from rich.console import Console as _Console
-        from rich.markup import escape as _escape
-        from rich.progress import Progress
+    # claimed (locked, checked writable) before any run; the previous comparison's saved runs give way to this one's
+    with file_group(out, stem, last=f"{stem}.json") as group:
+        shutil.rmtree(runs_dir, ignore_errors=True)
+        bar = None
+        if not quiet and sys.stderr.isatty():
+            from rich.console import Console as _Console
+            from rich.markup import escape as _escape
+            from rich.progress import Progress
 
-        bar = Progress(console=_Console(stderr=True), transient=True)
-        task = bar.add_task("compare", total=len(paths) * len(controllers))
-        bar.start()
+            bar = Progress(console=_Console(stderr=True), transient=True)
+            task = bar.add_task("compare", total=len(paths) * len(controllers))
+            bar.start()
 
-    def progress(rec, done, total):
-        save(rec)
-        if bar is not None:
-            bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
+        def progress(rec, done, total):
+            save(rec)
+            if bar is not None:
+                bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
 
-    try:
-        result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress)
-    finally:
-        if bar is not None:
-            bar.stop()
-    written = result.write(out, plot=not no_plot)
+        try:
+            result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress)
+        finally:
+            if bar is not None:
+                bar.stop()
+        written = [out / n for n in result.write_files(group, plot=not no_plot)]
     if quiet:
         for p in written:
             typer.echo(str(p))
@@ -639,8 +696,8 @@ def main(argv=None):
     except (typer.Abort, KeyboardInterrupt) as exc:
         # (click turns Ctrl-C into an abort, the signal's exception its cause)
         code = EXIT_TERMINATED if isinstance(exc, Terminated) or isinstance(exc.__cause__, Terminated) else EXIT_INTERRUPTED
-    except ClickException as exc:  # usage errors: unknown option, missing argument
-        exc.show()
+    except ClickException as exc:  # usage errors: unknown option, missing argument, a value out of range: one line
+        typer.echo(f"micbench: error: {one_line(exc.format_message())} (micbench COMMAND --help tells what is allowed)", err=True)
         sys.exit(exc.exit_code)
     except Exception as exc:  # noqa: BLE001 -- a bug: one line, not a traceback, unless --debug
         if _DEBUG:

@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = [
+    "comparison_stem",
     "BETTER",
     "TIE_TOLERANCE",
     "PLOT_SIGNALS",
@@ -122,12 +123,12 @@ def safe_name(name):
     """``name`` with everything but letters, digits, ``.``, ``_`` and ``-`` replaced by ``_``.
 
     ``"my_pkg.mod:MyController"`` becomes ``"my_pkg.mod_MyController"``; a
-    leading dot is replaced too, so no result is a hidden file.
+    leading dot is replaced too, so no result is a hidden file
+    (:func:`micbench.report.safe_component`).
     """
-    out = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name))
-    if out.startswith("."):
-        out = "_" + out[1:]
-    return out or "_"
+    from .report import safe_component
+
+    return safe_component(name)
 
 
 def _lookup(table, metric):
@@ -191,7 +192,8 @@ def scenario_files(directory="scenarios"):
     return files
 
 
-def _stem(controllers):
+def comparison_stem(controllers):
+    """The file stem of a comparison of ``controllers``: ``A_vs_B`` (names made path-safe; hashed when very long)."""
     stem = "_vs_".join(safe_name(c) for c in controllers)
     if len(stem) > 150:  # file names are limited to 255 bytes
         stem = stem[:120] + "_" + hashlib.sha1(stem.encode()).hexdigest()[:12]
@@ -329,12 +331,43 @@ def _stability_metrics(res, spec):
         return {"stable": f"not analysed: {str(exc).splitlines()[0][:60]}", "spectral_radius": None}
 
 
-def _init_worker(sys_path):
-    """Worker initialiser: the parent's import path; Ctrl-C is the parent's to handle."""
+def _init_worker(sys_path, parent_pid=None):
+    """Worker initialiser: the parent's import path; Ctrl-C is the parent's to handle; the worker dies with its parent.
+
+    A parent killed with SIGTERM or SIGKILL cannot stop its workers itself:
+    on Linux the kernel sends each SIGKILL when the parent goes
+    (``PR_SET_PDEATHSIG``); elsewhere a watchdog thread ends the worker once
+    its parent is gone. No orphan keeps computing.
+    """
     import signal
 
     sys.path[:] = sys_path
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(parent_pid)
+
+
+def _die_with_parent(parent_pid):
+    import signal
+    import threading
+
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+            raise OSError("prctl")
+        watch = False
+    except (OSError, AttributeError):
+        watch = True
+    if parent_pid is not None and os.getppid() != parent_pid:  # the parent died before the kernel was told
+        os._exit(1)
+    if watch and parent_pid is not None:
+        def watchdog():
+            while os.getppid() == parent_pid:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watchdog, daemon=True, name="micbench-parent-watchdog").start()
 
 
 # --------------------------------------------------------------------------
@@ -536,7 +569,7 @@ def _run_pool(order, payload, finish, workers, *, target=None):
     sys_path = [os.path.abspath(p) if p == "" or not os.path.isabs(p) else p for p in sys.path]
 
     def new_pool(n):
-        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(sys_path,))
+        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(sys_path, os.getpid()))
 
     def outcome(fut, alone):
         try:
@@ -903,29 +936,55 @@ class ComparisonResult:
     def paths(self, out_dir="results/compare"):
         """The files :meth:`write` writes (figures first), as a dict of kind -> Path or list of Path."""
         out = Path(out_dir)
-        stem = _stem(self.controllers)
+        stem = comparison_stem(self.controllers)
         return {"figures": [out / f"{safe_name(s)}_{stem}.png" for s in self.scenarios],
                 "csv": out / f"{stem}.csv", "md": out / f"{stem}.md", "json": out / f"{stem}.json"}
 
     def write(self, out_dir="results/compare", *, plot=True):
-        """Write the CSV, Markdown and JSON tables and (unless ``plot`` is false) the figures, each atomically.
+        """Write the CSV, Markdown and JSON tables and (unless ``plot`` is false) the figures, as one group.
+
+        The files are staged and moved in together under the comparison's
+        lock (:func:`micbench.folders.file_group`); the JSON, moved in last,
+        lists the others with their SHA-256, and the files of a previous
+        comparison of the same controllers that this one does not rewrite
+        (figures of other scenarios) are removed.
 
         Returns
         -------
         list of Path
         """
-        from .report import atomic_write_bytes, atomic_write_text
+        from .folders import file_group
 
-        p = self.paths(out_dir)
-        written = []
+        stem = comparison_stem(self.controllers)
+        with file_group(out_dir, stem, last=f"{stem}.json") as group:
+            names = self.write_files(group, plot=plot)
+        return [Path(out_dir) / n for n in names]
+
+    def write_files(self, group, *, plot=True):
+        """Write this comparison's files into ``group`` (a :func:`micbench.folders.file_group`); their names, figures first."""
+        import json
+
+        p = self.paths(group.folder)
+        files = {}
+
+        def put(path, data):
+            (group / path.name).write_bytes(data)
+            files[path.name] = hashlib.sha256(data).hexdigest()
+
         if plot:
             for s, path in zip(self.scenarios, p["figures"]):
                 fig = self.figure(s)
                 buf = io.BytesIO()
                 fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-                atomic_write_bytes(path, buf.getvalue())
-                written.append(path)
-        for kind, text in (("csv", self.to_csv()), ("md", self.to_markdown()), ("json", self.to_json())):
-            atomic_write_text(p[kind], text)
-            written.append(p[kind])
-        return written
+                put(path, buf.getvalue())
+        for kind in ("csv", "md"):
+            put(p[kind], (self.to_csv() if kind == "csv" else self.to_markdown()).encode())
+        doc = json.loads(self.to_json())
+        doc["files"] = dict(files)  # (the JSON is moved in last: a reader checks the group against it)
+        put(p["json"], (json.dumps(doc, indent=2) + "\n").encode())
+        try:  # the previous comparison of these controllers: its files that this one does not rewrite go
+            previous = json.loads(p["json"].read_text(encoding="utf-8")).get("files", {})
+            group.remove = [n for n in previous if isinstance(n, str) and n not in files and n == Path(n).name]
+        except (OSError, ValueError, AttributeError, RecursionError):
+            pass
+        return list(files)

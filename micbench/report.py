@@ -1,30 +1,40 @@
-"""Writing results: every file atomically (temporary file, then rename).
+"""Writing results: a run folder as one whole (:mod:`micbench.folders`), every other file atomically.
 
 An interrupted run leaves the previous files or the new ones, never a
-half-written table. Numbers are written with 10 significant digits, so the
+half-written table nor a folder mixing two runs. Numbers are written with 10 significant digits, so the
 same scenario and seed give byte-identical tables.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 
 from . import __version__
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "format_value", "format_rows", "default_out_dir"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "write_run_files", "format_value", "format_rows", "default_out_dir",
+           "safe_component"]
 
 
 def atomic_write_bytes(path, data: bytes):
     """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():
+            raise IsADirectoryError(21, "Is a directory")
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        from .errors import OutputError
+
+        raise OutputError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     try:
         # mkstemp creates the file 0600; give it the permissions a plain open() would
         umask = os.umask(0)
@@ -91,28 +101,55 @@ def format_rows(columns, precision=10):
 
 
 def default_out_dir(scenario_name, controller):
-    """``results/<scenario>/<controller>/`` (a ``module:Class`` name is made path-safe)."""
-    safe = controller.replace(":", "_").replace("/", "_")
-    return Path("results") / scenario_name / safe
+    """``results/<scenario>/<controller>/``, each part one safe path component (a ``module:Class`` name is made one)."""
+    return Path("results") / safe_component(scenario_name) / safe_component(controller)
+
+
+def safe_component(name):
+    """``name`` as one safe path component: everything but letters, digits, ``.``, ``_`` and ``-`` becomes ``_``,
+    and a leading ``.`` or ``-`` too (no hidden file, no option-like name, never ``.`` or ``..``)."""
+    out = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name))
+    if out.startswith((".", "-")):
+        out = "_" + out[1:]
+    return out or "_"
 
 
 def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
-    """Write a run's files into ``out_dir``.
+    """Write a run's files into ``out_dir``, as one whole (:func:`micbench.folders.run_folder`).
 
     Files: ``metrics.json``, ``metrics.csv``, ``timeseries.csv``,
-    ``figure.png`` (unless ``plot`` is false) and ``manifest.json`` (last).
+    ``figure.png`` (unless ``plot`` is false) and ``manifest.json``, which
+    lists the others with their SHA-256. ``out_dir`` is new, empty, or holds
+    a previous run, which this one replaces whole.
 
     Returns
     -------
     list of Path
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = metrics if metrics is not None else result.metrics()
-    written = []
+    from .folders import run_folder
 
-    atomic_write_text(out / "metrics.json", json.dumps(_json_clean(metrics), indent=2) + "\n")
-    written.append(out / "metrics.json")
+    with run_folder(out_dir) as stage:
+        names = write_run_files(result, stage, metrics=metrics, plot=plot, scenario_path=scenario_path)
+    return [Path(out_dir) / n for n in names]
+
+
+def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=None):
+    """Write a run's files into ``folder`` (a staging folder of :func:`micbench.folders.run_folder`); their names.
+
+    ``manifest.json`` is written last and names the SHA-256 of every other file.
+    """
+    folder = Path(folder)
+    metrics = metrics if metrics is not None else result.metrics()
+    files = {}
+
+    def put(name, data):
+        with open(folder / name, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        files[name] = hashlib.sha256(data).hexdigest()
+
+    put("metrics.json", (json.dumps(_json_clean(metrics), indent=2) + "\n").encode())
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -123,20 +160,16 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
         elif isinstance(v, float):
             v = f"{v:.10g}"
         w.writerow([k, "" if v is None else v])
-    atomic_write_text(out / "metrics.csv", buf.getvalue())
-    written.append(out / "metrics.csv")
+    put("metrics.csv", buf.getvalue().encode())
 
     columns = list(result.signals)
-    atomic_write_bytes(out / "timeseries.csv", (",".join(columns) + "\n").encode() + format_rows(
-        [result.signals[c] for c in columns]))
-    written.append(out / "timeseries.csv")
+    put("timeseries.csv", (",".join(columns) + "\n").encode() + format_rows([result.signals[c] for c in columns]))
 
     if plot:
         fig = result.plot()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-        atomic_write_bytes(out / "figure.png", buf.getvalue())
-        written.append(out / "figure.png")
+        put("figure.png", buf.getvalue())
 
     import platform
 
@@ -158,11 +191,14 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
         # which loop ran it (micbench.fastloop), and why not the compiled one when it did not
         "engine": result.extras.get("engine", "python"),
         "engine_note": result.extras.get("engine_note", ""),
+        # floating-point warnings numpy raised during the run (each once): a hint where a run that stopped went wrong
+        "warnings": list(result.extras.get("warnings", [])),
         "python": platform.python_version(),
         "numpy": numpy.__version__,
         "pinocchio": pinocchio.__version__,
-        "files": [p.name for p in written],
+        "files": [*files, "manifest.json"],
+        # every other file of the run, so that a reader can check the folder is one whole run
+        "sha256": dict(files),
     }
-    atomic_write_text(out / "manifest.json", json.dumps(_json_clean(manifest), indent=2) + "\n")
-    written.append(out / "manifest.json")
-    return written
+    put("manifest.json", (json.dumps(_json_clean(manifest), indent=2) + "\n").encode())
+    return list(files)

@@ -46,6 +46,9 @@ __all__ = [
     "SimulationSpec",
     "Scenario",
     "load_scenario",
+    "ScenarioFile",
+    "read_yaml",
+    "read_text_file",
     "scenario_from_dict",
     "apply_overrides",
     "parse_override",
@@ -847,27 +850,46 @@ def load_scenario(path, overrides=()) -> Scenario:
     ScenarioError
         One line naming the file, the field and what is allowed.
     """
-    path = Path(path)
-    source = str(path)
-    raw_text = read_text_file(path)
-    data = read_yaml(raw_text, source=source)
-    if not isinstance(data, dict):
-        raise ScenarioError("must be a YAML mapping of scenario fields", source=source)
-    # the file's stem names the results folder unless the file names it: made a safe path component
-    data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]+", "_", path.stem).lstrip(".-") or "scenario")
-    data = apply_overrides(data, overrides)
-    overridden = [parse_override(o)[0] for o in overrides]
-    if overrides:
-        source = f"{source} (with --set)"
-    try:
-        return scenario_from_dict(data, source=source, root=path.parent)
-    except ScenarioError as exc:
-        line = _line_of(raw_text, exc.field) if exc.field else None
-        touched = exc.field and any(".".join(map(str, p)).startswith(exc.field) or exc.field.startswith(".".join(map(str, p)))
-                                    for p in overridden)
-        if line is None or touched:  # an override's value has no line in the file
-            raise
-        raise ScenarioError(exc.reason, source=f"{source}: line {line}", field=exc.field) from None
+    return ScenarioFile(path).load(overrides)
+
+
+class ScenarioFile:
+    """A scenario file read and parsed once, from which :meth:`load` builds the scenario under any overrides.
+
+    A sweep checks every point's scenario before its first run; this reads
+    the file once for all of them.
+
+    Raises
+    ------
+    ScenarioError
+        The file cannot be read, is not UTF-8 YAML, or is not a mapping.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.source = str(self.path)
+        self.text = read_text_file(self.path)
+        data = read_yaml(self.text, source=self.source)
+        if not isinstance(data, dict):
+            raise ScenarioError("must be a YAML mapping of scenario fields", source=self.source)
+        # the file's stem names the results folder unless the file names it: made a safe path component
+        data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]+", "_", self.path.stem).lstrip(".-") or "scenario")
+        self.data = data
+
+    def load(self, overrides=()) -> Scenario:
+        """The scenario with ``key=value`` overrides applied in order (see :func:`load_scenario`)."""
+        data = apply_overrides(self.data, overrides)
+        overridden = [parse_override(o)[0] for o in overrides]
+        source = f"{self.source} (with --set)" if overrides else self.source
+        try:
+            return scenario_from_dict(data, source=source, root=self.path.parent)
+        except ScenarioError as exc:
+            line = _line_of(self.text, exc.field) if exc.field else None
+            touched = exc.field and any(".".join(map(str, p)).startswith(exc.field) or exc.field.startswith(".".join(map(str, p)))
+                                        for p in overridden)
+            if line is None or touched:  # an override's value has no line in the file
+                raise
+            raise ScenarioError(exc.reason, source=f"{source}: line {line}", field=exc.field) from None
 
 
 def read_text_file(path, *, what="file", max_bytes=MAX_FILE_BYTES):

@@ -319,7 +319,34 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     EngineError
         An unknown ``engine``, or ``engine="compiled"`` where the compiled
         engine cannot run the scenario or is not built (the message says why).
+
+    Notes
+    -----
+    Floating-point warnings raised during the run (numpy's overflow, invalid
+    value, division by zero) do not reach the terminal: they are the run's
+    ``extras["warnings"]`` (each message once), and the reason of a run that
+    stops is followed by the first of them.
     """
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        result = _simulate(scenario, controller, controller_obj=controller_obj, progress=progress, source=source, engine=engine)
+    seen = []
+    for w in caught:
+        text = f"{w.category.__name__}: {w.message}"
+        if issubclass(w.category, RuntimeWarning) and text not in seen:
+            seen.append(text)
+        elif not issubclass(w.category, RuntimeWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)  # (not ours to keep)
+    if seen:
+        result.extras["warnings"] = seen
+        if result.status != "ok":
+            result.message += f" (numpy warned: {one_line(seen[0], 120)})"
+    return result
+
+
+def _simulate(scenario, controller, *, controller_obj, progress, source, engine):
     if engine not in ("auto", "compiled", "python"):
         raise EngineError(f"engine must be one of auto, compiled, python, got {engine!r}")
     if getattr(scenario, "space", "planar") == "spatial":

@@ -488,7 +488,7 @@ def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
                         name=loop.scenario.name, controller=loop.controller_name, at=loop.t0, tolerance=tolerance)
 
 
-def parse_sweep(text):
+def parse_sweep(text, *, source="--sweep"):
     """``"key=start:stop:count"`` (or ``"key[n]=..."`` to broadcast each value to an n-vector).
 
     Returns
@@ -500,41 +500,84 @@ def parse_sweep(text):
     """
     from .errors import ScenarioError
 
-    key, sep, rng = text.partition("=")
-    parts = rng.split(":")
-    if not sep or len(parts) != 3:
-        raise ScenarioError("a sweep must look like key=start:stop:count (e.g. impedance.M_d[3]=5:30:6)", source="--sweep", field=text)
-    try:
-        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-    except ValueError:
-        raise ScenarioError("start and stop must be numbers and count an integer", source="--sweep", field=text) from None
-    if count < 2:
-        raise ScenarioError(f"count must be at least 2, got {count}", source="--sweep", field=text)
-    key, template = override_template(key)
+    key, start, stop, count = parse_sweep_count(text, source=source)
+    key, template = override_template(key, source=source)
     return key, np.linspace(start, stop, count), template
 
 
-def grid_points(specs):
+#: the most values one swept key may take (a grid's size is bounded as a whole by the sweep's --max-points)
+MAX_SWEEP_COUNT = 1_000_000
+
+
+def parse_sweep_count(text, *, source="--sweep"):
+    """``"key=start:stop:count"`` -> ``(key, start, stop, count)``, checked, without making the values.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed spec, non-finite bounds, or a count below 2 or above ``MAX_SWEEP_COUNT``.
+    """
+    from .errors import ScenarioError, one_line
+
+    field = one_line(text, 80)
+    key, sep, rng = text.partition("=")
+    parts = rng.split(":")
+    if not sep or len(parts) != 3 or not key.strip():
+        raise ScenarioError("a sweep must look like key=start:stop:count (e.g. impedance.M_d[3]=5:30:6)", source=source, field=field)
+    try:
+        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise ScenarioError("start and stop must be numbers and count an integer", source=source, field=field) from None
+    if not (np.isfinite(start) and np.isfinite(stop)):
+        raise ScenarioError("start and stop must be finite numbers", source=source, field=field)
+    if not 2 <= count <= MAX_SWEEP_COUNT:
+        raise ScenarioError(f"count must be 2 to {MAX_SWEEP_COUNT}, got {count}", source=source, field=field)
+    return key.strip(), start, stop, count
+
+
+#: the most points of a grid (its product of counts) unless the caller gives another bound
+MAX_GRID_POINTS = 100_000
+
+
+def grid_points(specs, *, max_points=MAX_GRID_POINTS, source="--sweep"):
     """The product grid of ``key=start:stop:count`` specs, in order (the first key slowest).
 
     Returns
     -------
     list of (dict, list)
         Per point: ``{key: value}`` and its ``--set`` overrides.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed spec, or a grid of more than ``max_points`` points
+        (refused before any value is made).
     """
     import itertools
+    import math
 
-    parsed = [parse_sweep(s) for s in specs]
+    from .errors import ScenarioError
+
+    total = math.prod(parse_sweep_count(s, source=source)[3] for s in specs)
+    if total > max_points:
+        raise ScenarioError(f"the grid has {total:,} points, more than the bound of {max_points:,}", source=source)
+    parsed = [parse_sweep(s, source=source) for s in specs]
     return [({key: float(v) for (key, _, _), v in zip(parsed, combo)},
              [template(v) for (_, _, template), v in zip(parsed, combo)])
             for combo in itertools.product(*[values for _, values, _ in parsed])]
 
 
-def override_template(key):
+def override_template(key, *, source="--sweep"):
     """``"a.b"`` or ``"a.b[n]"`` -> ``(key, template)``: value -> the ``--set`` string (an n-vector of it for ``[n]``)."""
+    from .errors import ScenarioError, one_line
+    from .scenario import MAX_LIST
+
     n = None
     if key.endswith("]") and "[" in key:
         key, _, dim = key[:-1].partition("[")
+        if not dim.isdigit() or not 1 <= int(dim) <= MAX_LIST:
+            raise ScenarioError(f"[n] broadcasts to an n-vector, n a whole number 1 to {MAX_LIST}; got [{one_line(dim, 20)}]",
+                                source=source, field=one_line(key, 80))
         n = int(dim)
 
     def template(value):

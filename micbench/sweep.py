@@ -45,28 +45,31 @@ def parse_random(text):
     ScenarioError
         On a malformed spec or impossible parameters (one line, what is allowed).
     """
-    from .errors import ScenarioError
+    from .errors import ScenarioError, one_line, shown
 
+    field = one_line(text, 80)
     key, sep, spec = text.partition("=")
     match = _RANDOM.match(spec) if sep else None
     if not match or not key.strip():
         raise ScenarioError("a random key must look like key=uniform(a,b), normal(mean,std), loguniform(a,b) or "
-                            "choice(v1,v2,...)", source="--random", field=text)
+                            "choice(v1,v2,...)", source="--random", field=field)
     dist, raw = match.group(1), [a.strip() for a in match.group(2).split(",") if a.strip()]
     try:
         args = [float(a) for a in raw]
     except ValueError:
-        raise ScenarioError(f"{dist}'s arguments must be numbers, got {match.group(2)!r}", source="--random", field=text) from None
+        raise ScenarioError(f"{dist}'s arguments must be numbers, got {shown(match.group(2))}", source="--random", field=field) from None
+    if not all(math.isfinite(a) for a in args):
+        raise ScenarioError(f"{dist}'s arguments must be finite numbers", source="--random", field=field)
     if dist in ("uniform", "loguniform", "normal") and len(args) != 2:
-        raise ScenarioError(f"{dist} takes two numbers, got {len(args)}", source="--random", field=text)
+        raise ScenarioError(f"{dist} takes two numbers, got {len(args)}", source="--random", field=field)
     if dist == "choice" and not args:
-        raise ScenarioError("choice takes at least one value", source="--random", field=text)
+        raise ScenarioError("choice takes at least one value", source="--random", field=field)
     if dist == "uniform" and not args[0] < args[1]:
-        raise ScenarioError("uniform(a,b) needs a < b", source="--random", field=text)
+        raise ScenarioError("uniform(a,b) needs a < b", source="--random", field=field)
     if dist == "loguniform" and not 0 < args[0] < args[1]:
-        raise ScenarioError("loguniform(a,b) needs 0 < a < b", source="--random", field=text)
+        raise ScenarioError("loguniform(a,b) needs 0 < a < b", source="--random", field=field)
     if dist == "normal" and not args[1] > 0:
-        raise ScenarioError("normal(mean,std) needs std > 0", source="--random", field=text)
+        raise ScenarioError("normal(mean,std) needs std > 0", source="--random", field=field)
 
     def draw(rng):
         if dist == "uniform":
@@ -79,11 +82,31 @@ def parse_random(text):
 
     from .stability import override_template
 
-    key, template = override_template(key.strip())
+    key, template = override_template(key.strip(), source="--random")
     return key, draw, template
 
 
-def sweep_points(grid=(), random=(), *, samples=0, seed=0):
+#: the default bounds of one sweep: its points, and the memory its table may take (estimated before any run)
+MAX_POINTS = 100_000
+MAX_TABLE_BYTES = 2 * 1024**3
+#: the estimated memory of one row of the table (the point's values and about 150 metrics, as Python objects
+#: and as a DataFrame row), for the bound above
+ROW_BYTES = 16 * 1024
+#: the largest seed numpy takes in one piece
+MAX_SEED = 2**63 - 1
+
+
+def count_points(grid=(), random=(), *, samples=0):
+    """How many points a sweep has, from its specs alone (nothing is drawn or made)."""
+    import math
+
+    from .stability import parse_sweep_count
+
+    n = math.prod(parse_sweep_count(g, source="--grid")[3] for g in grid) if grid else 1
+    return n * (samples if random else 1)
+
+
+def sweep_points(grid=(), random=(), *, samples=0, seed=0, max_points=MAX_POINTS, max_table_bytes=MAX_TABLE_BYTES):
     """Every point of a sweep, in order.
 
     Parameters
@@ -93,27 +116,49 @@ def sweep_points(grid=(), random=(), *, samples=0, seed=0):
     random : sequence of str
         ``key=dist(...)`` specs, drawn ``samples`` times for every grid point.
     samples, seed : int
+    max_points, max_table_bytes : int
+        Bounds checked from the specs before any point is made: the number
+        of points, and the estimated memory of the table (``ROW_BYTES`` a row).
 
     Returns
     -------
     list of (dict, list)
         Per point: ``{key: value}`` and its ``--set`` overrides.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed spec, a seed or sample count out of range, or a sweep
+        beyond a bound (the message gives the count and the bound).
     """
     from .errors import ScenarioError
-    from .stability import grid_points, parse_sweep
+    from .stability import grid_points, parse_sweep_count
 
-    grid_keys = [parse_sweep(g)[0] for g in grid]
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ScenarioError(f"must be a whole number 0 to 2**63 - 1, got {seed!r}", source="--seed")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+        raise ScenarioError(f"must be a whole number >= 0, got {samples!r}", source="--samples")
+    grid_keys = [parse_sweep_count(g, source="--grid")[0] for g in grid]
     draws = [parse_random(r) for r in random]
     if draws and samples < 1:
         raise ScenarioError("random keys need --samples N (N >= 1)", source="--samples")
+    if samples and not draws:
+        raise ScenarioError("--samples draws the --random keys; give at least one", source="--samples")
     if not grid_keys and not draws:
         raise ScenarioError("give at least one --grid or --random key", source="micbench sweep")
-    keys = grid_keys + [d[0] for d in draws]
+    keys = [k.split("[")[0] for k in grid_keys] + [d[0] for d in draws]
     if len(set(keys)) != len(keys):
         raise ScenarioError("a key is swept twice", source="micbench sweep", field=", ".join(keys))
+    total = count_points(grid, random, samples=samples)
+    if total > max_points:
+        raise ScenarioError(f"the sweep has {total:,} points, more than the bound of {max_points:,} (--max-points)",
+                            source="micbench sweep")
+    if total * ROW_BYTES > max_table_bytes:
+        raise ScenarioError(f"the sweep's table of {total:,} rows would take about {total * ROW_BYTES / 1024**3:.3g} GiB, more "
+                            f"than the bound of {max_table_bytes / 1024**3:.3g} GiB (--max-memory)", source="micbench sweep")
     rng = np.random.default_rng(seed)
     points = []
-    for grid_values, grid_sets in grid_points(grid):
+    for grid_values, grid_sets in grid_points(grid, max_points=max_points, source="--grid"):
         for _ in range(samples if draws else 1):
             values, sets = dict(grid_values), list(grid_sets)
             for key, draw, template in draws:
@@ -181,7 +226,7 @@ def _write_table(folder, rows):
 
 
 def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=False, executor="local", jobs=1,
-              scheduler=None, progress=None):
+              scheduler=None, progress=None, checking=None):
     """Run ``points`` (from :func:`sweep_points`) and write the table.
 
     Parameters
@@ -203,6 +248,9 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         The Dask scheduler's address (``executor="dask"``).
     progress : callable, optional
         ``progress(done, total)`` after each point.
+    checking : callable, optional
+        ``checking(done, total)`` while every point's scenario and controller
+        configuration is checked, before the first run.
 
     Returns
     -------
@@ -210,24 +258,40 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         ``interrupted`` is never True here: Ctrl-C writes the table of the
         finished points and re-raises ``KeyboardInterrupt``.
     """
-    from .controllers import get_controller
-    from .errors import ScenarioError
+    from .folders import claim_folder
+
+    with claim_folder(out, what=str(out)):  # locked and checked writable before the first point is even checked
+        return _run_sweep(scenario_path, controller, points, Path(out), overrides=overrides, resume=resume, executor=executor,
+                          jobs=jobs, scheduler=scheduler, progress=progress, checking=checking)
+
+
+def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, executor, jobs, scheduler, progress, checking):
+    from .controllers import get_controller, make_controller
+    from .errors import ControllerError, ScenarioError, one_line
     from .report import atomic_write_text
-    from .scenario import load_scenario
+    from .scenario import ScenarioFile
 
     if executor not in EXECUTORS:
         raise ScenarioError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", source="--executor")
     if executor == "dask" and not scheduler:
         raise ScenarioError("the dask executor needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)", source="--scheduler")
-    base = load_scenario(scenario_path, overrides)  # ScenarioError on bad input, before any run
-    get_controller(controller)  # RegistrationError on an unknown controller
-    folder = Path(out)
+    source = ScenarioFile(scenario_path)
+    base = source.load(overrides)  # ScenarioError on bad input, before any run
+    get_controller(controller)  # RegistrationError on an unknown controller or a non-controller
     point_dir = folder / "points"
     plan = []
     for i, (values, sets) in enumerate(points):
         full = list(overrides) + list(sets)
-        load_scenario(scenario_path, full)  # every point's input checked before the first run
+        scn = source.load(full)  # every point's input checked before the first run ...
+        try:  # ... and its controller's configuration (gains, impedance, grasps) as the controller reads it
+            make_controller(controller, scn, source=str(scenario_path))
+        except ControllerError:
+            pass  # (a controller that cannot act on this plant: a result of the run, its row says "failed")
+        except ScenarioError as exc:
+            raise ScenarioError(exc.reason, source=f"{exc.source}, point {i} ({one_line(', '.join(sets), 120)})", field=exc.field) from None
         plan.append((i, values, full, _fingerprint(base.content_hash(), controller, full)))
+        if checking is not None and (i % 100 == 99 or i == len(points) - 1):
+            checking(i + 1, len(points))
 
     finished = {}
     existing = sorted(point_dir.glob("*.json")) if point_dir.exists() else []
@@ -235,9 +299,9 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         raise ScenarioError(f"holds {len(existing)} finished points of a sweep; add --resume to continue it or give "
                             "another --out", source=str(folder))
     for path in existing:
-        rec = json.loads(path.read_text())
-        i = rec.get("point")
-        if not isinstance(i, int) or i >= len(plan) or rec.get("fingerprint") != plan[i][3]:
+        rec = _read_point(path)
+        i = rec["point"]
+        if i >= len(plan) or rec.get("fingerprint") != plan[i][3]:
             raise ScenarioError(f"{path.name} belongs to a different sweep (other keys, values, scenario or controller); "
                                 "give another --out", source=str(folder))
         finished[i] = rec["row"]
@@ -276,6 +340,22 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
     rows = [finished[i] for i in sorted(finished)]
     _write_table(folder, rows)
     return SweepResult(rows, total, folder)
+
+
+def _read_point(path):
+    """A finished point's record, or a :class:`ScenarioError` naming the file (corrupt, foreign or not JSON)."""
+    from .errors import ScenarioError, one_line
+
+    try:
+        rec = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ScenarioError(f"is not a finished point of a micbench sweep ({type(exc).__name__}: {one_line(exc, 80)}); "
+                            "remove it or give another --out", source=str(path)) from None
+    if not (isinstance(rec, dict) and isinstance(rec.get("point"), int) and not isinstance(rec.get("point"), bool)
+            and rec["point"] >= 0 and isinstance(rec.get("row"), dict) and isinstance(rec.get("fingerprint"), str)):
+        raise ScenarioError("is not a finished point of a micbench sweep (no point, fingerprint and row); remove it or "
+                            "give another --out", source=str(path))
+    return rec
 
 
 def _json_default(value):

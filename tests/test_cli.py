@@ -168,9 +168,9 @@ def test_ctrl_c_during_compare_keeps_the_finished_runs(tmp_path):
     cmd = [sys.executable, "-m", "micbench.cli", "compare", "mic", "ic", "--scenario", "scenarios/impact.yaml",
            "--scenario", "scenarios/free_motion.yaml", "--set", "simulation.duration=60", "--jobs", "1", "--no-plot",
            "--out", str(out)]
-    code, err = _interrupt(cmd, lambda: len(list((out / "runs").glob("*.json"))) >= 1)
+    code, err = _interrupt(cmd, lambda: len(list((out / "runs" / "mic_vs_ic").glob("*.json"))) >= 1)
     assert code == 130, err
-    runs = sorted((out / "runs").glob("*.json"))
+    runs = sorted((out / "runs" / "mic_vs_ic").glob("*.json"))
     assert 1 <= len(runs) < 4
     for r in runs:
         assert json.loads(r.read_text())["status"] == "ok"

@@ -110,8 +110,8 @@ def test_cli_writes_every_file(cli_run):
     out, stem = cli_run.out, cli_run.stem
     names = sorted(p.name for p in out.iterdir() if p.name != "runs")
     assert names == sorted([f"{stem}.csv", f"{stem}.md", f"{stem}.json", f"impact_{stem}.png"])
-    saved = sorted(p.name for p in (out / "runs").iterdir())  # each run, saved as it finished
-    assert len(saved) == 2 and all(json.loads((out / "runs" / n).read_text())["status"] == "ok" for n in saved)
+    saved = sorted(p.name for p in (out / "runs" / stem).iterdir())  # each run, saved as it finished, per comparison
+    assert len(saved) == 2 and all(json.loads((out / "runs" / stem / n).read_text())["status"] == "ok" for n in saved)
     assert not any(":" in n for n in names)
     for n in names:
         assert (out / n).stat().st_size > 0, n
