@@ -527,17 +527,18 @@ def list_():
     for row in describe_controllers():
         table.add_row(*row)
     console.print(table)
-    import yaml
+    from .errors import ScenarioError, one_line
+    from .scenario import read_text_file, read_yaml
 
     table = Table(title="scenarios (scenarios/)")
     table.add_column("file")
     table.add_column("description")
     for path in sorted(Path("scenarios").glob("*.yaml")) + sorted(Path("scenarios/spatial").glob("*.yaml")):
         try:
-            data = yaml.safe_load(path.read_text()) or {}
-            desc = str(data.get("description", "")) if isinstance(data, dict) else "(not a mapping)"
-        except yaml.YAMLError:
-            desc = "(not valid YAML)"
+            data = read_yaml(read_text_file(path), source=str(path)) or {}
+            desc = one_line(data.get("description", ""), 200) if isinstance(data, dict) else "(not a mapping)"
+        except ScenarioError as exc:
+            desc = f"(not a scenario: {one_line(exc.reason, 80)})"
         table.add_row(str(path), desc)
     console.print(table)
     from . import fastloop
@@ -669,7 +670,7 @@ def compare(
 def main(argv=None):
     """Console entry point: micbench errors become one line and exit code 2 (4 for a plug-in that cannot be run)."""
     from .errors import MicbenchError, PluginError, one_line
-    from .interrupts import Terminated, install
+    from .interrupts import Terminated, install, last_signal
 
     try:
         # typer >= 0.20 vendors click; its exceptions live there
@@ -677,7 +678,15 @@ def main(argv=None):
     except ImportError:  # pragma: no cover - older typer with a separate click
         from click.exceptions import ClickException
 
-    install()  # a real Ctrl-C or SIGTERM is told from an interrupt a plug-in raises; SIGTERM cleans up as Ctrl-C does
+    import signal
+
+    # a real Ctrl-C or SIGTERM is told from an interrupt a plug-in raises; SIGTERM cleans up as Ctrl-C does. Called
+    # in a process of its own (argv None) the command's end ignores late signals; called in-process (tests) it
+    # puts the caller's handlers back
+    import warnings
+
+    previous = None if argv is None else (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM), warnings.showwarning)
+    install()
     _quiet_warnings()
     try:
         code = app(args=argv, standalone_mode=False)
@@ -688,28 +697,47 @@ def main(argv=None):
             traceback.print_exc()
         if isinstance(exc, PluginError):
             typer.echo(f"micbench: failed: {one_line(exc)}", err=True)
-            sys.exit(EXIT_FAILED)
+            _exit(previous, EXIT_FAILED)
         typer.echo(f"micbench: error: {one_line(exc)}", err=True)
-        sys.exit(EXIT_BAD_INPUT)
+        _exit(previous, EXIT_BAD_INPUT)
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+        _exit(previous, exc.exit_code)
     except (typer.Abort, KeyboardInterrupt) as exc:
         # (click turns Ctrl-C into an abort, the signal's exception its cause)
         code = EXIT_TERMINATED if isinstance(exc, Terminated) or isinstance(exc.__cause__, Terminated) else EXIT_INTERRUPTED
     except ClickException as exc:  # usage errors: unknown option, missing argument, a value out of range: one line
         typer.echo(f"micbench: error: {one_line(exc.format_message())} (micbench COMMAND --help tells what is allowed)", err=True)
-        sys.exit(exc.exit_code)
+        _exit(previous, exc.exit_code)
     except Exception as exc:  # noqa: BLE001 -- a bug: one line, not a traceback, unless --debug
         if _DEBUG:
             raise
         text = str(exc).strip().splitlines()
         typer.echo(f"micbench: internal error: {type(exc).__name__}: {one_line(text[0] if text else '')} "
                    "(a bug in micbench or a plug-in; rerun with --debug for the traceback)", err=True)
-        sys.exit(EXIT_INTERNAL)
+        _exit(previous, EXIT_INTERNAL)
+    if code == EXIT_INTERRUPTED and last_signal() == signal.SIGTERM:  # (typer reports any interrupt as 130)
+        code = EXIT_TERMINATED
     if code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
         what = "interrupted" if code == EXIT_INTERRUPTED else "terminated (SIGTERM)"
         typer.echo(f"micbench: {what}; files already written are complete, none is half-written", err=True)
-    sys.exit(code if isinstance(code, int) else 0)
+    _exit(previous, code if isinstance(code, int) else 0)
+
+
+def _exit(previous, code):
+    """Exit with ``code``: the command is over, so a signal arriving during the interpreter's shutdown changes nothing."""
+    import signal
+
+    if previous is None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    else:
+        import warnings
+
+        from .interrupts import uninstall
+
+        uninstall(*previous[:2])
+        warnings.showwarning = previous[2]
+    sys.exit(code)
 
 
 def _quiet_warnings():

@@ -45,6 +45,18 @@ STAGING = ".staging-"
 MANIFEST = "manifest.json"
 
 
+def _user_path(value, option, kind):
+    """``value`` as a :class:`Path` and resolved; the empty string and system paths (/proc, /sys, /dev) refused."""
+    text = os.fspath(value) if value is not None else ""
+    if not str(text).strip():
+        raise OutputError(f"{option}: give a {kind}, got {shown(text)}")
+    path = Path(text)
+    resolved = path.resolve()
+    if resolved.parts[:2] in (("/", "proc"), ("/", "sys"), ("/", "dev")):
+        raise OutputError(f"{option}: {resolved} is a system path (/proc, /sys, /dev), not a {kind} for results")
+    return path, resolved
+
+
 def output_path(value, *, option="--out"):
     """A user's output path as a :class:`Path`, refusing what cannot name an output folder.
 
@@ -56,17 +68,11 @@ def output_path(value, *, option="--out"):
     ------
     OutputError
     """
-    text = os.fspath(value) if value is not None else ""
-    if not str(text).strip():
-        raise OutputError(f"{option}: give a folder, got {shown(text)}")
-    path = Path(text)
-    resolved = path.resolve()
+    path, resolved = _user_path(value, option, "folder")
     cwd = Path.cwd().resolve()
     if resolved == cwd or resolved in cwd.parents:
-        raise OutputError(f"{option}: {shown(str(text))} is the current folder or holds it; give a folder of its own "
+        raise OutputError(f"{option}: {shown(str(value))} is the current folder or holds it; give a folder of its own "
                           "(e.g. results/my_run)")
-    if resolved.parts[:2] in (("/", "proc"), ("/", "sys"), ("/", "dev")):
-        raise OutputError(f"{option}: {resolved} is a system path (/proc, /sys, /dev), not a folder for results")
     return path
 
 
@@ -77,15 +83,9 @@ def output_file(value, *, option="--out"):
     ------
     OutputError
     """
-    text = os.fspath(value) if value is not None else ""
-    if not str(text).strip():
-        raise OutputError(f"{option}: give a file, got {shown(text)}")
-    path = Path(text)
-    resolved = path.resolve()
-    if resolved.parts[:2] in (("/", "proc"), ("/", "sys"), ("/", "dev")):
-        raise OutputError(f"{option}: {resolved} is a system path (/proc, /sys, /dev), not a file for results")
+    path, _ = _user_path(value, option, "file")
     if path.is_dir():
-        raise OutputError(f"{option}: {text} is a folder; give a file name")
+        raise OutputError(f"{option}: {path} is a folder; give a file name")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

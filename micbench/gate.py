@@ -73,14 +73,18 @@ def baseline_from(result, *, previous=None, overrides=()):
 def load_baseline(path):
     """Read a baseline file; a one-line :class:`~micbench.errors.ScenarioError` if it is missing or malformed."""
     from .errors import ScenarioError
+    from .scenario import read_text_file
 
     path = Path(path)
+    if not path.exists():
+        raise ScenarioError("no such baseline; create it with `micbench check --update`", source=str(path))
+    text = read_text_file(path, what="baseline", max_bytes=100_000_000)  # (UTF-8 text, named errors)
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError("no such baseline; create it with `micbench check --update`", source=str(path)) from None
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ScenarioError(f"not valid JSON ({exc.msg} at line {exc.lineno})", source=str(path)) from None
+    except RecursionError:
+        raise ScenarioError("not a baseline: JSON nested too deeply", source=str(path)) from None
     if not isinstance(data, dict) or not isinstance(data.get("runs"), dict):
         raise ScenarioError("must be a JSON object with a 'runs' mapping", source=str(path), field="runs")
     tol = data.get("tolerances", {})

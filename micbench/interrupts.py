@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import signal
 
-__all__ = ["Terminated", "install", "is_real_interrupt", "plugin_raised"]
+__all__ = ["Terminated", "install", "uninstall", "is_real_interrupt", "plugin_raised", "last_signal"]
 
 
 class Terminated(KeyboardInterrupt):
@@ -38,6 +38,20 @@ def install():
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
     _installed = True
+
+
+def uninstall(sigint_handler=signal.default_int_handler, sigterm_handler=signal.SIG_DFL):
+    """Undo :func:`install`, putting the given handlers back (for a caller that ran the command line in-process)."""
+    global _installed
+    signal.signal(signal.SIGINT, sigint_handler)
+    signal.signal(signal.SIGTERM, sigterm_handler)
+    _installed = False
+    _received.clear()
+
+
+def last_signal():
+    """The last SIGINT or SIGTERM delivered since :func:`install`, or None."""
+    return _received[-1] if _received else None
 
 
 def is_real_interrupt(exc):

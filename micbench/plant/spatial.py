@@ -150,12 +150,41 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         When the file cannot be parsed, has a joint that is not revolute, or
         has no link ``ee_link``.
     """
-    from ..errors import ScenarioError
+    import xml.etree.ElementTree as ElementTree
 
+    from ..errors import ScenarioError
+    from ..scenario import read_text_file
+
+    # checked here first: UTF-8 XML whose root is <robot> (urdfdom would print its own parse errors, lines of them,
+    # straight to the terminal before failing)
+    text = read_text_file(urdf_path, what="URDF file", max_bytes=10_000_000)
     try:
-        arm = pin.buildModelFromUrdf(str(urdf_path))
-    except (RuntimeError, ValueError) as exc:
-        raise ScenarioError(f"not a URDF Pinocchio can read ({str(exc).splitlines()[0][:120]})", source=str(urdf_path)) from None
+        root = ElementTree.fromstring(text)
+    except (ElementTree.ParseError, ValueError, RecursionError) as exc:
+        raise ScenarioError(f"not a URDF file: not well-formed XML ({str(exc).splitlines()[0][:100]})", source=str(urdf_path)) from None
+    if root.tag != "robot":
+        raise ScenarioError(f"not a URDF file: its root element is <{root.tag[:40]}>, not <robot>", source=str(urdf_path))
+    import os
+    import tempfile
+
+    # urdfdom writes its diagnostics to the process's stderr: they are caught here, and the first becomes the reason
+    with tempfile.TemporaryFile() as caught:
+        saved = os.dup(2)
+        try:
+            os.dup2(caught.fileno(), 2)
+            try:
+                arm = pin.buildModelFromUrdf(str(urdf_path))
+                error = None
+            except (RuntimeError, ValueError) as exc:
+                error = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        caught.seek(0)
+        said = [line.strip() for line in caught.read().decode(errors="replace").splitlines() if line.strip()]
+    if error is not None:
+        detail = said[0].removeprefix("Error:").strip() if said else str(error).splitlines()[0]
+        raise ScenarioError(f"not a URDF Pinocchio can read ({detail[:120]})", source=str(urdf_path)) from None
     for j in range(1, arm.njoints):
         if arm.joints[j].shortname() not in ("JointModelRZ", "JointModelRX", "JointModelRY", "JointModelRevoluteUnaligned"):
             raise ScenarioError(f"joint {arm.names[j]!r} is {arm.joints[j].shortname()}; micbench arms are revolute chains",
