@@ -149,14 +149,15 @@ def summary(
     """
     from .compare import compare as run_compare
     from .compare import scenario_files
-    from .folders import FolderLock, output_file
+    from .folders import file_group, output_file
     from .summary import write_summary
 
     out = output_file(out)
-    with FolderLock(out.parent, what=str(out.parent)):  # (report writes the same tables)
+    with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
         result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs)
-        for p in write_summary(result, out):
-            typer.echo(str(p))
+        written = [out.parent / p.name for p in write_summary(result, tables / out.name)]
+    for p in written:
+        typer.echo(str(p))
 
 
 @app.command()
@@ -354,7 +355,7 @@ def report(
 
     from .compare import compare as run_compare
     from .compare import comparison_stem
-    from .folders import FolderLock, file_group, output_path, run_folder
+    from .folders import file_group, output_path, run_folder
     from .report import write_run_files
     from .scenario import load_scenario
     from .sim import simulate
@@ -363,7 +364,7 @@ def report(
     out = output_path(out)
     with contextlib.ExitStack() as claimed:
         # every folder it writes is claimed (locked, checked writable) before the first run
-        claimed.enter_context(FolderLock(out, what=str(out)))
+        tables = claimed.enter_context(file_group(out, "tables", what=str(out)))  # (the tables are moved in together)
         with_impact = scenarios == Path("scenarios")
         if figures:
             stem = comparison_stem(["ic", "oic", "mic"])
@@ -373,8 +374,8 @@ def report(
         impact = None
         if with_impact:
             impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
-        for p in write_report(result, impact, out, source=f"{scenarios.as_posix().rstrip('/')}/"):
-            typer.echo(str(p))
+        for p in write_report(result, impact, tables.staging, source=f"{scenarios.as_posix().rstrip('/')}/"):
+            typer.echo(str(out / p.name))
         if figures:
             written = result.write_files(group)
             if impact is not None:
