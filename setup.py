@@ -1,4 +1,4 @@
-"""Builds micbench's compiled engine (micbench/_engine.cpp); everything else is in pyproject.toml.
+"""Builds micbench's compiled engine (micbench/engine/_engine.cpp); everything else is in pyproject.toml.
 
 The engine is C++ on Pinocchio's header-only algorithms, bound with pybind11.
 The headers come from the build environment (pyproject's build-system
@@ -7,7 +7,7 @@ prefix, Eigen's from ``cmeel-eigen``. Nothing links to a Pinocchio library,
 so the extension does not depend on the ABI of the installed ``pin``.
 
 The extension is optional: without a C++17 compiler the install goes on and
-``micbench.fastloop.available()`` is False (every run then takes the Python
+``micbench.engine.compiled.available()`` is False (every run then takes the Python
 engine, and ``micbench bench`` says so).
 """
 
@@ -40,10 +40,10 @@ def _cmeel_include():
 
 #: the Python code the compiled engine mirrors (micbench/fastloop.py): their hashes are built into it, and
 #: micbench refuses the compiled engine when one of these files has changed since (rebuild: pip install -e .)
-MIRRORED_SOURCES = ["micbench/sim.py", "micbench/plant/model.py", "micbench/controllers/base.py",
+MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/plant/model.py", "micbench/controllers/base.py",
                     "micbench/controllers/mic.py", "micbench/controllers/oic.py", "micbench/controllers/ic.py",
-                    "micbench/controllers/estimators.py", "micbench/task.py", "micbench/_linalg.py",
-                    "micbench/sensors.py"]
+                    "micbench/controllers/estimators.py", "micbench/controllers/task.py", "micbench/linalg.py",
+                    "micbench/sim/sensors.py"]
 
 
 def _mirrored_hashes():
@@ -59,8 +59,8 @@ include = _cmeel_include()
 ext_modules = []
 if include is not None:
     ext_modules.append(Pybind11Extension(
-        "micbench._engine",
-        ["micbench/_engine.cpp"],
+        "micbench.engine._engine",
+        ["micbench/engine/_engine.cpp"],
         include_dirs=[include, os.path.join(include, "eigen3")],
         # Pinocchio's own interface definitions (its CMake target's), without template instantiation: header-only
         define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),

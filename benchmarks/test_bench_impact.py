@@ -13,10 +13,10 @@ the compiled engine (the default) and on the Python one.
 
 import pytest
 
-from micbench.bench import one_core
+from benchmarks.bench import one_core
 from micbench.cli import main
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 SCENARIO = "scenarios/impact.yaml"
 

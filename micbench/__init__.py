@@ -21,10 +21,10 @@ __all__ = [
 ]
 
 _LAZY = {
-    "load_scenario": "micbench.scenario",
-    "Scenario": "micbench.scenario",
-    "simulate": "micbench.sim",
-    "SimulationResult": "micbench.sim",
+    "load_scenario": "micbench.scenario.schema",
+    "Scenario": "micbench.scenario.schema",
+    "simulate": "micbench.sim.loop",
+    "SimulationResult": "micbench.sim.loop",
     "Plant": "micbench.plant",
     "ScenarioError": "micbench.errors",
     "RegistrationError": "micbench.errors",

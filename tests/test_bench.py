@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from micbench.bench import generated_scenario, scaling, step_cost
-from micbench.sim import simulate
+from benchmarks.bench import generated_scenario, scaling, step_cost
+from micbench.sim.loop import simulate
 
 
 @pytest.mark.parametrize("arms", [2, 3, 4])
@@ -29,7 +29,7 @@ def test_step_cost_splits_plant_and_controller():
 
 
 def test_step_cost_runs_on_a_spatial_scenario():
-    from micbench.scenario import load_scenario
+    from micbench.scenario.schema import load_scenario
 
     cost = step_cost(load_scenario("scenarios/spatial/spatial_impact.yaml"), "mic", samples=5, repeats=1)
     assert cost["samples"] == 5 and cost["plant"] > 0 and cost["controller"] > 0

@@ -10,8 +10,8 @@ from functools import lru_cache
 
 import pytest
 
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 
 @lru_cache(maxsize=None)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 NO_SATURATION = [f"arms.{a}.links.{k}.torque_limit=1e4" for a in (0, 1) for k in (0, 1)]
 

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from micbench.conformance import check_controller
+from micbench.studies.conformance import check_controller
 from micbench.controllers import controller_names, get_controller, register, unregister
 from micbench.controllers.base import Controller
 
@@ -93,7 +93,7 @@ def test_wrong_shape_is_caught():
 def test_plugin_options_by_module_string_in_yaml(tmp_path):
     import yaml
 
-    from micbench.scenario import scenario_from_dict
+    from micbench.scenario.schema import scenario_from_dict
 
     raw = yaml.safe_load(open("scenarios/impact.yaml"))
     raw["controllers"][EXAMPLE] = {"K_p": 123.0}

@@ -7,8 +7,8 @@ from micbench.controllers import controller_names, get_controller, register, unr
 from micbench.controllers.base import Controller, grasp_matrix, weighted_pseudoinverse
 from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
 from micbench.errors import RegistrationError
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 M = np.diag([3.0, 3.0, 0.5])
 ZERO = np.zeros(3)

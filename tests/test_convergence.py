@@ -2,9 +2,9 @@
 
 import pytest
 
-from micbench.metrics import HEADLINE_METRICS
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.analysis.metrics import HEADLINE_METRICS
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 
 def test_halving_the_step_changes_no_headline_metric():

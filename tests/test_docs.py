@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from micbench.metrics import METRICS, metrics_markdown
+from micbench.analysis.metrics import METRICS, metrics_markdown
 
 
 def test_readme_metric_table_is_generated():
@@ -27,7 +27,7 @@ def test_readme_example_controller_is_the_tested_file():
 
 
 def test_readme_two_mass_study_table_is_the_generated_one():
-    from micbench.twomass import two_mass_study
+    from micbench.analysis.twomass import two_mass_study
 
     table = two_mass_study().to_markdown(index=False)
     readme = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()

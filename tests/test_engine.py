@@ -1,4 +1,4 @@
-"""The compiled engine (micbench/_engine.cpp, micbench.fastloop) against the Python loop.
+"""The compiled engine (micbench/engine/_engine.cpp, micbench.engine.compiled) against the Python loop.
 
 The two engines run the same loop with the same Pinocchio algorithms; what
 may differ is the order of floating-point operations (Eigen's products and
@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from micbench import fastloop
-from micbench.compare import scenario_files
+from micbench.engine import compiled as fastloop
+from micbench.studies.compare import scenario_files
 from micbench.errors import EngineError
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = [Path(p) for p in scenario_files(str(ROOT / "scenarios"))]
@@ -37,7 +37,7 @@ def test_an_engine_built_from_other_sources_is_refused():
     def digest(rel):
         return hashlib.sha256((ROOT / rel).read_bytes()).hexdigest()[:16]
 
-    same = f"micbench/sim.py={digest('micbench/sim.py')}"
+    same = f"micbench/sim/loop.py={digest('micbench/sim/loop.py')}"
     assert fastloop.stale_sources(same) == []
     edited = f"{same};micbench/controllers/mic.py={'0' * 16};micbench/gone.py=0123456789abcdef"
     assert fastloop.stale_sources(edited) == ["micbench/controllers/mic.py", "micbench/gone.py"]
@@ -70,7 +70,7 @@ def assert_same_run(python, compiled, rel=1e-8):
 @pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_engines_agree_on_every_planar_scenario(path, controller):
-    from micbench.sim import build_controller
+    from micbench.sim.loop import build_controller
 
     scn = load_scenario(path, ["simulation.duration=2.0"])
     assert fastloop.unsupported_reason(scn, build_controller(scn, controller)) == ""  # every shipped planar scenario
@@ -117,7 +117,7 @@ def test_engines_stop_the_same_way(overrides, message):
 @needs_engine
 def test_unsupported_runs_take_the_python_engine_and_say_why():
     from micbench.controllers.mic import MultipleImpedanceController
-    from micbench.sim import build_controller
+    from micbench.sim.loop import build_controller
 
     class TunedMIC(MultipleImpedanceController):  # a subclass may change any law: the compiled engine does not run it
         pass
@@ -141,7 +141,7 @@ def test_unsupported_runs_take_the_python_engine_and_say_why():
 @needs_engine
 def test_a_controller_that_cannot_act_is_reported_by_the_python_engine():
     # three joints per arm: J_C is not square, the run fails at t = 0 the way the Python loop says
-    from micbench.bench import generated_scenario
+    from benchmarks.bench import generated_scenario
 
     scn = generated_scenario(2, 3, duration=0.1)
     res = simulate(scn, "mic")

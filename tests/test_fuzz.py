@@ -9,8 +9,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from micbench.errors import ScenarioError
-from micbench.scenario import scenario_from_dict
-from micbench.sim import simulate
+from micbench.scenario.schema import scenario_from_dict
+from micbench.sim.loop import simulate
 
 BASES = {name: yaml.safe_load(open(f"scenarios/{name}.yaml")) for name in ("impact", "flexible_object", "free_floating")}
 

@@ -4,8 +4,8 @@ import numpy as np
 import yaml
 
 from micbench.plant import Plant
-from micbench.scenario import scenario_from_dict
-from micbench.sim import simulate
+from micbench.scenario.schema import scenario_from_dict
+from micbench.sim.loop import simulate
 
 
 def _base_dict():

@@ -22,10 +22,10 @@ from hypothesis import strategies as st
 
 from micbench.controllers import controller_names, get_controller, make_controller
 from micbench.errors import MAX_MESSAGE, OutputError, RegistrationError, ScenarioError
-from micbench.folders import output_path
-from micbench.report import default_out_dir
-from micbench.scenario import MAX_DEPTH, MAX_SAMPLES, MAX_SUBSTEPS, load_scenario, parse_override, read_yaml
-from micbench.sweep import ROW_BYTES, sweep_points
+from micbench.output.folders import output_path
+from micbench.output.files import default_out_dir
+from micbench.scenario.schema import MAX_DEPTH, MAX_SAMPLES, MAX_SUBSTEPS, load_scenario, parse_override, read_yaml
+from micbench.studies.sweep import ROW_BYTES, sweep_points
 
 IMPACT = Path("scenarios/impact.yaml")
 IMPACT_TEXT = IMPACT.read_text()
@@ -306,7 +306,7 @@ def test_a_seed_out_of_range_is_refused(seed):
 
 
 def test_every_sweep_point_builds_its_controller_before_the_first_run(tmp_path):
-    from micbench.sweep import run_sweep
+    from micbench.studies.sweep import run_sweep
 
     points = sweep_points(["controllers.mic.W[4]=-1:1:3"])  # W <= 0 at the first point: the controller rejects it
     with pytest.raises(ScenarioError, match="point 0 .*W must be a positive"):
@@ -315,7 +315,7 @@ def test_every_sweep_point_builds_its_controller_before_the_first_run(tmp_path):
 
 
 def test_a_corrupt_or_foreign_point_file_is_named_on_resume(tmp_path):
-    from micbench.sweep import run_sweep
+    from micbench.studies.sweep import run_sweep
 
     points = sweep_points(["object.mass=2:3:2"])
     run_sweep(str(IMPACT), "mic", points, tmp_path / "sw", overrides=["simulation.duration=0.01"])

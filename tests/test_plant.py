@@ -17,8 +17,8 @@ import pytest
 import yaml
 
 from micbench.plant.model import Plant
-from micbench.scenario import scenario_from_dict
-from micbench.sim import _rk_step, simulate
+from micbench.scenario.schema import scenario_from_dict
+from micbench.sim.loop import _rk_step, simulate
 
 IMPACT_PATH = Path(__file__).resolve().parents[1] / "scenarios" / "impact.yaml"
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

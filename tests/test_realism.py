@@ -5,9 +5,9 @@ import pytest
 
 from micbench.controllers.base import Measurement
 from micbench.plant import Plant
-from micbench.scenario import load_scenario
-from micbench.sensors import SensorModel
-from micbench.sim import simulate
+from micbench.scenario.schema import load_scenario
+from micbench.sim.sensors import SensorModel
+from micbench.sim.loop import simulate
 
 
 def _truth(t=0.0):
@@ -135,8 +135,8 @@ def _flexible_raw():
 
 
 def test_flexible_object_conserves_energy_and_momentum_with_its_bushing():
-    from micbench.scenario import scenario_from_dict
-    from micbench.sim import _rk_step
+    from micbench.scenario.schema import scenario_from_dict
+    from micbench.sim.loop import _rk_step
 
     raw = _flexible_raw()
     raw["grasps"][1]["damping"] = [0.0, 0.0]
@@ -163,7 +163,7 @@ def test_flexible_object_conserves_energy_and_momentum_with_its_bushing():
 
 
 def test_flexible_object_measured_pose_is_the_composite_at_rest():
-    from micbench.scenario import scenario_from_dict
+    from micbench.scenario.schema import scenario_from_dict
 
     plant = Plant(scenario_from_dict(_flexible_raw()))
     q, v = plant.initial_state()
@@ -175,7 +175,7 @@ def test_flexible_object_measured_pose_is_the_composite_at_rest():
 
 
 def test_flexible_object_mass_must_be_the_composite():
-    from micbench.scenario import scenario_from_dict
+    from micbench.scenario.schema import scenario_from_dict
 
     raw = _flexible_raw()
     raw["object"]["mass"] = 3.5

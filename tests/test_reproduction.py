@@ -6,9 +6,9 @@ One run of ``scenarios/impact.yaml`` with MIC, shared by every test here.
 import numpy as np
 import pytest
 
-from micbench.metrics import IMPACT_WINDOW
-from micbench.scenario import load_scenario
-from micbench.sim import simulate
+from micbench.analysis.metrics import IMPACT_WINDOW
+from micbench.scenario.schema import load_scenario
+from micbench.sim.loop import simulate
 
 SCENARIO = "scenarios/impact.yaml"
 
@@ -96,7 +96,7 @@ def test_same_seed_same_numbers(run):
 def test_readme_reproduction_table_is_the_generated_one(run):
     from pathlib import Path
 
-    from micbench.reproduction import reproduction_markdown
+    from micbench.analysis.reproduction import reproduction_markdown
 
     r, m = run
     table = reproduction_markdown(r, m)

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from micbench.errors import ScenarioError
-from micbench.scenario import Scenario, apply_overrides, load_scenario, scenario_from_dict
+from micbench.scenario.schema import Scenario, apply_overrides, load_scenario, scenario_from_dict
 
 
 def write(tmp_path, data, name="scn.yaml"):

@@ -11,8 +11,8 @@ import yaml
 
 from micbench.controllers.base import Controller
 from micbench.errors import NumericalError, ScenarioError
-from micbench.scenario import load_scenario, scenario_from_dict
-from micbench.sim import integrate_sample, simulate
+from micbench.scenario.schema import load_scenario, scenario_from_dict
+from micbench.sim.loop import integrate_sample, simulate
 
 SPATIAL = Path("scenarios/spatial")
 SCENARIOS = sorted(SPATIAL.glob("*.yaml"))
@@ -209,8 +209,8 @@ def test_mic_eq22_holds_in_3d(orientation):
 
 def _controller_at_start(name, overrides=()):
     from micbench.plant import make_plant
-    from micbench.sensors import SensorModel
-    from micbench.sim import build_controller, control_sample
+    from micbench.sim.sensors import SensorModel
+    from micbench.sim.loop import build_controller, control_sample
 
     scn = load_scenario(SPATIAL / "spatial_impact.yaml", list(overrides))
     plant = make_plant(scn)
@@ -254,7 +254,7 @@ def test_the_weld_and_pivot_pair_needs_eq14a():
     moves arm 2's wrist, the pivot's arm; the simulation diverges slowly in
     the same way. (It is not the z = -1 sampling boundary of controllers.md.)
     """
-    from micbench.stability import closed_loop, linearize, stability_report
+    from micbench.analysis.stability import closed_loop, linearize, stability_report
 
     path = SPATIAL / "spatial_urdf_impact.yaml"
     verdicts = {}

@@ -6,8 +6,8 @@ import pytest
 
 from micbench.errors import ScenarioError
 from micbench.plant.model import RobotModel
-from micbench.plant.spatial import DHLink, add_dh_arm, add_urdf_arm, dh_transform, new_model
-from micbench.scenario import load_scenario
+from micbench.plant.building import DHLink, add_dh_arm, add_urdf_arm, dh_transform, new_model
+from micbench.scenario.schema import load_scenario
 
 SCENARIO = load_scenario("scenarios/impact.yaml")  # fixed base, Table 1's arms
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -94,7 +94,7 @@ def test_bad_urdf_files_are_one_line_errors(tmp_path):
 
 def _spatial_copy_of(scenario, plant):
     """The planar scenario's arms, object and exact grasps, built with the spatial blocks (frames closed at t = 0)."""
-    from micbench.plant.spatial import Grasp, add_free_body
+    from micbench.plant.building import Grasp, add_free_body
 
     model = new_model()
     ee = [add_dh_arm(model, 0, _mount(arm), _planar_links(arm), f"arm{a + 1}")[1] for a, arm in enumerate(scenario.arms)]
@@ -130,7 +130,7 @@ def _to_spatial(plant, q, v):
 def test_spatial_grasps_reduce_to_the_planar_plant(seed):
     # rigid_impact.yaml: two rigid grasps, fixed base; planar states that satisfy the grasps, random torques
     from micbench.plant import Plant
-    from micbench.plant.spatial import constrained_acceleration, grasp_rows
+    from micbench.plant.building import constrained_acceleration, grasp_rows
 
     scenario = load_scenario("scenarios/rigid_impact.yaml")
     plant = Plant(scenario)
@@ -163,7 +163,7 @@ def test_spatial_grasps_reduce_to_the_planar_plant(seed):
 
 def _spatial_system(floating):
     """Two 3-D arms (non-planar DH links) on a base (fixed, or a free 200 kg body) holding a free object by two pivots."""
-    from micbench.plant.spatial import Grasp, add_free_body
+    from micbench.plant.building import Grasp, add_free_body
 
     model = new_model()
     base = 0
@@ -196,7 +196,7 @@ def _spatial_system(floating):
 
 @pytest.mark.parametrize("floating", [False, True])
 def test_spatial_grasped_system_conserves_energy_and_momentum(floating):
-    from micbench.plant.spatial import constrained_acceleration, grasp_rows, rkmk4_step
+    from micbench.plant.building import constrained_acceleration, grasp_rows, rkmk4_step
 
     model, grasps, q = _spatial_system(floating)
     data = model.createData()
@@ -234,7 +234,7 @@ def test_spatial_grasped_system_conserves_energy_and_momentum(floating):
 def test_rkmk4_is_fourth_order_on_a_tumbling_body():
     # a torque-free asymmetric body: halving the step divides the error by about 16 (the naive average of
     # tangent vectors from different configurations would give 4)
-    from micbench.plant.spatial import add_free_body, rkmk4_step
+    from micbench.plant.building import add_free_body, rkmk4_step
 
     model = new_model()
     add_free_body(model, "body", 3.0, (0.3, 0.4, 0.5))
@@ -257,8 +257,8 @@ def test_rkmk4_is_fourth_order_on_a_tumbling_body():
 def _trajectory_gap(step, seconds=1.0):
     """Largest difference of joint angles and object pose between the planar and spatial rigid_impact systems."""
     from micbench.plant import Plant
-    from micbench.plant.spatial import constrained_acceleration, rkmk4_step
-    from micbench.sim import integrate_sample
+    from micbench.plant.building import constrained_acceleration, rkmk4_step
+    from micbench.sim.loop import integrate_sample
 
     scenario = load_scenario("scenarios/rigid_impact.yaml", [f"simulation.step={step}"])
     sim = scenario.simulation

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from micbench.scenario import load_scenario
-from micbench.stability import closed_loop, linearize, stability_report
+from micbench.scenario.schema import load_scenario
+from micbench.analysis.stability import closed_loop, linearize, stability_report
 
 REST = [0.3959278579829388, 0.42737988023382977, 0.0]  # impact.yaml's initial object pose
 UNSAT = [f"arms.{a}.links.{k}.torque_limit=1e7" for a in (0, 1) for k in (0, 1)]
@@ -85,7 +85,7 @@ def test_sweep_finds_the_sampling_boundary_along_M_d(tmp_path):
 
 
 def test_two_key_sweep_draws_a_map(tmp_path):
-    from micbench.stability import parse_sweep, plot_stability_map, stability_sweep
+    from micbench.analysis.stability import parse_sweep, plot_stability_map, stability_sweep
 
     ov = [f"trajectory.start={REST}", f"trajectory.final={REST}", "walls=[]"] + UNSAT
     table = stability_sweep("scenarios/massive_object.yaml", "mic", ["impedance.M_d[3]=10:25:2", "object.mass=20:30:2"], at=0.0,
@@ -100,7 +100,7 @@ def test_two_key_sweep_draws_a_map(tmp_path):
 def test_equilibrium_solver_finds_a_fixed_point_of_the_sample_map(stable):
     import copy
 
-    from micbench.stability import equilibrium
+    from micbench.analysis.stability import equilibrium
 
     loop = copy.copy(stable[0])  # shares the plant and controller; its own z0
     start = loop.z0.copy()
@@ -118,7 +118,7 @@ def test_equilibrium_solver_finds_a_fixed_point_of_the_sample_map(stable):
 
 def test_continuous_model_matches_the_sampled_one_for_a_memoryless_controller():
     from micbench.errors import ControllerError
-    from micbench.stability import linearize_continuous
+    from micbench.analysis.stability import linearize_continuous
 
     loop = closed_loop(load_scenario("scenarios/rigid_impact.yaml", ["estimator.type=exact"]), "mic", at=2.0)
     sys_c, T_c = linearize_continuous(loop)
@@ -157,7 +157,7 @@ def test_stability_command_notes_saturation_and_prints_the_continuous_model(caps
 def test_flexible_object_changes_verdict_along_M_d_at_the_sampling_boundary():
     # full planar loop, OIC, Eq. 14b at 10 ms, each M_d at its equilibrium from the paper-gain run's state:
     # unstable at 1.70 kg through a real pole beyond z = -1 (the Nyquist feedthrough), stable at 1.75 kg
-    from micbench.stability import ClosedLoop, equilibrium
+    from micbench.analysis.stability import ClosedLoop, equilibrium
 
     nominal = closed_loop(load_scenario("scenarios/flexible_object.yaml"), "oic", at=10.0)
     q, v, s, u = nominal.split(nominal.z0)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from micbench.errors import ScenarioError
-from micbench.sweep import parse_random, run_sweep, sweep_points
+from micbench.studies.sweep import parse_random, run_sweep, sweep_points
 
 SCENARIO = "scenarios/impact.yaml"
 SHORT = ["simulation.duration=0.2"]

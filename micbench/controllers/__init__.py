@@ -4,10 +4,10 @@ Importing this package is cheap; a controller module is imported when its
 name is first looked up (entry-point group ``micbench.controllers``).
 """
 
-from ..errors import MicbenchError, PluginError, ScenarioError, one_line, shown
-from ..interrupts import plugin_raised
-from .registry import (ENTRY_POINT_GROUP, PLUGIN_PATTERN, controller_names, describe_controllers, did_you_mean, get_controller, register,
-                       unregister)
+from micbench.errors import MicbenchError, PluginError, ScenarioError, one_line, shown
+from micbench.interrupts import plugin_raised
+from micbench.controllers.registry import (ENTRY_POINT_GROUP, PLUGIN_PATTERN, controller_names, describe_controllers,
+                                           did_you_mean, get_controller, register, unregister)
 
 __all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get_controller", "register", "unregister", "make_controller",
            "controller_form", "check_controller_sections"]
@@ -74,7 +74,7 @@ def check_controller_sections(scenario, *, running=(), source=None):
 
 def controller_form(cls, scenario):
     """The class that runs ``cls``'s law on ``scenario``: ``cls`` itself, or its ``<space>_form`` (see :func:`make_controller`)."""
-    from ..errors import ControllerError
+    from micbench.errors import ControllerError
 
     space = getattr(scenario, "space", "planar")
     spaces = getattr(cls, "spaces", ("planar",))

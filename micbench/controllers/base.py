@@ -20,12 +20,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from .._linalg import solve, solve_with_abs_det
-from ..errors import ControllerError, NumericalError, ScenarioError
-from ..plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
-from ..task import (ExponentialTrajectory, QuadraticTrajectory, desired_ee_motion, desired_ee_motion_table, grasp_offsets,
-                    make_trajectory)
-from .estimators import make_estimator
+from micbench.linalg import solve, solve_with_abs_det
+from micbench.errors import ControllerError, NumericalError, ScenarioError
+from micbench.plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
+from micbench.controllers.task import (ExponentialTrajectory, QuadraticTrajectory, desired_ee_motion, desired_ee_motion_table,
+                                       grasp_offsets, make_trajectory)
+from micbench.controllers.estimators import make_estimator
 
 __all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains",
            "resolve_gains", "free_floating_command"]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Controller, ImpedanceGains
-from .registry import register
+from micbench.controllers.base import Controller, ImpedanceGains
+from micbench.controllers.registry import register
 
 __all__ = ["ImpedanceController"]
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .base import ObjectLevelController, ObjectLevelGains
-from .registry import register
+from micbench.controllers.base import ObjectLevelController, ObjectLevelGains
+from micbench.controllers.registry import register
 
 __all__ = ["MICGains", "MultipleImpedanceController"]
 

@@ -15,8 +15,8 @@ import re
 import sys
 from importlib import metadata
 
-from ..errors import PluginError, RegistrationError, one_line, shown
-from ..interrupts import plugin_raised
+from micbench.errors import PluginError, RegistrationError, one_line, shown
+from micbench.interrupts import plugin_raised
 
 __all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP",
            "NAME_PATTERN", "PLUGIN_PATTERN", "did_you_mean"]
@@ -149,8 +149,8 @@ def _import_attribute(module, attr, name):
 
 def _check_controller_class(obj, name):
     """Refuse, before anything calls it, an object that is not a subclass of :class:`~micbench.controllers.base.Controller`."""
-    from .base import Controller  # (the bases import numpy and Pinocchio: only once a controller is looked up)
-    from .spatial import SpatialController
+    from micbench.controllers.base import Controller  # (the bases import numpy and Pinocchio: only once a controller is looked up)
+    from micbench.controllers.spatial import SpatialController
 
     if not (isinstance(obj, type) and issubclass(obj, (Controller, SpatialController))):
         what = type(obj).__name__ if not isinstance(obj, type) else f"class {obj.__module__}.{obj.__qualname__}"

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..errors import ScenarioError
+from micbench.errors import ScenarioError
 
 __all__ = [
     "TASK_ROWS",

@@ -57,9 +57,9 @@ def machine():
 
 def _record(scenario, controller, samples):
     """Run ``samples`` control samples; return the loop's pieces and what each sample saw."""
-    from .plant import make_plant
-    from .sensors import SensorModel
-    from .sim import build_controller, control_sample, integrate_sample
+    from micbench.plant import make_plant
+    from micbench.sim.sensors import SensorModel
+    from micbench.sim.loop import build_controller, control_sample, integrate_sample
 
     plant = make_plant(scenario)
     ctrl = controller(scenario) if isinstance(controller, type) else build_controller(scenario, controller)
@@ -89,7 +89,7 @@ def step_cost(scenario, controller, *, samples=300, repeats=5):
     dict
         ``plant``, ``controller`` (s per step), ``samples``.
     """
-    from .sim import integrate_sample
+    from micbench.sim.loop import integrate_sample
 
     plant, ctrl, _, seen = _record(scenario, controller, samples)
     sim = scenario.simulation
@@ -116,8 +116,8 @@ def real_time_factors(scenario_paths, controller="mic", *, repeats=1, engine="au
 
 
 def _real_time_factors(scenario_paths, controller, *, repeats, engine):
-    from .scenario import load_scenario
-    from .sim import simulate
+    from micbench.scenario.schema import load_scenario
+    from micbench.sim.loop import simulate
 
     out = {}
     for path in scenario_paths:
@@ -155,8 +155,8 @@ def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="a
     import json
     import tempfile
 
-    from .cli import main
-    from .scenario import load_scenario
+    from micbench.cli import main
+    from micbench.scenario.schema import load_scenario
 
     duration = load_scenario(scenario_path).simulation.duration
     walls = []
@@ -178,8 +178,8 @@ def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="a
 def engine_profile(scenario_path="scenarios/impact.yaml", controller="mic"):
     """Where the compiled engine's time goes in one ``simulate``: seconds in the plant (sensing, KKT solves, RK
     stages), the controller, the record, and outside the C++ loop (set-up, desired-motion tables, columns)."""
-    from .scenario import load_scenario
-    from .sim import simulate
+    from micbench.scenario.schema import load_scenario
+    from micbench.sim.loop import simulate
 
     with one_core():
         res = simulate(load_scenario(scenario_path), controller, engine="compiled")
@@ -191,7 +191,7 @@ def engine_profile(scenario_path="scenarios/impact.yaml", controller="mic"):
 
 def compare_wall_time(jobs=2):
     """Wall time (s) of ``micbench compare ic oic mic`` over every scenario, with ``jobs`` workers."""
-    from .compare import compare, scenario_files
+    from micbench.studies.compare import compare, scenario_files
 
     start = time.perf_counter()
     compare(["ic", "oic", "mic"], scenario_files(), jobs=jobs)
@@ -206,7 +206,7 @@ def generated_scenario(n_arms, joints, *, duration=1.0):
     t = 0 (so every grasp closes exactly), pivot grasps, no wall. Link
     lengths shrink with the joint count so every arm reaches about 1.4 m.
     """
-    from .scenario import scenario_from_dict
+    from micbench.scenario.schema import scenario_from_dict
 
     link = 1.4 / joints
     mounts, q0s, ees = [], [], []
@@ -254,7 +254,7 @@ def scaling(arms=(2, 3, 4), joints=range(2, 8), controller="mic", *, samples=200
     for more the plant is timed under ``jt_pd`` style zero commands and the
     controller column says why it is empty.
     """
-    from .errors import MicbenchError
+    from micbench.errors import MicbenchError
 
     rows = []
     for n in arms:
@@ -293,8 +293,8 @@ def profile_run(scenario_path="scenarios/impact.yaml", controller="mic", top=12)
     import cProfile
     import pstats
 
-    from .scenario import load_scenario
-    from .sim import simulate
+    from micbench.scenario.schema import load_scenario
+    from micbench.sim.loop import simulate
 
     scn = load_scenario(scenario_path)
     prof = cProfile.Profile()
@@ -318,9 +318,9 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     """
     import io
 
-    from .compare import scenario_files
-    from .report import atomic_write_text
-    from .scenario import load_scenario
+    from micbench.studies.compare import scenario_files
+    from micbench.output.files import atomic_write_text
+    from micbench.scenario.schema import load_scenario
 
     text = io.StringIO()
     w = text.write
@@ -329,7 +329,7 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
       "Targets (issue 6): at least 20x real time on impact.yaml; the full three-controller comparison under 60 s on 2 cores.\n\n")
 
     progress("micbench run scenarios/impact.yaml --no-plot ...")
-    from . import fastloop
+    from micbench.engine import compiled as fastloop
 
     w("## `micbench run scenarios/impact.yaml --no-plot` on one core (issue 2's target: 20x real time)\n\n"
       "The whole command in process (load, simulate, metrics, the four files), median of 3 after a warm-up.\n\n"
@@ -383,8 +383,8 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
         w(f"| {name} | {f:.2f}x | {eng} | {fp:.2f}x | {f / fp:.1f}x | {'met' if f >= TARGET_REAL_TIME else 'missed'} |\n")
 
     progress("spatial scenarios ...")
-    from .plant import make_plant
-    from .sim import simulate
+    from micbench.plant import make_plant
+    from micbench.sim.loop import simulate
 
     spatial_paths = scenario_files("scenarios/spatial")
     step_path = next((p for p in spatial_paths if Path(p).stem == "spatial_impact"), spatial_paths[0])

@@ -126,7 +126,7 @@ def safe_name(name):
     leading dot is replaced too, so no result is a hidden file
     (:func:`micbench.report.safe_component`).
     """
-    from .report import safe_component
+    from micbench.output.files import safe_component
 
     return safe_component(name)
 
@@ -155,7 +155,7 @@ _UNITS = None
 def _unit_table():
     global _UNITS
     if _UNITS is None:
-        from .metrics import METRICS
+        from micbench.analysis.metrics import METRICS
 
         _UNITS = {}
         for m in METRICS:
@@ -184,7 +184,7 @@ def scenario_files(directory="scenarios"):
     ScenarioError
         If there is none.
     """
-    from .errors import ScenarioError
+    from micbench.errors import ScenarioError
 
     files = sorted(Path(directory).glob("*.yaml"))
     if not files:
@@ -291,11 +291,11 @@ def _execute(task):
     """
     path, overrides, spec, register_as = task
     try:
-        from .scenario import load_scenario
-        from .sim import simulate
+        from micbench.scenario.schema import load_scenario
+        from micbench.sim.loop import simulate
 
         if register_as:
-            from .controllers import controller_names, get_controller, register
+            from micbench.controllers import controller_names, get_controller, register
 
             if register_as not in controller_names():
                 register(register_as)(get_controller(spec))
@@ -322,7 +322,7 @@ def _stability_metrics(res, spec):
     if res.status != "ok":
         return {"stable": res.status, "spectral_radius": None}
     try:
-        from .stability import ClosedLoop, linearize, stability_report
+        from micbench.analysis.stability import ClosedLoop, linearize, stability_report
 
         loop = ClosedLoop.from_result(res, spec)
         rep = stability_report(*linearize(loop), loop)
@@ -376,7 +376,7 @@ def _die_with_parent(parent_pid):
 def _entry_point_names():
     from importlib import metadata
 
-    from .controllers.registry import ENTRY_POINT_GROUP
+    from micbench.controllers.registry import ENTRY_POINT_GROUP
 
     return {ep.name for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
@@ -400,10 +400,10 @@ def _prepare(controllers, scenario_paths, overrides):
         names, unique scenario labels, paths, sample counts, each
         controller's spec for a worker and whether a worker can import it.
     """
-    from .controllers import get_controller, make_controller
-    from .errors import RegistrationError, ScenarioError
-    from .plant import make_plant
-    from .scenario import load_scenario
+    from micbench.controllers import get_controller, make_controller
+    from micbench.errors import RegistrationError, ScenarioError
+    from micbench.plant import make_plant
+    from micbench.scenario.schema import load_scenario
 
     controllers = [str(c) for c in controllers]
     if not controllers:
@@ -493,7 +493,7 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
     calls this with ``jobs > 1`` must do so under
     ``if __name__ == "__main__":``.
     """
-    from .errors import RegistrationError
+    from micbench.errors import RegistrationError
 
     if jobs is None:
         jobs = os.cpu_count() or 1
@@ -659,7 +659,7 @@ class ComparisonResult:
 
     def metric_names(self, scenario):
         """The table's metrics for a scenario: scalar metrics of its runs, first-seen order, no timing."""
-        from .metrics import TIMING_METRICS
+        from micbench.analysis.metrics import TIMING_METRICS
 
         names = []
         for r in self._runs_of(scenario):
@@ -797,7 +797,7 @@ class ComparisonResult:
         """Markdown: one table per scenario (better value in bold) and its verdict."""
         import pandas as pd
 
-        from .report import format_value
+        from micbench.output.files import format_value
 
         title = " vs ".join(f"`{c}`" for c in self.controllers)
         out = [f"# {title}", ""]
@@ -829,8 +829,8 @@ class ComparisonResult:
 
     def to_json(self):
         """Every metric of every run, status and message, the better controllers and the verdicts, as JSON text."""
-        from . import __version__
-        from .report import _json_clean
+        from micbench import __version__
+        from micbench.output.files import _json_clean
 
         doc = {
             "micbench_version": __version__,
@@ -855,7 +855,7 @@ class ComparisonResult:
         from rich.table import Table
         from rich.text import Text
 
-        from .report import format_value
+        from micbench.output.files import format_value
 
         out = []
         rows = self._rows()
@@ -953,7 +953,7 @@ class ComparisonResult:
         -------
         list of Path
         """
-        from .folders import file_group
+        from micbench.output.folders import file_group
 
         stem = comparison_stem(self.controllers)
         with file_group(out_dir, stem, last=f"{stem}.json") as group:

@@ -56,10 +56,10 @@ class ClosedLoop:
     def __init__(self, scenario, controller="mic", *, loop_state=None, source=None):
         import dataclasses
 
-        from .errors import ScenarioError
-        from .plant import make_plant
-        from .sensors import SensorModel
-        from .sim import build_controller, control_sample
+        from micbench.errors import ScenarioError
+        from micbench.plant import make_plant
+        from micbench.sim.sensors import SensorModel
+        from micbench.sim.loop import build_controller, control_sample
 
         # noise-free sensors (their biases and delay kept): the linearisation is of the deterministic loop
         spec = scenario.sensors
@@ -113,7 +113,7 @@ class ClosedLoop:
 
     def sample(self, z):
         """:func:`~micbench.sim.control_sample` at ``z`` (the sensors' delay line set from it first)."""
-        from .sim import control_sample
+        from micbench.sim.loop import control_sample
 
         q, v, s, u_held = self.split(z)
         self.sensors.set_state(self.delay_line(z))
@@ -121,7 +121,7 @@ class ClosedLoop:
 
     def step(self, z):
         """z_(k+1) = F(z_k) at the frozen sample time, shape (n,)."""
-        from .sim import integrate_sample
+        from micbench.sim.loop import integrate_sample
 
         q, v, _, _ = self.split(z)
         cs = self.sample(z)
@@ -198,8 +198,8 @@ def closed_loop(scenario, controller="mic", *, at=None, source=None):
     """
     import dataclasses
 
-    from .errors import ScenarioError
-    from .sim import simulate
+    from micbench.errors import ScenarioError
+    from micbench.sim.loop import simulate
 
     sim = scenario.simulation
     at = sim.duration if at is None else float(at)
@@ -271,8 +271,8 @@ def linearize_continuous(loop, *, delta=1e-6, reduce=True, iterations=3):
     """
     import control
 
-    from .errors import ControllerError
-    from .sim import control_sample
+    from micbench.errors import ControllerError
+    from micbench.sim.loop import control_sample
 
     if loop.ns:
         raise ControllerError(f"{loop.controller_name} carries {loop.ns} states of sampled memory (e.g. an estimator's ring); "
@@ -347,7 +347,7 @@ def equilibrium(loop, *, tol=1e-9, max_iter=12, delta=1e-6):
         When Newton's method does not converge (no equilibrium near the start,
         e.g. a desired motion that is still moving at ``t0``).
     """
-    from .errors import ScenarioError
+    from micbench.errors import ScenarioError
 
     residual = math.inf
     for _ in range(max_iter):
@@ -498,7 +498,7 @@ def parse_sweep(text, *, source="--sweep"):
     template : callable
         value -> the ``--set`` override string.
     """
-    from .errors import ScenarioError
+    from micbench.errors import ScenarioError
 
     key, start, stop, count = parse_sweep_count(text, source=source)
     key, template = override_template(key, source=source)
@@ -517,7 +517,7 @@ def parse_sweep_count(text, *, source="--sweep"):
     ScenarioError
         A malformed spec, non-finite bounds, or a count below 2 or above ``MAX_SWEEP_COUNT``.
     """
-    from .errors import ScenarioError, one_line
+    from micbench.errors import ScenarioError, one_line
 
     field = one_line(text, 80)
     key, sep, rng = text.partition("=")
@@ -556,7 +556,7 @@ def grid_points(specs, *, max_points=MAX_GRID_POINTS, source="--sweep"):
     import itertools
     import math
 
-    from .errors import ScenarioError
+    from micbench.errors import ScenarioError
 
     total = math.prod(parse_sweep_count(s, source=source)[3] for s in specs)
     if total > max_points:
@@ -569,8 +569,8 @@ def grid_points(specs, *, max_points=MAX_GRID_POINTS, source="--sweep"):
 
 def override_template(key, *, source="--sweep"):
     """``"a.b"`` or ``"a.b[n]"`` -> ``(key, template)``: value -> the ``--set`` string (an n-vector of it for ``[n]``)."""
-    from .errors import ScenarioError, one_line
-    from .scenario import MAX_LIST
+    from micbench.errors import ScenarioError, one_line
+    from micbench.scenario.schema import MAX_LIST
 
     n = None
     if key.endswith("]") and "[" in key:
@@ -610,8 +610,8 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     """
     import pandas as pd
 
-    from .errors import MicbenchError, ScenarioError
-    from .scenario import load_scenario
+    from micbench.errors import MicbenchError, ScenarioError
+    from micbench.scenario.schema import load_scenario
 
     if not 1 <= len(sweeps) <= 2:
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")

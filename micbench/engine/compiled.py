@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-__all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "simulate_compiled", "ENGINES"]
+__all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
 
 #: the values of ``simulate(..., engine=)`` and ``micbench run --engine``
 ENGINES = ("auto", "compiled", "python")
@@ -45,7 +45,7 @@ def _engine():
     global _module, _import_error
     if _module is None and _import_error is None:
         try:
-            from . import _engine as module
+            from micbench.engine import _engine as module
         except ImportError as exc:  # not built (no compiler at install time)
             _import_error = str(exc)
         else:
@@ -67,7 +67,7 @@ def stale_sources(recorded):
     import hashlib
     from pathlib import Path
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # (the folder that holds micbench/)
     changed = []
     for item in filter(None, recorded.split(";")):
         rel, _, digest = item.partition("=")
@@ -102,11 +102,11 @@ def unavailable_reason():
 
 def unsupported_reason(scenario, ctrl):
     """Why the compiled engine cannot run this scenario with this controller ("" when it can)."""
-    from .controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
-    from .controllers.ic import ImpedanceController
-    from .controllers.mic import MultipleImpedanceController
-    from .controllers.oic import ObjectImpedanceController
-    from .plant.model import ObjectModel, RobotModel
+    from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
+    from micbench.controllers.ic import ImpedanceController
+    from micbench.controllers.mic import MultipleImpedanceController
+    from micbench.controllers.oic import ObjectImpedanceController
+    from micbench.plant.model import ObjectModel, RobotModel
 
     if getattr(scenario, "space", "planar") != "planar":
         return "it runs planar scenarios only"
@@ -168,9 +168,9 @@ def _plant_spec(plant):
 
 
 def _controller_spec(ctrl, x0):
-    from .controllers.estimators import ExactEstimator, LowPassEstimator
-    from .controllers.ic import ImpedanceController
-    from .controllers.mic import MultipleImpedanceController
+    from micbench.controllers.estimators import ExactEstimator, LowPassEstimator
+    from micbench.controllers.ic import ImpedanceController
+    from micbench.controllers.mic import MultipleImpedanceController
 
     est = ctrl.estimator
     inner = est.inner if type(est) is LowPassEstimator else est
@@ -204,7 +204,7 @@ def _controller_spec(ctrl, x0):
 
 def _desired_tables(ctrl, n, rate):
     """The desired object motion and x~_des, its rate and acceleration at every sample time, shape (n, .)."""
-    from .task import trajectory_table
+    from micbench.controllers.task import trajectory_table
 
     t = np.arange(n) / rate  # the simulator's sample times k / rate
     x, xd, xdd = trajectory_table(ctrl.trajectory, t)
@@ -213,43 +213,17 @@ def _desired_tables(ctrl, n, rate):
             "at_des": np.ascontiguousarray(a)}
 
 
-def simulate_compiled(plant, ctrl, sensors, scenario, progress=None):
-    """Run the loop on the compiled engine.
+def run(plant, ctrl, loop, progress=None):
+    """Run the sampled loop on the compiled engine: the plant's and the controller's constants, the loop's ``loop``.
 
-    Returns ``None`` when the first sample's controller cannot act on the
-    plant (J_C not square, ...): the Python engine then reports that failure
-    the way it always does. Otherwise a dict with the records as arrays (see
-    :func:`micbench.sim.simulate`, which turns them into its columns), the
-    loop's own ``timing`` and ``start`` (``time.perf_counter()`` at the
-    start of the set-up here: the run's wall time counts from it).
+    ``loop`` is what the loop (:func:`micbench.sim.loop.simulate`) hands the
+    engine: the sample count, rate, step, integrator and divergence limits,
+    the initial state, the controller's initial state, the sensors' noise
+    table and the first measurement's object pose ``x0``. Returns the
+    records as arrays (the loop turns them into its columns) and the
+    engine's own ``timing``.
     """
-    from .errors import ControllerError, NumericalError
-    from .sim import sense
-
-    engine = _engine()
-    start = time.perf_counter()
-    sim = scenario.simulation
-    q0, v0 = plant.initial_state()
-    # the first sample's measurement, as control_sample takes it (nothing commanded before t = 0); it draws the
-    # first row of the sensors' noise, which noise_table draws again from the seed for the engine
-    _, _, x0, _, meas = sense(plant, sensors, 0.0, q0, v0, np.zeros(plant.nu))
-    n = sim.samples + 1
-    sensor_spec = {"ideal": bool(sensors.ideal), "delay": int(sensors.delay), "pose_bias": sensors.pose_bias,
-                   "pose_noise": sensors.pose_noise, "rate_noise": sensors.rate_noise,
-                   "wrench_bias": sensors.wrench_bias, "wrench_noise": float(sensors.spec.wrench_noise),
-                   "normals": np.zeros((0, 0))}
-    if not sensors.ideal:  # every draw of the run up front, in SensorModel.read's order
-        sensor_spec["normals"] = sensors.noise_table(n, 6 + sum(len(f) for f in meas.grasp_forces))
-    try:
-        state0 = np.asarray(ctrl.initial_state(meas), float)
-        ctrl.robot.update(meas.q, meas.v)
-        ctrl.task_jacobian(0.0, meas.q)
-    except (ControllerError, NumericalError, ValueError, np.linalg.LinAlgError):
-        return None
-    loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
-            "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
-            "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
-            "q0": q0, "v0": v0, "controller_state0": state0, "sensors": sensor_spec, **_desired_tables(ctrl, n, sim.control_rate)}
-    out = engine.run(_plant_spec(plant), _controller_spec(ctrl, x0), loop, progress)
-    out["start"] = start
-    return out
+    loop = dict(loop)
+    x0 = loop.pop("x0")
+    loop.update(_desired_tables(ctrl, loop["samples"] + 1, loop["control_rate"]))
+    return _engine().run(_plant_spec(plant), _controller_spec(ctrl, x0), loop, progress)

@@ -27,9 +27,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .scenario import (MAX_ARMS, MAX_LINKS, MAX_POINTS, MAX_WALLS, EstimatorSpec, ModelErrorSpec, SimulationSpec, _f, _invalid, _plain,
-                       check_grasp_assignment, check_histories, check_segments, check_trajectory_family, choice, integer, list_of,
-                       mapping, nested, nonnegative, nonnegative_integer, optional, path_component, positive, real, text, vector)
+from micbench.scenario.schema import (MAX_ARMS, MAX_LINKS, MAX_POINTS, MAX_WALLS, EstimatorSpec, ModelErrorSpec, SimulationSpec,
+                                      _f, _invalid, _plain, check_grasp_assignment, check_histories, check_segments,
+                                      check_trajectory_family, choice, integer, list_of, mapping, nested, nonnegative,
+                                      nonnegative_integer, optional, path_component, positive, real, text, vector)
 
 __all__ = ["SpatialScenario", "SpatialBaseSpec", "SpatialArmSpec", "DHLinkSpec", "SpatialObjectSpec", "SpatialObjectInitialSpec",
            "SpatialSegmentSpec", "SpatialBushingSpec", "SpatialFlexibleSpec",
@@ -45,7 +46,7 @@ def _principal_inertia(value):
     moments = vector(3, positive)(value)
     a, b, c = moments
     if a > b + c + 1e-12 * (a + b + c) or b > a + c + 1e-12 * (a + b + c) or c > a + b + 1e-12 * (a + b + c):
-        from .scenario import _Invalid
+        from micbench.scenario.schema import _Invalid
 
         raise _Invalid(f"principal moments must satisfy the triangle inequality (each at most the sum of the other two) "
                        f"to be a physical body, got {list(moments)}")

@@ -24,7 +24,7 @@ app = typer.Typer(
 )
 
 
-from .errors import MicbenchError  # noqa: E402  (light: no heavy imports)
+from micbench.errors import MicbenchError  # noqa: E402  (light: no heavy imports)
 
 
 class _UserError(MicbenchError):
@@ -45,7 +45,7 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the micbe
     global _DEBUG
     _DEBUG = debug
     if version:
-        from . import __version__
+        from micbench import __version__
 
         typer.echo(__version__)
         raise typer.Exit()
@@ -74,10 +74,10 @@ def run(
     could not be done at all, e.g. a controller that cannot act on this
     plant); bad input exits with code 2.
     """
-    from .folders import output_path, run_folder
-    from .report import default_out_dir, format_value, write_run_files
-    from .scenario import load_scenario
-    from .sim import simulate
+    from micbench.output.folders import output_path, run_folder
+    from micbench.output.files import default_out_dir, format_value, write_run_files
+    from micbench.scenario.schema import load_scenario
+    from micbench.sim.loop import simulate
 
     scn = load_scenario(scenario, set_)
     out_dir = output_path(out) if out is not None else default_out_dir(scn.name, controller)
@@ -109,7 +109,7 @@ def run(
     from rich.markup import escape
     from rich.table import Table
 
-    from .metrics import METRICS
+    from micbench.analysis.metrics import METRICS
 
     units = {}
     for m in METRICS:
@@ -147,10 +147,10 @@ def summary(
 
     The file is a product of this command, never edited by hand.
     """
-    from .compare import compare as run_compare
-    from .compare import scenario_files
-    from .folders import file_group, output_file
-    from .summary import write_summary
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.compare import scenario_files
+    from micbench.output.folders import file_group, output_file
+    from micbench.output.tables import write_summary
 
     out = output_file(out)
     with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
@@ -199,9 +199,9 @@ def stability(
     exactly (the loop is linear), and a one-key sweep prints where the
     verdict changes.
     """
-    from .folders import output_path
-    from .scenario import load_scenario
-    from .stability import closed_loop, linearize, stability_report
+    from micbench.output.folders import output_path
+    from micbench.scenario.schema import load_scenario
+    from micbench.analysis.stability import closed_loop, linearize, stability_report
 
     out = output_path(out) if out is not None else None
     if model not in ("planar", "two-mass"):
@@ -211,8 +211,8 @@ def stability(
             raise _UserError(f"{scenario}: --model two-mass takes no scenario file; set its parameters with --set "
                              "(e.g. --set m2=2 --set period=0.001)")
         if study:
-            from .report import atomic_write_text
-            from .twomass import two_mass_study
+            from micbench.output.files import atomic_write_text
+            from micbench.analysis.twomass import two_mass_study
 
             text = two_mass_study().to_markdown(index=False) + "\n"
             path = (out or Path("results") / "stability") / "two_mass_study.md"
@@ -225,9 +225,9 @@ def stability(
         raise _UserError("give a scenario file (e.g. scenarios/impact.yaml), or --model two-mass")
     scn = load_scenario(scenario, set_)
     if sweep:
-        from .folders import file_group
-        from .report import safe_component
-        from .stability import stability_sweep
+        from micbench.output.folders import file_group
+        from micbench.output.files import safe_component
+        from micbench.analysis.stability import stability_sweep
 
         folder = out or Path("results") / "stability" / f"{scn.name}_{safe_component(controller)}"
         with file_group(folder, "sweep") as group:  # claimed before the sweep's runs
@@ -236,7 +236,7 @@ def stability(
             written = _write_sweep(table, sweep, group)
         typer.echo("wrote " + ", ".join(str(p) for p in written))
         return
-    from .stability import equilibrium, saturated_actuators
+    from micbench.analysis.stability import equilibrium, saturated_actuators
 
     loop = closed_loop(scn, controller, at=at, source=str(scenario))
     if at_equilibrium:
@@ -250,7 +250,7 @@ def stability(
     rep = stability_report(sys_d, T, loop)
     _print_poles(rep, poles, loop.period)
     if continuous:
-        from .stability import linearize_continuous
+        from micbench.analysis.stability import linearize_continuous
 
         sys_c, T_c = linearize_continuous(loop)
         typer.echo("")
@@ -261,7 +261,7 @@ def _write_sweep(table, sweep, group, *, value="spectral_radius"):
     """The sweep's CSV and Markdown tables, and for two keys the map, into a file group (moved in together); the paths."""
     import io
 
-    from .stability import parse_sweep, plot_stability_map
+    from micbench.analysis.stability import parse_sweep, plot_stability_map
 
     (group / "sweep.csv").write_text(table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
     (group / "sweep.md").write_text(table.to_markdown(index=False, floatfmt=".6g") + "\n")
@@ -294,7 +294,7 @@ def _print_poles(rep, poles, dt):
 
 
 def _two_mass(controller, set_, sweep, out, poles):
-    from .twomass import CONTROLLERS, stability_boundary, two_mass_model, two_mass_report, two_mass_sweep
+    from micbench.analysis.twomass import CONTROLLERS, stability_boundary, two_mass_model, two_mass_report, two_mass_sweep
 
     if controller not in CONTROLLERS:
         raise _UserError(f"--controller: the two-mass model knows {', '.join(CONTROLLERS)}, not {controller!r}")
@@ -303,7 +303,7 @@ def _two_mass(controller, set_, sweep, out, poles):
     if not sweep:
         _print_poles(two_mass_report(p), poles, p.period)
         return
-    from .folders import file_group
+    from micbench.output.folders import file_group
 
     folder = out or Path("results") / "stability" / f"two-mass_{controller}"
     with file_group(folder, "sweep") as group:  # claimed before the sweep; the files moved in together at the end
@@ -322,8 +322,8 @@ def _two_mass(controller, set_, sweep, out, poles):
 
 
 def _scenario_set(quick, where="scenarios"):
-    from .compare import scenario_files
-    from .gate import QUICK_SCENARIOS
+    from micbench.studies.compare import scenario_files
+    from micbench.studies.gate import QUICK_SCENARIOS
 
     files = scenario_files(where)
     if quick:
@@ -353,13 +353,13 @@ def report(
     """
     import contextlib
 
-    from .compare import compare as run_compare
-    from .compare import comparison_stem
-    from .folders import file_group, output_path, run_folder
-    from .report import write_run_files
-    from .scenario import load_scenario
-    from .sim import simulate
-    from .summary import write_report
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.compare import comparison_stem
+    from micbench.output.folders import file_group, output_path, run_folder
+    from micbench.output.files import write_run_files
+    from micbench.scenario.schema import load_scenario
+    from micbench.sim.loop import simulate
+    from micbench.output.tables import write_report
 
     out = output_path(out)
     with contextlib.ExitStack() as claimed:
@@ -403,9 +403,9 @@ def check(
     direction (or either way, if it has no better direction). --update
     writes the baseline instead.
     """
-    from .compare import compare as run_compare
-    from .folders import output_file
-    from .gate import baseline_from, check_against, load_baseline, write_baseline
+    from micbench.studies.compare import compare as run_compare
+    from micbench.output.folders import output_file
+    from micbench.studies.gate import baseline_from, check_against, load_baseline, write_baseline
 
     out = output_file(out) if out is not None else None
     previous = load_baseline(baseline) if baseline.exists() or not update else None
@@ -425,7 +425,7 @@ def check(
     text = gate.to_markdown()
     typer.echo(text, nl=False)
     if out is not None:
-        from .report import atomic_write_text
+        from micbench.output.files import atomic_write_text
 
         atomic_write_text(out, text)
     if gate.regressions:
@@ -448,12 +448,24 @@ def bench(
     2-4 arms and 2-7 joints per arm, and a profile. Timings are measurements,
     not tests; a full run takes several minutes.
     """
-    from .bench import write_bench
-    from .folders import output_file
+    from micbench.output.folders import output_file
 
     out = output_file(out)
-    write_bench(out, quick=quick, jobs=jobs, progress=lambda msg: typer.echo(msg, err=True))
+    _benchmark_suite().write_bench(out, quick=quick, jobs=jobs, progress=lambda msg: typer.echo(msg, err=True))
     typer.echo(f"wrote {out}")
+
+
+def _benchmark_suite():
+    """The repository's benchmarks/bench.py (a developer tool, not part of the installed package)."""
+    import importlib
+
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "benchmarks" / "bench.py").is_file():
+        raise _UserError("the benchmark suite is a developer tool in the repository's benchmarks/ folder; run micbench bench "
+                         "from a checkout installed with pip install -e .")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return importlib.import_module("benchmarks.bench")
 
 
 
@@ -488,10 +500,10 @@ def sweep(
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from .folders import output_path
-    from .report import safe_component
-    from .scenario import load_scenario
-    from .sweep import run_sweep, sweep_points
+    from micbench.output.folders import output_path
+    from micbench.output.files import safe_component
+    from micbench.scenario.schema import load_scenario
+    from micbench.studies.sweep import run_sweep, sweep_points
 
     scn = load_scenario(scenario, set_)
     points = sweep_points(grid, random, samples=samples, seed=seed, max_points=max_points,
@@ -519,7 +531,7 @@ def list_():
     from rich.console import Console
     from rich.table import Table
 
-    from .controllers import describe_controllers
+    from micbench.controllers import describe_controllers
 
     console = Console()
     table = Table(title="controllers")
@@ -528,8 +540,8 @@ def list_():
     for row in describe_controllers():
         table.add_row(*row)
     console.print(table)
-    from .errors import ScenarioError, one_line
-    from .scenario import read_text_file, read_yaml
+    from micbench.errors import ScenarioError, one_line
+    from micbench.scenario.schema import read_text_file, read_yaml
 
     table = Table(title="scenarios (scenarios/)")
     table.add_column("file")
@@ -542,7 +554,7 @@ def list_():
             desc = f"(not a scenario: {one_line(exc.reason, 80)})"
         table.add_row(str(path), desc)
     console.print(table)
-    from . import fastloop
+    from micbench.engine import compiled as fastloop
 
     if fastloop.available():
         console.print("engine: compiled (micbench/_engine.cpp is built; --engine python for the Python loop)")
@@ -565,7 +577,7 @@ def check_controller(
     from rich.console import Console
     from rich.table import Table
 
-    from .conformance import check_controller as run_checks
+    from micbench.studies.conformance import check_controller as run_checks
 
     checks = run_checks(controller, str(scenario))
     table = Table(title=f"check-controller {controller}")
@@ -582,7 +594,7 @@ def check_controller(
 @app.command()
 def metrics():
     """Print the documentation of every metric (name, unit, definition) as Markdown."""
-    from .metrics import metrics_markdown
+    from micbench.analysis.metrics import metrics_markdown
 
     typer.echo(metrics_markdown(), nl=False)
 
@@ -614,10 +626,10 @@ def compare(
     import json
     import shutil
 
-    from .compare import compare as run_compare
-    from .compare import comparison_stem, safe_name, scenario_files
-    from .folders import file_group, output_path
-    from .report import _json_clean, atomic_write_text
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.compare import comparison_stem, safe_name, scenario_files
+    from micbench.output.folders import file_group, output_path
+    from micbench.output.files import _json_clean, atomic_write_text
 
     out = output_path(out)
     paths = scenario or scenario_files()
@@ -670,8 +682,8 @@ def compare(
 
 def main(argv=None):
     """Console entry point: micbench errors become one line and exit code 2 (4 for a plug-in that cannot be run)."""
-    from .errors import MicbenchError, PluginError, one_line
-    from .interrupts import Terminated, install, last_signal
+    from micbench.errors import MicbenchError, PluginError, one_line
+    from micbench.interrupts import Terminated, install, last_signal
 
     try:
         # typer >= 0.20 vendors click; its exceptions live there
@@ -734,7 +746,7 @@ def _exit(previous, code):
     else:
         import warnings
 
-        from .interrupts import uninstall
+        from micbench.interrupts import uninstall
 
         uninstall(*previous[:2])
         warnings.showwarning = previous[2]
@@ -748,7 +760,7 @@ def _quiet_warnings():
     seen = set()
 
     def show(message, category, filename, lineno, file=None, line=None):
-        from .errors import one_line
+        from micbench.errors import one_line
 
         text = f"micbench: warning: {category.__name__}: {one_line(message, 200)}"
         if text not in seen:
@@ -757,6 +769,3 @@ def _quiet_warnings():
 
     warnings.showwarning = show
 
-
-if __name__ == "__main__":
-    main()

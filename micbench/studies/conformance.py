@@ -57,11 +57,11 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     -------
     list of Check
     """
-    from .controllers import controller_form, get_controller
-    from .controllers.base import Measurement
-    from .plant import make_plant
-    from .scenario import load_scenario
-    from .sim import simulate
+    from micbench.controllers import controller_form, get_controller
+    from micbench.controllers.base import Measurement
+    from micbench.plant import make_plant
+    from micbench.scenario.schema import load_scenario
+    from micbench.sim.loop import simulate
 
     cls = get_controller(controller) if isinstance(controller, str) else controller
     checks = _gains_checks(cls)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar
 
-from .errors import ScenarioError, one_line, shown
+from micbench.errors import ScenarioError, one_line, shown
 
 __all__ = [
     "LinkSpec",
@@ -762,7 +762,7 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", root=".") -> Scena
     if isinstance(data, dict) and "space" in data:
         space = data["space"]
         if space == "spatial":
-            from .spatial_scenario import SpatialScenario
+            from micbench.scenario.spatial import SpatialScenario
 
             scn = build_spec(SpatialScenario, data, source=source)
             return dataclasses.replace(scn, root=str(root))

@@ -152,8 +152,8 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     """
     import xml.etree.ElementTree as ElementTree
 
-    from ..errors import ScenarioError
-    from ..scenario import read_text_file
+    from micbench.errors import ScenarioError
+    from micbench.scenario.schema import read_text_file
 
     # checked here first: UTF-8 XML whose root is <robot> (urdfdom would print its own parse errors, lines of them,
     # straight to the terminal before failing)

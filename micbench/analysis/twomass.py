@@ -55,8 +55,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ScenarioError
-from .scenario import _f, _invalid, build_spec, choice, nonnegative, positive
+from micbench.errors import ScenarioError
+from micbench.scenario.schema import _f, _invalid, build_spec, choice, nonnegative, positive
 
 __all__ = ["TwoMassModel", "two_mass_model", "two_mass_system", "two_mass_report", "two_mass_sweep",
            "stability_boundary", "CONTROLLERS", "ILL_POSED"]
@@ -121,7 +121,7 @@ class TwoMassModel:
 
 def two_mass_model(overrides=(), *, source="--set"):
     """A :class:`TwoMassModel` from ``key=value`` overrides (``yaml.safe_load``-ed values), strictly."""
-    from .scenario import parse_override
+    from micbench.scenario.schema import parse_override
 
     data = {}
     for item in overrides:
@@ -275,7 +275,7 @@ def two_mass_system(p):
 
 def two_mass_report(p, *, tolerance=None):
     """:class:`~micbench.stability.StabilityReport` of the two-mass loop (poles, verdict, modes)."""
-    from .stability import DEFAULT_TOLERANCE, modes_report
+    from micbench.analysis.stability import DEFAULT_TOLERANCE, modes_report
 
     sys, labels = two_mass_system(p)
     n = np.asarray(sys.A).shape[0]
@@ -298,7 +298,7 @@ def two_mass_sweep(sweeps, overrides=(), *, progress=None):
     """
     import pandas as pd
 
-    from .stability import grid_points
+    from micbench.analysis.stability import grid_points
 
     if not 1 <= len(sweeps) <= 2:
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")

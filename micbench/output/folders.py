@@ -34,7 +34,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from .errors import OutputError, shown
+from micbench.errors import OutputError, shown
 
 __all__ = ["output_path", "output_file", "run_folder", "file_group", "claim_folder", "FolderLock", "signals_deferred", "is_run_folder",
            "remove_stale", "STAGING", "MANIFEST"]

@@ -17,7 +17,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from . import __version__
+from micbench import __version__
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "write_run_files", "format_value", "format_rows", "default_out_dir",
            "safe_component"]
@@ -32,7 +32,7 @@ def atomic_write_bytes(path, data: bytes):
             raise IsADirectoryError(21, "Is a directory")
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:
-        from .errors import OutputError
+        from micbench.errors import OutputError
 
         raise OutputError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     try:
@@ -90,7 +90,7 @@ def format_rows(columns, precision=10):
     import numpy as np
 
     table = np.column_stack(columns) if len(columns) else np.zeros((0, 0))
-    from . import fastloop
+    from micbench.engine import compiled as fastloop
 
     engine = fastloop._engine()  # (the formatter mirrors no Python code: a stale build may format too)
     if engine is not None:
@@ -126,7 +126,7 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
     -------
     list of Path
     """
-    from .folders import run_folder
+    from micbench.output.folders import run_folder
 
     with run_folder(out_dir) as stage:
         names = write_run_files(result, stage, metrics=metrics, plot=plot, scenario_path=scenario_path)

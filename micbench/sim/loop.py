@@ -30,13 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .controllers import make_controller
-from .controllers.base import Measurement
-from .errors import ControllerError, EngineError, NumericalError, PluginError, one_line
-from .interrupts import plugin_raised
-from .plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
-from .sensors import SensorModel
-from .task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
+from micbench.controllers import make_controller
+from micbench.controllers.base import Measurement
+from micbench.errors import ControllerError, EngineError, NumericalError, PluginError, one_line
+from micbench.interrupts import plugin_raised
+from micbench.plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
+from micbench.sim.sensors import SensorModel
+from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
 
 __all__ = ["SimulationResult", "simulate", "sense", "control_sample", "integrate_sample", "ControlSample", "build_controller", "guarded_sample",
            "divergence", "controller_for_run"]
@@ -81,13 +81,13 @@ class SimulationResult:
 
     def metrics(self):
         """The documented metrics (:mod:`micbench.metrics`), as an ordered dict."""
-        from .metrics import compute_metrics
+        from micbench.analysis.metrics import compute_metrics
 
         return compute_metrics(self)
 
     def plot(self):
         """The paper's six-panel figure (Fig. 4 layout); returns a matplotlib Figure."""
-        from .plots import plot_result
+        from micbench.output.figures import plot_result
 
         return plot_result(self)
 
@@ -135,7 +135,7 @@ def build_controller(scenario, controller, *, source=None):
     if believed is scenario:
         models = {}
     elif getattr(scenario, "space", "planar") == "spatial":
-        from .plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
+        from micbench.plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
 
         models = {"robot_model": SpatialRobotModel(believed, source=source), "object_model": SpatialObjectModel(believed)}
     else:
@@ -352,7 +352,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     if getattr(scenario, "space", "planar") == "spatial":
         if engine == "compiled":
             raise EngineError(f"engine compiled cannot run {scenario.name}: it runs planar scenarios only; use engine auto or python")
-        from .spatial_sim import simulate_spatial
+        from micbench.sim.spatial_loop import simulate_spatial
 
         result = simulate_spatial(scenario, controller, controller_obj=controller_obj, progress=progress, source=source)
         result.extras.setdefault("engine", "python")
@@ -374,13 +374,13 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     n = N + 1
     compiled, engine_note = None, ""
     if engine != "python":
-        from . import fastloop
+        from micbench.engine import compiled as fastloop
 
         engine_note = fastloop.unavailable_reason() or fastloop.unsupported_reason(scenario, ctrl)
         if engine_note and engine == "compiled":
             raise EngineError(f"engine compiled cannot run {scenario.name} with {name}: {engine_note}; use engine auto or python")
         if not engine_note:
-            compiled = fastloop.simulate_compiled(plant, ctrl, sensors, scenario, progress)
+            compiled = _run_compiled(plant, ctrl, sensors, scenario, progress)
             if compiled is None:  # the controller cannot act on the plant: the Python loop reports it
                 engine_note = "the first sample failed; the Python engine reports why"
     tau_names = []
@@ -493,8 +493,48 @@ def _result(scenario, plant, name, status, message, record, columns, wall_time, 
                                     "n_arms": n_arms, **engine})
 
 
+def _run_compiled(plant, ctrl, sensors, scenario, progress=None):
+    """Run the loop on the compiled engine (:func:`micbench.engine.compiled.run`).
+
+    Returns ``None`` when the first sample's controller cannot act on the
+    plant (J_C not square, ...): the Python engine then reports that failure
+    the way it always does. Otherwise a dict with the records as arrays (see
+    :func:`simulate`, which turns them into its columns), the loop's own
+    ``timing`` and ``start`` (``time.perf_counter()`` at the start of the
+    set-up here: the run's wall time counts from it).
+    """
+    from micbench.engine import compiled
+
+    start = time.perf_counter()
+    sim = scenario.simulation
+    q0, v0 = plant.initial_state()
+    # the first sample's measurement, as control_sample takes it (nothing commanded before t = 0); it draws the
+    # first row of the sensors' noise, which noise_table draws again from the seed for the engine
+    _, _, x0, _, meas = sense(plant, sensors, 0.0, q0, v0, np.zeros(plant.nu))
+    n = sim.samples + 1
+    sensor_spec = {"ideal": bool(sensors.ideal), "delay": int(sensors.delay), "pose_bias": sensors.pose_bias,
+                   "pose_noise": sensors.pose_noise, "rate_noise": sensors.rate_noise,
+                   "wrench_bias": sensors.wrench_bias, "wrench_noise": float(sensors.spec.wrench_noise),
+                   "normals": np.zeros((0, 0))}
+    if not sensors.ideal:  # every draw of the run up front, in SensorModel.read's order
+        sensor_spec["normals"] = sensors.noise_table(n, 6 + sum(len(f) for f in meas.grasp_forces))
+    try:
+        state0 = np.asarray(ctrl.initial_state(meas), float)
+        ctrl.robot.update(meas.q, meas.v)
+        ctrl.task_jacobian(0.0, meas.q)
+    except (ControllerError, NumericalError, ValueError, np.linalg.LinAlgError):
+        return None
+    loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
+            "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
+            "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
+            "q0": q0, "v0": v0, "controller_state0": state0, "sensors": sensor_spec, "x0": x0}
+    out = compiled.run(plant, ctrl, loop, progress)
+    out["start"] = start
+    return out
+
+
 def _compiled_result(scenario, plant, name, out, columns, traj, grasp_points, n_arms, base_moves, base_hold, tau_names, cmd_names):
-    """The compiled engine's records (:func:`micbench.fastloop.simulate_compiled`) as :func:`simulate`'s result."""
+    """The compiled engine's records (:func:`_run_compiled`) as :func:`simulate`'s result."""
     sim = scenario.simulation
     k_done = int(out["k_done"])
     m = k_done + 1

@@ -35,7 +35,7 @@ QUICK_SCENARIOS = ("impact", "rigid_impact", "free_motion")
 
 
 def _gated(metrics):
-    from .metrics import TIMING_METRICS
+    from micbench.analysis.metrics import TIMING_METRICS
 
     out = {}
     for key, value in metrics.items():
@@ -53,7 +53,7 @@ def baseline_from(result, *, previous=None, overrides=()):
     ``previous`` (an older baseline) keeps its tolerances and quick set, and
     its runs that this result did not redo.
     """
-    from . import __version__
+    from micbench import __version__
 
     previous = previous or {}
     runs = dict(previous.get("runs", {}))
@@ -72,8 +72,8 @@ def baseline_from(result, *, previous=None, overrides=()):
 
 def load_baseline(path):
     """Read a baseline file; a one-line :class:`~micbench.errors.ScenarioError` if it is missing or malformed."""
-    from .errors import ScenarioError
-    from .scenario import read_text_file
+    from micbench.errors import ScenarioError
+    from micbench.scenario.schema import read_text_file
 
     path = Path(path)
     if not path.exists():
@@ -97,7 +97,7 @@ def load_baseline(path):
 
 
 def write_baseline(data, path):
-    from .report import atomic_write_text
+    from micbench.output.files import atomic_write_text
 
     atomic_write_text(Path(path), json.dumps(data, indent=1, ensure_ascii=False) + "\n")
 
@@ -157,7 +157,7 @@ def _cell(v):
 
 def check_against(baseline, result):
     """Compare ``result`` (a ComparisonResult) with ``baseline`` (a dict). Returns a :class:`GateResult`."""
-    from .compare import better_direction
+    from micbench.studies.compare import better_direction
 
     gate = GateResult()
     for r in result.runs:

@@ -45,7 +45,7 @@ def parse_random(text):
     ScenarioError
         On a malformed spec or impossible parameters (one line, what is allowed).
     """
-    from .errors import ScenarioError, one_line, shown
+    from micbench.errors import ScenarioError, one_line, shown
 
     field = one_line(text, 80)
     key, sep, spec = text.partition("=")
@@ -80,7 +80,7 @@ def parse_random(text):
             return float(rng.normal(args[0], args[1]))
         return float(args[int(rng.integers(len(args)))])
 
-    from .stability import override_template
+    from micbench.analysis.stability import override_template
 
     key, template = override_template(key.strip(), source="--random")
     return key, draw, template
@@ -100,7 +100,7 @@ def count_points(grid=(), random=(), *, samples=0):
     """How many points a sweep has, from its specs alone (nothing is drawn or made)."""
     import math
 
-    from .stability import parse_sweep_count
+    from micbench.analysis.stability import parse_sweep_count
 
     n = math.prod(parse_sweep_count(g, source="--grid")[3] for g in grid) if grid else 1
     return n * (samples if random else 1)
@@ -131,8 +131,8 @@ def sweep_points(grid=(), random=(), *, samples=0, seed=0, max_points=MAX_POINTS
         A malformed spec, a seed or sample count out of range, or a sweep
         beyond a bound (the message gives the count and the bound).
     """
-    from .errors import ScenarioError
-    from .stability import grid_points, parse_sweep_count
+    from micbench.errors import ScenarioError
+    from micbench.analysis.stability import grid_points, parse_sweep_count
 
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ScenarioError(f"must be a whole number 0 to 2**63 - 1, got {seed!r}", source="--seed")
@@ -179,9 +179,9 @@ def _run_point(task):
     index, path, overrides, controller = task
     row = {"point": index}
     try:
-        from .metrics import TIMING_METRICS
-        from .scenario import load_scenario
-        from .sim import simulate
+        from micbench.analysis.metrics import TIMING_METRICS
+        from micbench.scenario.schema import load_scenario
+        from micbench.sim.loop import simulate
 
         res = simulate(load_scenario(path, overrides), controller, source=str(path))
         metrics = res.metrics()
@@ -216,7 +216,7 @@ def _write_table(folder, rows):
 
     import pandas as pd
 
-    from .report import atomic_write_bytes, atomic_write_text
+    from micbench.output.files import atomic_write_bytes, atomic_write_text
 
     df = pd.DataFrame(rows)
     atomic_write_text(folder / "sweep.csv", df.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
@@ -258,7 +258,7 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         ``interrupted`` is never True here: Ctrl-C writes the table of the
         finished points and re-raises ``KeyboardInterrupt``.
     """
-    from .folders import claim_folder
+    from micbench.output.folders import claim_folder
 
     with claim_folder(out, what=str(out)):  # locked and checked writable before the first point is even checked
         return _run_sweep(scenario_path, controller, points, Path(out), overrides=overrides, resume=resume, executor=executor,
@@ -266,10 +266,10 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
 
 
 def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, executor, jobs, scheduler, progress, checking):
-    from .controllers import get_controller, make_controller
-    from .errors import ControllerError, ScenarioError, one_line
-    from .report import atomic_write_text
-    from .scenario import ScenarioFile
+    from micbench.controllers import get_controller, make_controller
+    from micbench.errors import ControllerError, ScenarioError, one_line
+    from micbench.output.files import atomic_write_text
+    from micbench.scenario.schema import ScenarioFile
 
     if executor not in EXECUTORS:
         raise ScenarioError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", source="--executor")
@@ -331,7 +331,7 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
             for i, task in tasks.items():
                 finish(i, _run_point(task))
         else:
-            from .compare import _run_pool
+            from micbench.studies.compare import _run_pool
 
             _run_pool(list(tasks), tasks.__getitem__, finish, jobs, target=_run_point)
     except KeyboardInterrupt:
@@ -344,7 +344,7 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
 
 def _read_point(path):
     """A finished point's record, or a :class:`ScenarioError` naming the file (corrupt, foreign or not JSON)."""
-    from .errors import ScenarioError, one_line
+    from micbench.errors import ScenarioError, one_line
 
     try:
         rec = json.loads(path.read_bytes().decode("utf-8"))
@@ -366,7 +366,7 @@ def _json_default(value):
 
 def _run_dask(tasks, finish, scheduler):
     """The same points on a Dask cluster (``pip install 'micbench[dask]'``)."""
-    from .errors import ScenarioError
+    from micbench.errors import ScenarioError
 
     try:
         from distributed import Client, as_completed

@@ -1,0 +1,1 @@
+"""Output: result folders written whole, atomic files, tables and figures."""
