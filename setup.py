@@ -11,7 +11,6 @@ The extension is optional: without a C++17 compiler the install goes on and
 engine, and ``micbench bench`` says so).
 """
 
-import hashlib
 import os
 import sys
 from importlib import metadata
@@ -38,20 +37,27 @@ def _cmeel_include():
     return None
 
 
-#: the Python code the compiled engine mirrors (micbench/fastloop.py): their hashes are built into it, and
-#: micbench refuses the compiled engine when one of these files has changed since (rebuild: pip install -e .)
-MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/plant/model.py", "micbench/controllers/base.py",
+#: the Python code the compiled engine mirrors (micbench/engine/compiled.py): the fingerprints of their syntax trees
+#: (docstrings and comments left out) are built into it, and micbench refuses the compiled engine when the code of one
+#: of these files has changed since (rebuild: pip install -e .)
+MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/sim/steps.py", "micbench/plant/model.py", "micbench/controllers/base.py",
                     "micbench/controllers/mic.py", "micbench/controllers/oic.py", "micbench/controllers/ic.py",
                     "micbench/controllers/estimators.py", "micbench/controllers/task.py", "micbench/linalg.py",
                     "micbench/sim/sensors.py"]
 
 
 def _mirrored_hashes():
+    """``path=fingerprint;...`` of MIRRORED_SOURCES: their syntax trees without docstrings (micbench/engine/fingerprint.py)."""
+    import importlib.util
+
     here = os.path.dirname(os.path.abspath(__file__))
+    spec = importlib.util.spec_from_file_location("_micbench_fingerprint", os.path.join(here, "micbench", "engine", "fingerprint.py"))
+    fingerprint = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fingerprint)
     parts = []
     for rel in MIRRORED_SOURCES:
         with open(os.path.join(here, rel), "rb") as f:
-            parts.append(f"{rel}={hashlib.sha256(f.read()).hexdigest()[:16]}")
+            parts.append(f"{rel}={fingerprint.code_fingerprint(f.read())}")
     return ";".join(parts)
 
 

@@ -59,7 +59,7 @@ def _record(scenario, controller, samples):
     """Run ``samples`` control samples; return the loop's pieces and what each sample saw."""
     from micbench.plant import make_plant
     from micbench.sim.sensors import SensorModel
-    from micbench.sim.loop import build_controller, control_sample, integrate_sample
+    from micbench.sim.steps import build_controller, control_sample, integrate_sample
 
     plant = make_plant(scenario)
     ctrl = controller(scenario) if isinstance(controller, type) else build_controller(scenario, controller)
@@ -89,7 +89,7 @@ def step_cost(scenario, controller, *, samples=300, repeats=5):
     dict
         ``plant``, ``controller`` (s per step), ``samples``.
     """
-    from micbench.sim.loop import integrate_sample
+    from micbench.sim.steps import integrate_sample
 
     plant, ctrl, _, seen = _record(scenario, controller, samples)
     sim = scenario.simulation
@@ -116,7 +116,7 @@ def real_time_factors(scenario_paths, controller="mic", *, repeats=1, engine="au
 
 
 def _real_time_factors(scenario_paths, controller, *, repeats, engine):
-    from micbench.scenario.schema import load_scenario
+    from micbench.scenario.loading import load_scenario
     from micbench.sim.loop import simulate
 
     out = {}
@@ -156,7 +156,7 @@ def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="a
     import tempfile
 
     from micbench.cli import main
-    from micbench.scenario.schema import load_scenario
+    from micbench.scenario.loading import load_scenario
 
     duration = load_scenario(scenario_path).simulation.duration
     walls = []
@@ -178,7 +178,7 @@ def command_real_time_factor(scenario_path="scenarios/impact.yaml", *, engine="a
 def engine_profile(scenario_path="scenarios/impact.yaml", controller="mic"):
     """Where the compiled engine's time goes in one ``simulate``: seconds in the plant (sensing, KKT solves, RK
     stages), the controller, the record, and outside the C++ loop (set-up, desired-motion tables, columns)."""
-    from micbench.scenario.schema import load_scenario
+    from micbench.scenario.loading import load_scenario
     from micbench.sim.loop import simulate
 
     with one_core():
@@ -206,7 +206,7 @@ def generated_scenario(n_arms, joints, *, duration=1.0):
     t = 0 (so every grasp closes exactly), pivot grasps, no wall. Link
     lengths shrink with the joint count so every arm reaches about 1.4 m.
     """
-    from micbench.scenario.schema import scenario_from_dict
+    from micbench.scenario.loading import scenario_from_dict
 
     link = 1.4 / joints
     mounts, q0s, ees = [], [], []
@@ -293,7 +293,7 @@ def profile_run(scenario_path="scenarios/impact.yaml", controller="mic", top=12)
     import cProfile
     import pstats
 
-    from micbench.scenario.schema import load_scenario
+    from micbench.scenario.loading import load_scenario
     from micbench.sim.loop import simulate
 
     scn = load_scenario(scenario_path)
@@ -318,9 +318,9 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     """
     import io
 
-    from micbench.studies.compare import scenario_files
     from micbench.output.files import atomic_write_text
-    from micbench.scenario.schema import load_scenario
+    from micbench.scenario.loading import load_scenario
+    from micbench.studies.compare import scenario_files
 
     text = io.StringIO()
     w = text.write

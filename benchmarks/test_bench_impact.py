@@ -15,7 +15,7 @@ import pytest
 
 from benchmarks.bench import one_core
 from micbench.cli import main
-from micbench.scenario.schema import load_scenario
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
 SCENARIO = "scenarios/impact.yaml"

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 
 __all__ = ["skew", "cross", "rpy_matrix", "rpy_of", "euler_rate_matrix", "euler_rate_matrix_dot", "euler_rates", "log3"]
 
@@ -38,8 +39,6 @@ def rpy_matrix(rpy):
 
 def rpy_of(R):
     """(roll, pitch, yaw) of a rotation matrix, shape (3,), pitch in [-pi/2, pi/2] (Pinocchio's ``matrixToRpy``)."""
-    import pinocchio as pin
-
     return np.asarray(pin.rpy.matrixToRpy(np.asarray(R, float)), float)
 
 
@@ -75,6 +74,4 @@ def euler_rate_matrix_dot(rpy, rates):
 
 def log3(R):
     """The rotation vector of R (axis times angle), shape (3,) (Pinocchio's ``log3``)."""
-    import pinocchio as pin
-
     return np.asarray(pin.log3(np.asarray(R, float)), float)

@@ -5,6 +5,7 @@ import math
 import pytest
 
 from benchmarks.bench import generated_scenario, scaling, step_cost
+from micbench.analysis.metrics import compute_metrics
 from micbench.sim.loop import simulate
 
 
@@ -12,7 +13,7 @@ from micbench.sim.loop import simulate
 def test_generated_scenarios_are_valid_and_run(arms):
     scn = generated_scenario(arms, 2, duration=0.05)
     res = simulate(scn, "mic")
-    assert res.status == "ok" and res.metrics()["constraint_drift_max"] < 1e-9
+    assert res.status == "ok" and compute_metrics(res)["constraint_drift_max"] < 1e-9
 
 
 def test_redundant_arms_time_the_plant_and_say_why_the_controller_is_missing():
@@ -29,7 +30,7 @@ def test_step_cost_splits_plant_and_controller():
 
 
 def test_step_cost_runs_on_a_spatial_scenario():
-    from micbench.scenario.schema import load_scenario
+    from micbench.scenario.loading import load_scenario
 
     cost = step_cost(load_scenario("scenarios/spatial/spatial_impact.yaml"), "mic", samples=5, repeats=1)
     assert cost["samples"] == 5 and cost["plant"] > 0 and cost["controller"] > 0

@@ -10,14 +10,15 @@ from functools import lru_cache
 
 import pytest
 
-from micbench.scenario.schema import load_scenario
+from micbench.analysis.metrics import compute_metrics
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
 
 @lru_cache(maxsize=None)
 def run(path, controller, *overrides):
     r = simulate(load_scenario(f"scenarios/{path}", list(overrides)), controller)
-    return r.status, r.metrics()
+    return r.status, compute_metrics(r)
 
 
 def res(path, controller, *overrides):

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from micbench.scenario.schema import load_scenario
+from micbench.analysis.metrics import compute_metrics
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
 NO_SATURATION = [f"arms.{a}.links.{k}.torque_limit=1e4" for a in (0, 1) for k in (0, 1)]
@@ -62,7 +63,7 @@ def ideal_rigid_runs():
 
 
 def _residuals(r):
-    m = r.metrics()
+    m = compute_metrics(r)
     scale = float(np.sqrt(np.mean(r.signals["fc_x"] ** 2)))  # RMS contact force, N
     assert m["saturation_fraction_tau_1_1"] == 0.0 and scale > 1.0
     return [m[k] / scale for k in ("impedance_residual_rms_object", "impedance_residual_rms_ee1", "impedance_residual_rms_ee2")]

@@ -18,13 +18,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from micbench.analysis.metrics import METRICS, TIMING_METRICS
 from micbench.cli import main
-from micbench.studies.compare import (BETTER, TIE_TOLERANCE, ComparisonResult, RunRecord, _lookup, _unit_table, better_direction,
-                                      compare, safe_name)
 from micbench.controllers import register, unregister
 from micbench.controllers.base import Controller
 from micbench.errors import RegistrationError, ScenarioError
-from micbench.analysis.metrics import METRICS, TIMING_METRICS
+from micbench.studies.compare import BETTER, TIE_TOLERANCE, ComparisonResult, RunRecord, _lookup, _unit_table, better_direction, compare, safe_name
 
 REPO = Path(__file__).resolve().parents[1]
 IMPACT = "scenarios/impact.yaml"

@@ -5,9 +5,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from micbench.studies.conformance import check_controller
 from micbench.controllers import controller_names, get_controller, register, unregister
 from micbench.controllers.base import Controller
+from micbench.studies.conformance import check_controller
 
 EXAMPLE = "examples.jt_pd_example:JacobianTransposePD"
 
@@ -93,7 +93,7 @@ def test_wrong_shape_is_caught():
 def test_plugin_options_by_module_string_in_yaml(tmp_path):
     import yaml
 
-    from micbench.scenario.schema import scenario_from_dict
+    from micbench.scenario.loading import scenario_from_dict
 
     raw = yaml.safe_load(open("scenarios/impact.yaml"))
     raw["controllers"][EXAMPLE] = {"K_p": 123.0}

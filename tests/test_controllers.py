@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
+from micbench.analysis.metrics import compute_metrics
 from micbench.controllers import controller_names, get_controller, register, unregister
 from micbench.controllers.base import Controller, grasp_matrix, weighted_pseudoinverse
 from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
 from micbench.errors import RegistrationError
-from micbench.scenario.schema import load_scenario
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
 M = np.diag([3.0, 3.0, 0.5])
@@ -91,7 +92,7 @@ def test_mic_under_exact_estimate_holds_the_object_impedance_in_steady_contact()
 def test_mic_on_free_flying_base_runs_and_holds_the_base():
     r = simulate(load_scenario("scenarios/impact.yaml", ["base.mode=free_flying", "simulation.duration=1.5"]))
     assert r.status == "ok", r.message
-    assert 0.9 <= r.metrics()["first_contact_time"] <= 1.2
+    assert 0.9 <= compute_metrics(r)["first_contact_time"] <= 1.2
     assert "f_base_x" in r.signals
 
 

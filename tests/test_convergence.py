@@ -2,16 +2,16 @@
 
 import pytest
 
-from micbench.analysis.metrics import HEADLINE_METRICS
-from micbench.scenario.schema import load_scenario
+from micbench.analysis.metrics import HEADLINE_METRICS, compute_metrics
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
 
 def test_halving_the_step_changes_no_headline_metric():
     base = load_scenario("scenarios/impact.yaml")
     h = base.simulation.step
-    coarse = simulate(base).metrics()
-    fine = simulate(load_scenario("scenarios/impact.yaml", [f"simulation.step={h / 2}"])).metrics()
+    coarse = compute_metrics(simulate(base))
+    fine = compute_metrics(simulate(load_scenario("scenarios/impact.yaml", [f"simulation.step={h / 2}"])))
     moved = {}
     for key in HEADLINE_METRICS:
         a, b = coarse[key], fine[key]
@@ -24,5 +24,5 @@ def test_halving_the_step_changes_no_headline_metric():
 @pytest.mark.parametrize("method", ["rk2", "euler"])
 def test_lower_order_methods_run(method):
     # the cheaper methods exist for studies; they must still give a sane contact time
-    m = simulate(load_scenario("scenarios/impact.yaml", [f"simulation.integrator={method}", "simulation.duration=1.5"])).metrics()
+    m = compute_metrics(simulate(load_scenario("scenarios/impact.yaml", [f"simulation.integrator={method}", "simulation.duration=1.5"])))
     assert 0.9 <= m["first_contact_time"] <= 1.2

@@ -10,16 +10,19 @@ signal is compared sample by sample.
 
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from micbench.analysis.metrics import compute_metrics
 from micbench.engine import compiled as fastloop
-from micbench.studies.compare import scenario_files
+from micbench.engine.fingerprint import code_fingerprint
 from micbench.errors import EngineError
-from micbench.scenario.schema import load_scenario
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
+from micbench.studies.compare import scenario_files
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = [Path(p) for p in scenario_files(str(ROOT / "scenarios"))]
@@ -31,13 +34,8 @@ def test_the_compiled_engine_is_built():
 
 
 def test_an_engine_built_from_other_sources_is_refused():
-    # the build records the hashes of the Python files the engine mirrors; an edited control law refuses it
-    import hashlib
-
-    def digest(rel):
-        return hashlib.sha256((ROOT / rel).read_bytes()).hexdigest()[:16]
-
-    same = f"micbench/sim/loop.py={digest('micbench/sim/loop.py')}"
+    # the build records the fingerprints of the Python files the engine mirrors; an edited control law refuses it
+    same = f"micbench/sim/loop.py={code_fingerprint((ROOT / 'micbench/sim/loop.py').read_bytes())}"
     assert fastloop.stale_sources(same) == []
     edited = f"{same};micbench/controllers/mic.py={'0' * 16};micbench/gone.py=0123456789abcdef"
     assert fastloop.stale_sources(edited) == ["micbench/controllers/mic.py", "micbench/gone.py"]
@@ -46,6 +44,19 @@ def test_an_engine_built_from_other_sources_is_refused():
         recorded = fastloop._engine().mirrored_sources
         assert "micbench/controllers/mic.py=" in recorded and "micbench/plant/model.py=" in recorded
         assert fastloop.stale_sources(recorded) == []
+
+
+def test_the_fingerprint_is_the_code_not_its_docstrings_or_comments():
+    source = (ROOT / "micbench/controllers/mic.py").read_text()
+    base = code_fingerprint(source)
+    tree = ast.parse(source)
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "MultipleImpedanceController")
+    doc = ast.get_docstring(cls, clean=False)
+    assert doc and doc in source
+    reworded = source.replace(doc, doc + " (reworded)", 1).replace("\n", "\n# a new comment\n", 1)
+    assert reworded != source and code_fingerprint(reworded) == base  # a docstring, a comment: the engine stays usable
+    assert code_fingerprint(source.replace("return", "return  1 and", 1)) != base  # code: it does not
+    assert code_fingerprint(source.replace("1.0", "1.000001", 1) if "1.0" in source else source + "\nx = 1\n") != base
 
 
 needs_engine = pytest.mark.skipif(not fastloop.available(), reason="the compiled engine is not built")
@@ -70,7 +81,7 @@ def assert_same_run(python, compiled, rel=1e-8):
 @pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_engines_agree_on_every_planar_scenario(path, controller):
-    from micbench.sim.loop import build_controller
+    from micbench.sim.steps import build_controller
 
     scn = load_scenario(path, ["simulation.duration=2.0"])
     assert fastloop.unsupported_reason(scn, build_controller(scn, controller)) == ""  # every shipped planar scenario
@@ -84,7 +95,7 @@ def test_engines_agree_over_the_whole_impact_run():
     python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic")
     assert compiled.extras["engine"] == "compiled"  # auto picks it
     assert_same_run(python, compiled)
-    mp, mc = python.metrics(), compiled.metrics()
+    mp, mc = compute_metrics(python), compute_metrics(compiled)
     assert mc.keys() == mp.keys()
     for key in mp:
         if key in ("wall_time", "real_time_factor"):
@@ -117,7 +128,7 @@ def test_engines_stop_the_same_way(overrides, message):
 @needs_engine
 def test_unsupported_runs_take_the_python_engine_and_say_why():
     from micbench.controllers.mic import MultipleImpedanceController
-    from micbench.sim.loop import build_controller
+    from micbench.sim.steps import build_controller
 
     class TunedMIC(MultipleImpedanceController):  # a subclass may change any law: the compiled engine does not run it
         pass

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from micbench.errors import ScenarioError
-from micbench.scenario.schema import scenario_from_dict
+from micbench.scenario.loading import scenario_from_dict
 from micbench.sim.loop import simulate
 
 BASES = {name: yaml.safe_load(open(f"scenarios/{name}.yaml")) for name in ("impact", "flexible_object", "free_floating")}

@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from micbench.studies.compare import compare
 from micbench.errors import ScenarioError
+from micbench.studies.compare import compare
 from micbench.studies.gate import baseline_from, check_against, load_baseline, write_baseline
 
 SHORT = ["simulation.duration=0.3"]
@@ -84,9 +84,9 @@ def test_check_command_gates_and_updates(tmp_path, capsys):
 
 
 def test_report_tables_are_deterministic(result, tmp_path):
-    from micbench.scenario.schema import load_scenario
-    from micbench.sim.loop import simulate
     from micbench.output.tables import write_report
+    from micbench.scenario.loading import load_scenario
+    from micbench.sim.loop import simulate
 
     impact = simulate(load_scenario("scenarios/impact.yaml", ["simulation.duration=1.5"]))
     again = compare(["mic", "ic"], ["scenarios/impact.yaml", "scenarios/free_motion.yaml"], overrides=SHORT, jobs=2)

@@ -3,8 +3,9 @@
 import numpy as np
 import yaml
 
+from micbench.analysis.metrics import compute_metrics
 from micbench.plant import Plant
-from micbench.scenario.schema import scenario_from_dict
+from micbench.scenario.loading import scenario_from_dict
 from micbench.sim.loop import simulate
 
 
@@ -35,7 +36,7 @@ def test_rigid_grasp_three_link_arm_holds_the_weld():
     raw["trajectory"] = {"start": x0.tolist(), "final": (x0 + [0.2, -0.1, 0.3]).tolist(), "time_constant": 0.5}
     r = simulate(scenario_from_dict(raw))
     assert r.status == "ok", r.message
-    m = r.metrics()
+    m = compute_metrics(r)
     assert m["constraint_drift_max"] < 1e-6          # position and relative angle of the weld
     assert abs(m["final_error_theta"]) < 0.02        # the object's angle is controlled through the moment
     assert m["final_error_position"] < 0.02

@@ -22,9 +22,12 @@ from hypothesis import strategies as st
 
 from micbench.controllers import controller_names, get_controller, make_controller
 from micbench.errors import MAX_MESSAGE, OutputError, RegistrationError, ScenarioError
-from micbench.output.folders import output_path
 from micbench.output.files import default_out_dir
-from micbench.scenario.schema import MAX_DEPTH, MAX_SAMPLES, MAX_SUBSTEPS, load_scenario, parse_override, read_yaml
+from micbench.output.folders import output_path
+from micbench.scenario.fields import MAX_DEPTH, MAX_SAMPLES, MAX_SUBSTEPS
+from micbench.scenario.loading import load_scenario
+from micbench.scenario.overrides import parse_override
+from micbench.scenario.reading import read_yaml
 from micbench.studies.sweep import ROW_BYTES, sweep_points
 
 IMPACT = Path("scenarios/impact.yaml")

@@ -11,7 +11,6 @@ one-line error (exit 2) and the first's result is whole.
 
 import hashlib
 import json
-import os
 import random
 import signal
 import subprocess
@@ -204,7 +203,7 @@ def test_a_second_writer_into_a_run_folder_is_refused_and_the_first_is_whole(tmp
 
 def test_a_report_while_a_comparison_writes_the_same_folder_is_refused(tmp_path):
     results = tmp_path / "results"
-    cmp = subprocess.Popen(CLI + ["compare", "ic", "oic", "mic", "--scenario", IMPACT, "--set", "simulation.duration=6", "--jobs", "1",
+    cmp = subprocess.Popen(CLI + ["compare", "ic", "oic", "mic", "--scenario", IMPACT, "--set", "simulation.duration=40", "--jobs", "1",
                                   "--no-plot", "-q", "--out", str(results / "compare")],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert _wait_for(lambda: (results / "compare").exists() and any(".staging-" in p.name for p in (results / "compare").iterdir()), cmp)
@@ -213,4 +212,4 @@ def test_a_report_while_a_comparison_writes_the_same_folder_is_refused(tmp_path)
     assert not (results / "summary.md").exists()  # refused before any work
     _, err = cmp.communicate(timeout=300)
     assert cmp.returncode == 0, err
-    assert whole_comparison(results / "compare", "ic_vs_oic_vs_mic")["overrides"] == ["simulation.duration=6"]
+    assert whole_comparison(results / "compare", "ic_vs_oic_vs_mic")["overrides"] == ["simulation.duration=40"]

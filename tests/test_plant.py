@@ -17,8 +17,9 @@ import pytest
 import yaml
 
 from micbench.plant.model import Plant
-from micbench.scenario.schema import scenario_from_dict
-from micbench.sim.loop import _rk_step, simulate
+from micbench.scenario.loading import scenario_from_dict
+from micbench.sim.loop import simulate
+from micbench.sim.steps import _rk_step
 
 IMPACT_PATH = Path(__file__).resolve().parents[1] / "scenarios" / "impact.yaml"
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
+from micbench.analysis.metrics import compute_metrics
 from micbench.controllers.base import Measurement
 from micbench.plant import Plant
-from micbench.scenario.schema import load_scenario
-from micbench.sim.sensors import SensorModel
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
+from micbench.sim.sensors import SensorModel
 
 
 def _truth(t=0.0):
@@ -82,7 +83,7 @@ def _floating(*extra):
 def test_generalised_jacobian_gives_the_exact_impedance_on_a_floating_base(controller):
     # exact model and force, rigid grasps, no saturation: Eq. 22 at the object and end-effectors
     r = simulate(_floating(), controller)
-    m = r.metrics()
+    m = compute_metrics(r)
     assert r.status == "ok"
     scale = float(np.sqrt(np.mean(r.signals["err_x"] ** 2))) * r.scenario.impedance.K_p[0]  # RMS K_p e, N
     for key in ("impedance_residual_rms_object", "impedance_residual_rms_ee1", "impedance_residual_rms_ee2"):
@@ -135,8 +136,8 @@ def _flexible_raw():
 
 
 def test_flexible_object_conserves_energy_and_momentum_with_its_bushing():
-    from micbench.scenario.schema import scenario_from_dict
-    from micbench.sim.loop import _rk_step
+    from micbench.scenario.loading import scenario_from_dict
+    from micbench.sim.steps import _rk_step
 
     raw = _flexible_raw()
     raw["grasps"][1]["damping"] = [0.0, 0.0]
@@ -163,7 +164,7 @@ def test_flexible_object_conserves_energy_and_momentum_with_its_bushing():
 
 
 def test_flexible_object_measured_pose_is_the_composite_at_rest():
-    from micbench.scenario.schema import scenario_from_dict
+    from micbench.scenario.loading import scenario_from_dict
 
     plant = Plant(scenario_from_dict(_flexible_raw()))
     q, v = plant.initial_state()
@@ -175,7 +176,7 @@ def test_flexible_object_measured_pose_is_the_composite_at_rest():
 
 
 def test_flexible_object_mass_must_be_the_composite():
-    from micbench.scenario.schema import scenario_from_dict
+    from micbench.scenario.loading import scenario_from_dict
 
     raw = _flexible_raw()
     raw["object"]["mass"] = 3.5
@@ -187,8 +188,8 @@ def test_flexible_object_mass_must_be_the_composite():
 def test_flexible_object_impact_runs(controller):
     r = simulate(load_scenario("scenarios/flexible_object.yaml", ["simulation.duration=2"]), controller)
     assert r.status == "ok", r.message
-    assert 0.9 < r.metrics()["first_contact_time"] < 1.2
-    assert r.metrics()["constraint_drift_max"] < 1e-6
+    assert 0.9 < compute_metrics(r)["first_contact_time"] < 1.2
+    assert compute_metrics(r)["constraint_drift_max"] < 1e-6
 
 
 def test_mic_gives_the_free_flying_base_the_same_impedance():
@@ -199,9 +200,9 @@ def test_mic_gives_the_free_flying_base_the_same_impedance():
     mic, oic = simulate(scenario, "mic"), simulate(scenario, "oic")
     fc_rms = float(np.sqrt(np.mean(mic.signals["fc_x"] ** 2)))
     assert fc_rms > 1.0
-    assert mic.metrics()["impedance_residual_rms_base"] < 1e-6 * fc_rms
+    assert compute_metrics(mic)["impedance_residual_rms_base"] < 1e-6 * fc_rms
     assert np.ptp(mic.signals["base_x"]) > 0.01          # the base yields like the object
     # OIC holds the base with an impedance that has no contact term: its residual is the contact force itself
-    assert oic.metrics()["impedance_residual_rms_base"] == pytest.approx(float(np.sqrt(np.mean(
+    assert compute_metrics(oic)["impedance_residual_rms_base"] == pytest.approx(float(np.sqrt(np.mean(
         oic.signals["fc_x"] ** 2 + oic.signals["fc_y"] ** 2 + oic.signals["fc_n"] ** 2))), rel=1e-3)
     assert np.ptp(oic.signals["base_x"]) < 1e-5

@@ -6,8 +6,8 @@ One run of ``scenarios/impact.yaml`` with MIC, shared by every test here.
 import numpy as np
 import pytest
 
-from micbench.analysis.metrics import IMPACT_WINDOW
-from micbench.scenario.schema import load_scenario
+from micbench.analysis.metrics import IMPACT_WINDOW, compute_metrics
+from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
 SCENARIO = "scenarios/impact.yaml"
@@ -17,7 +17,7 @@ SCENARIO = "scenarios/impact.yaml"
 def run():
     result = simulate(load_scenario(SCENARIO))
     assert result.status == "ok", result.message
-    return result, result.metrics()
+    return result, compute_metrics(result)
 
 
 def test_contact_at_about_one_second(run):

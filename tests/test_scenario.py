@@ -11,7 +11,9 @@ import pytest
 import yaml
 
 from micbench.errors import ScenarioError
-from micbench.scenario.schema import Scenario, apply_overrides, load_scenario, scenario_from_dict
+from micbench.scenario.loading import load_scenario, scenario_from_dict
+from micbench.scenario.overrides import apply_overrides
+from micbench.scenario.schema import Scenario
 
 
 def write(tmp_path, data, name="scn.yaml"):

@@ -11,8 +11,9 @@ import yaml
 
 from micbench.controllers.base import Controller
 from micbench.errors import NumericalError, ScenarioError
-from micbench.scenario.schema import load_scenario, scenario_from_dict
-from micbench.sim.loop import integrate_sample, simulate
+from micbench.scenario.loading import load_scenario, scenario_from_dict
+from micbench.sim.loop import simulate
+from micbench.sim.steps import integrate_sample
 
 SPATIAL = Path("scenarios/spatial")
 SCENARIOS = sorted(SPATIAL.glob("*.yaml"))
@@ -210,7 +211,7 @@ def test_mic_eq22_holds_in_3d(orientation):
 def _controller_at_start(name, overrides=()):
     from micbench.plant import make_plant
     from micbench.sim.sensors import SensorModel
-    from micbench.sim.loop import build_controller, control_sample
+    from micbench.sim.steps import build_controller, control_sample
 
     scn = load_scenario(SPATIAL / "spatial_impact.yaml", list(overrides))
     plant = make_plant(scn)

@@ -5,9 +5,9 @@ import pinocchio as pin
 import pytest
 
 from micbench.errors import ScenarioError
-from micbench.plant.model import RobotModel
 from micbench.plant.building import DHLink, add_dh_arm, add_urdf_arm, dh_transform, new_model
-from micbench.scenario.schema import load_scenario
+from micbench.plant.model import RobotModel
+from micbench.scenario.loading import load_scenario
 
 SCENARIO = load_scenario("scenarios/impact.yaml")  # fixed base, Table 1's arms
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -258,7 +258,7 @@ def _trajectory_gap(step, seconds=1.0):
     """Largest difference of joint angles and object pose between the planar and spatial rigid_impact systems."""
     from micbench.plant import Plant
     from micbench.plant.building import constrained_acceleration, rkmk4_step
-    from micbench.sim.loop import integrate_sample
+    from micbench.sim.steps import integrate_sample
 
     scenario = load_scenario("scenarios/rigid_impact.yaml", [f"simulation.step={step}"])
     sim = scenario.simulation

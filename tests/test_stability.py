@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from micbench.scenario.schema import load_scenario
 from micbench.analysis.stability import closed_loop, linearize, stability_report
+from micbench.scenario.loading import load_scenario
 
 REST = [0.3959278579829388, 0.42737988023382977, 0.0]  # impact.yaml's initial object pose
 UNSAT = [f"arms.{a}.links.{k}.torque_limit=1e7" for a in (0, 1) for k in (0, 1)]
@@ -85,7 +85,9 @@ def test_sweep_finds_the_sampling_boundary_along_M_d(tmp_path):
 
 
 def test_two_key_sweep_draws_a_map(tmp_path):
-    from micbench.analysis.stability import parse_sweep, plot_stability_map, stability_sweep
+    from micbench.analysis.stability import stability_sweep
+    from micbench.output.figures import plot_stability_map
+    from micbench.scenario.overrides import parse_sweep
 
     ov = [f"trajectory.start={REST}", f"trajectory.final={REST}", "walls=[]"] + UNSAT
     table = stability_sweep("scenarios/massive_object.yaml", "mic", ["impedance.M_d[3]=10:25:2", "object.mass=20:30:2"], at=0.0,
@@ -117,8 +119,8 @@ def test_equilibrium_solver_finds_a_fixed_point_of_the_sample_map(stable):
 
 
 def test_continuous_model_matches_the_sampled_one_for_a_memoryless_controller():
-    from micbench.errors import ControllerError
     from micbench.analysis.stability import linearize_continuous
+    from micbench.errors import ControllerError
 
     loop = closed_loop(load_scenario("scenarios/rigid_impact.yaml", ["estimator.type=exact"]), "mic", at=2.0)
     sys_c, T_c = linearize_continuous(loop)

@@ -1,7 +1,7 @@
 """results/summary.md is generated, one row per scenario and controller."""
 
-from micbench.studies.compare import compare
 from micbench.output.tables import SUMMARY_METRICS, write_summary
+from micbench.studies.compare import compare
 
 
 def test_summary_matrix(tmp_path):

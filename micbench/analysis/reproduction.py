@@ -9,6 +9,9 @@ same targets one by one.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
+
+from micbench.analysis.metrics import compute_metrics
 
 __all__ = ["reproduction_rows", "reproduction_table", "reproduction_markdown"]
 
@@ -32,7 +35,7 @@ def reproduction_rows(result, metrics=None):
     metrics : dict, optional
         Its :meth:`~micbench.sim.SimulationResult.metrics` (computed if omitted).
     """
-    m = result.metrics() if metrics is None else metrics
+    m = compute_metrics(result) if metrics is None else metrics
     s = result.signals
     t = s["t"]
     rows = []
@@ -91,8 +94,6 @@ def reproduction_rows(result, metrics=None):
 
 def reproduction_table(result, metrics=None):
     """:func:`reproduction_rows` as a ``pandas.DataFrame``."""
-    import pandas as pd
-
     return pd.DataFrame(reproduction_rows(result, metrics), columns=["paper (Fig. 4, in words)", "target", "micbench", "holds"])
 
 

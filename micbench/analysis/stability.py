@@ -28,14 +28,26 @@ plant and the controller state, the actuator limit for the held command.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import control
 import numpy as np
+import pandas as pd
+from scipy.linalg import block_diag, null_space
+
+from micbench.errors import ControllerError, MicbenchError, ScenarioError
+from micbench.plant import make_plant
+from micbench.scenario.loading import load_scenario
+from micbench.scenario.overrides import grid_points
+from micbench.sim.loop import simulate
+from micbench.sim.sensors import SensorModel
+from micbench.sim.steps import build_controller, control_sample, integrate_sample
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
-           "parse_sweep", "stability_sweep", "plot_stability_map", "modes_report", "CONTINUOUS_TOLERANCE", "Mode",
-           "equilibrium", "saturated_actuators", "linearize_continuous", "override_template", "grid_points"]
+           "stability_sweep", "modes_report", "CONTINUOUS_TOLERANCE", "Mode", "equilibrium", "saturated_actuators",
+           "linearize_continuous"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -54,13 +66,6 @@ class ClosedLoop:
     """
 
     def __init__(self, scenario, controller="mic", *, loop_state=None, source=None):
-        import dataclasses
-
-        from micbench.errors import ScenarioError
-        from micbench.plant import make_plant
-        from micbench.sim.sensors import SensorModel
-        from micbench.sim.loop import build_controller, control_sample
-
         # noise-free sensors (their biases and delay kept): the linearisation is of the deterministic loop
         spec = scenario.sensors
         quiet = dataclasses.replace(scenario, sensors=dataclasses.replace(
@@ -113,16 +118,12 @@ class ClosedLoop:
 
     def sample(self, z):
         """:func:`~micbench.sim.control_sample` at ``z`` (the sensors' delay line set from it first)."""
-        from micbench.sim.loop import control_sample
-
         q, v, s, u_held = self.split(z)
         self.sensors.set_state(self.delay_line(z))
         return control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held)
 
     def step(self, z):
         """z_(k+1) = F(z_k) at the frozen sample time, shape (n,)."""
-        from micbench.sim.loop import integrate_sample
-
         q, v, _, _ = self.split(z)
         cs = self.sample(z)
         q1, v1 = integrate_sample(self.plant, self.scenario.simulation, q, v, cs.u, cs.after.qdd)
@@ -149,8 +150,6 @@ class ClosedLoop:
 
     def tangent_basis(self, z=None, delta=1e-6):
         """Orthonormal basis T (n x r) of the constraint manifold's tangent space at ``z``."""
-        from scipy.linalg import block_diag, null_space
-
         z = self.z0 if z is None else z
         q, v, _, _ = self.split(z)
         Jc = self.plant.prepare(q, v)[1]
@@ -196,11 +195,6 @@ def closed_loop(scenario, controller="mic", *, at=None, source=None):
 
     ``at`` defaults to the end of the scenario's run; ``at = 0`` is the initial state.
     """
-    import dataclasses
-
-    from micbench.errors import ScenarioError
-    from micbench.sim.loop import simulate
-
     sim = scenario.simulation
     at = sim.duration if at is None else float(at)
     if not 0.0 <= at <= sim.duration + 1e-12:
@@ -233,8 +227,6 @@ def linearize(loop, *, delta=1e-6, reduce=True):
     T : ndarray, shape (n, r)
         The basis: full perturbation = T @ reduced state.
     """
-    import control
-
     T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
     scale = np.abs(T.T) @ loop.scales  # each direction's scale
     r = T.shape[1]
@@ -269,11 +261,6 @@ def linearize_continuous(loop, *, delta=1e-6, reduce=True, iterations=3):
         When the controller carries sampled memory (its state is not empty,
         e.g. a finite-difference estimator's ring): it has no continuous form.
     """
-    import control
-
-    from micbench.errors import ControllerError
-    from micbench.sim.loop import control_sample
-
     if loop.ns:
         raise ControllerError(f"{loop.controller_name} carries {loop.ns} states of sampled memory (e.g. an estimator's ring); "
                               "the continuous-time model needs a memoryless controller: set estimator.type=exact")
@@ -347,8 +334,6 @@ def equilibrium(loop, *, tol=1e-9, max_iter=12, delta=1e-6):
         When Newton's method does not converge (no equilibrium near the start,
         e.g. a desired motion that is still moving at ``t0``).
     """
-    from micbench.errors import ScenarioError
-
     residual = math.inf
     for _ in range(max_iter):
         r = loop.step(loop.z0) - loop.z0
@@ -488,104 +473,6 @@ def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
                         name=loop.scenario.name, controller=loop.controller_name, at=loop.t0, tolerance=tolerance)
 
 
-def parse_sweep(text, *, source="--sweep"):
-    """``"key=start:stop:count"`` (or ``"key[n]=..."`` to broadcast each value to an n-vector).
-
-    Returns
-    -------
-    key : str
-    values : ndarray
-    template : callable
-        value -> the ``--set`` override string.
-    """
-    from micbench.errors import ScenarioError
-
-    key, start, stop, count = parse_sweep_count(text, source=source)
-    key, template = override_template(key, source=source)
-    return key, np.linspace(start, stop, count), template
-
-
-#: the most values one swept key may take (a grid's size is bounded as a whole by the sweep's --max-points)
-MAX_SWEEP_COUNT = 1_000_000
-
-
-def parse_sweep_count(text, *, source="--sweep"):
-    """``"key=start:stop:count"`` -> ``(key, start, stop, count)``, checked, without making the values.
-
-    Raises
-    ------
-    ScenarioError
-        A malformed spec, non-finite bounds, or a count below 2 or above ``MAX_SWEEP_COUNT``.
-    """
-    from micbench.errors import ScenarioError, one_line
-
-    field = one_line(text, 80)
-    key, sep, rng = text.partition("=")
-    parts = rng.split(":")
-    if not sep or len(parts) != 3 or not key.strip():
-        raise ScenarioError("a sweep must look like key=start:stop:count (e.g. impedance.M_d[3]=5:30:6)", source=source, field=field)
-    try:
-        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-    except ValueError:
-        raise ScenarioError("start and stop must be numbers and count an integer", source=source, field=field) from None
-    if not (np.isfinite(start) and np.isfinite(stop)):
-        raise ScenarioError("start and stop must be finite numbers", source=source, field=field)
-    if not 2 <= count <= MAX_SWEEP_COUNT:
-        raise ScenarioError(f"count must be 2 to {MAX_SWEEP_COUNT}, got {count}", source=source, field=field)
-    return key.strip(), start, stop, count
-
-
-#: the most points of a grid (its product of counts) unless the caller gives another bound
-MAX_GRID_POINTS = 100_000
-
-
-def grid_points(specs, *, max_points=MAX_GRID_POINTS, source="--sweep"):
-    """The product grid of ``key=start:stop:count`` specs, in order (the first key slowest).
-
-    Returns
-    -------
-    list of (dict, list)
-        Per point: ``{key: value}`` and its ``--set`` overrides.
-
-    Raises
-    ------
-    ScenarioError
-        A malformed spec, or a grid of more than ``max_points`` points
-        (refused before any value is made).
-    """
-    import itertools
-    import math
-
-    from micbench.errors import ScenarioError
-
-    total = math.prod(parse_sweep_count(s, source=source)[3] for s in specs)
-    if total > max_points:
-        raise ScenarioError(f"the grid has {total:,} points, more than the bound of {max_points:,}", source=source)
-    parsed = [parse_sweep(s, source=source) for s in specs]
-    return [({key: float(v) for (key, _, _), v in zip(parsed, combo)},
-             [template(v) for (_, _, template), v in zip(parsed, combo)])
-            for combo in itertools.product(*[values for _, values, _ in parsed])]
-
-
-def override_template(key, *, source="--sweep"):
-    """``"a.b"`` or ``"a.b[n]"`` -> ``(key, template)``: value -> the ``--set`` string (an n-vector of it for ``[n]``)."""
-    from micbench.errors import ScenarioError, one_line
-    from micbench.scenario.schema import MAX_LIST
-
-    n = None
-    if key.endswith("]") and "[" in key:
-        key, _, dim = key[:-1].partition("[")
-        if not dim.isdigit() or not 1 <= int(dim) <= MAX_LIST:
-            raise ScenarioError(f"[n] broadcasts to an n-vector, n a whole number 1 to {MAX_LIST}; got [{one_line(dim, 20)}]",
-                                source=source, field=one_line(key, 80))
-        n = int(dim)
-
-    def template(value):
-        return f"{key}={[float(value)] * n}" if n else f"{key}={float(value)!r}"
-
-    return key, template
-
-
 def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(), progress=None, at_equilibrium=False):
     """Spectral radius and verdict over a grid of one or two swept keys.
 
@@ -594,7 +481,7 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     scenario_path : str
     controller : str
     sweeps : sequence of str
-        One or two ``key=start:stop:count`` specs (see :func:`parse_sweep`).
+        One or two ``key=start:stop:count`` specs (see :func:`micbench.scenario.overrides.parse_sweep`).
     at : float, optional
         Operating point time for every grid point (default: the run's end).
     at_equilibrium : bool
@@ -608,11 +495,6 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     pandas.DataFrame
         One row per grid point: the swept values, ``spectral_radius``, ``verdict``.
     """
-    import pandas as pd
-
-    from micbench.errors import MicbenchError, ScenarioError
-    from micbench.scenario.schema import load_scenario
-
     if not 1 <= len(sweeps) <= 2:
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")
     grid = grid_points(sweeps)
@@ -650,30 +532,3 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
         if progress is not None:
             progress(i + 1, len(grid))
     return pd.DataFrame(rows)
-
-
-def plot_stability_map(table, keys, *, value="spectral_radius"):
-    """``value`` over two swept keys, with the stability boundary drawn. Returns a Figure.
-
-    ``value`` is ``spectral_radius`` (sampled loops: boundary at 1) or
-    ``spectral_abscissa`` (continuous, 1/s: boundary at 0).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    x, y = keys
-    level = 1.0 if value == "spectral_radius" else 0.0
-    piv = table.pivot(index=y, columns=x, values=value)
-    values = np.where(np.isfinite(piv.values), piv.values, np.nan)
-    fig = Figure(figsize=(7, 5.5), layout="constrained")
-    ax = fig.subplots()
-    mesh = ax.pcolormesh(piv.columns.values, piv.index.values, values, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=value.replace("_", " ") + (" (1/s)" if level == 0 else ""))
-    if np.nanmin(values) < level < np.nanmax(values):
-        ax.contour(piv.columns.values, piv.index.values, values, levels=[level], colors="red", linewidths=2)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
-    ax.set_title(f"stability map (red: {value.replace('_', ' ')} {level:g})")
-    return fig

@@ -53,10 +53,15 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import control
 import numpy as np
+import pandas as pd
+from scipy.linalg import expm
 
+from micbench.analysis.stability import DEFAULT_TOLERANCE, modes_report
 from micbench.errors import ScenarioError
-from micbench.scenario.schema import _f, _invalid, build_spec, choice, nonnegative, positive
+from micbench.scenario.fields import _f, _invalid, build_spec, choice, nonnegative, positive
+from micbench.scenario.overrides import grid_points, parse_override
 
 __all__ = ["TwoMassModel", "two_mass_model", "two_mass_system", "two_mass_report", "two_mass_sweep",
            "stability_boundary", "CONTROLLERS", "ILL_POSED"]
@@ -121,8 +126,6 @@ class TwoMassModel:
 
 def two_mass_model(overrides=(), *, source="--set"):
     """A :class:`TwoMassModel` from ``key=value`` overrides (``yaml.safe_load``-ed values), strictly."""
-    from micbench.scenario.schema import parse_override
-
     data = {}
     for item in overrides:
         path, value = parse_override(item)
@@ -195,8 +198,6 @@ def _continuous_rates(p, z, w):
 
 def _discretize(p):
     """Zero-order-hold matrices of the plant over one period: s+ = Ad s + Bd u (w = 0)."""
-    from scipy.linalg import expm
-
     A = np.column_stack([_plant_rates(p, e, 0.0, 0.0)[0] for e in np.eye(4)])
     B = _plant_rates(p, np.zeros(4), 1.0, 0.0)[0]
     aug = np.zeros((5, 5))
@@ -254,8 +255,6 @@ def two_mass_system(p):
     labels : list of str
         The state components' names.
     """
-    import control
-
     if p.continuous:
         nz = 5 if p.cutoff > 0 else 4
         labels = ["x1", "xd1", "x2", "xd2"] + (["filtered estimate"] if nz == 5 else [])
@@ -275,8 +274,6 @@ def two_mass_system(p):
 
 def two_mass_report(p, *, tolerance=None):
     """:class:`~micbench.stability.StabilityReport` of the two-mass loop (poles, verdict, modes)."""
-    from micbench.analysis.stability import DEFAULT_TOLERANCE, modes_report
-
     sys, labels = two_mass_system(p)
     n = np.asarray(sys.A).shape[0]
     scales = np.ones(n)
@@ -296,10 +293,6 @@ def two_mass_sweep(sweeps, overrides=(), *, progress=None):
         The swept values, ``spectral_radius`` (sampled) or ``spectral_abscissa``
         (continuous, 1/s), and ``verdict``, one row per grid point.
     """
-    import pandas as pd
-
-    from micbench.analysis.stability import grid_points
-
     if not 1 <= len(sweeps) <= 2:
         raise ScenarioError(f"give one or two --sweep keys, got {len(sweeps)}", source="--sweep")
     grid = grid_points(sweeps)
@@ -384,8 +377,6 @@ def two_mass_study(sweep="M_d=0.25:30:120", cases=STUDY_CASES):
     pandas.DataFrame
         ``case``, ``model`` (the overrides) and ``verdict along M_d (kg)``.
     """
-    import pandas as pd
-
     key = sweep.partition("=")[0]
     rows = []
     for what, sets in cases:

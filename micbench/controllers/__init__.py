@@ -4,10 +4,21 @@ Importing this package is cheap; a controller module is imported when its
 name is first looked up (entry-point group ``micbench.controllers``).
 """
 
-from micbench.errors import MicbenchError, PluginError, ScenarioError, one_line, shown
+import importlib
+import traceback
+
+from micbench.controllers.registry import (
+    ENTRY_POINT_GROUP,
+    PLUGIN_PATTERN,
+    controller_names,
+    describe_controllers,
+    did_you_mean,
+    get_controller,
+    register,
+    unregister,
+)
+from micbench.errors import ControllerError, MicbenchError, PluginError, ScenarioError, one_line, shown
 from micbench.interrupts import plugin_raised
-from micbench.controllers.registry import (ENTRY_POINT_GROUP, PLUGIN_PATTERN, controller_names, describe_controllers,
-                                           did_you_mean, get_controller, register, unregister)
 
 __all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get_controller", "register", "unregister", "make_controller",
            "controller_form", "check_controller_sections"]
@@ -43,7 +54,6 @@ def make_controller(name, scenario, **kwargs):
     except BaseException as exc:
         if not plugin_raised(exc):
             raise
-        import traceback
 
         error = PluginError(f"controller {name!r}: building it raised {type(exc).__name__}" + (f": {one_line(exc, 200)}" if str(exc) else ""))
         error.traceback = traceback.format_exc()
@@ -74,8 +84,6 @@ def check_controller_sections(scenario, *, running=(), source=None):
 
 def controller_form(cls, scenario):
     """The class that runs ``cls``'s law on ``scenario``: ``cls`` itself, or its ``<space>_form`` (see :func:`make_controller`)."""
-    from micbench.errors import ControllerError
-
     space = getattr(scenario, "space", "planar")
     spaces = getattr(cls, "spaces", ("planar",))
     if space in spaces:
@@ -85,7 +93,6 @@ def controller_form(cls, scenario):
         raise ControllerError(f"controller {getattr(cls, 'name', cls.__name__)!r} has no {space} form (its class lists spaces "
                               f"{spaces}; give it a {space}_form or spaces = ('{space}',))")
     if isinstance(form, str):  # "module:Class", imported when first needed
-        import importlib
 
         module, _, attr = form.partition(":")
         form = getattr(importlib.import_module(module), attr)

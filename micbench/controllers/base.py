@@ -20,12 +20,18 @@ from typing import ClassVar
 
 import numpy as np
 
-from micbench.linalg import solve, solve_with_abs_det
-from micbench.errors import ControllerError, NumericalError, ScenarioError
-from micbench.plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
-from micbench.controllers.task import (ExponentialTrajectory, QuadraticTrajectory, desired_ee_motion, desired_ee_motion_table,
-                                       grasp_offsets, make_trajectory)
 from micbench.controllers.estimators import make_estimator
+from micbench.controllers.task import (
+    ExponentialTrajectory,
+    QuadraticTrajectory,
+    desired_ee_motion,
+    desired_ee_motion_table,
+    grasp_offsets,
+    make_trajectory,
+)
+from micbench.errors import ControllerError, NumericalError, ScenarioError
+from micbench.linalg import solve, solve_with_abs_det
+from micbench.plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
 
 __all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains",
            "resolve_gains", "free_floating_command"]

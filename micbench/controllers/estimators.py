@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 
 __all__ = ["ContactEstimator", "FiniteDifferenceEstimator", "RotationFiniteDifferenceEstimator", "LowPassEstimator", "ExactEstimator",
            "make_estimator"]
@@ -148,8 +149,6 @@ class RotationFiniteDifferenceEstimator(FiniteDifferenceEstimator):
         super().__init__(dt, period, formula, dim=12 if formula == "second_difference" else 6)
 
     def acceleration(self, state, x, xd):
-        import pinocchio as pin
-
         if self.formula != "second_difference":
             return super().acceleration(state, x, xd)
         d, m, dt = self.dim, self.m, self.dt

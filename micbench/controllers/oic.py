@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from micbench.controllers.task import rigid_point_motion
 from micbench.controllers.base import ObjectLevelController, ObjectLevelGains
 from micbench.controllers.registry import register
+from micbench.controllers.task import rigid_point_motion
 
 __all__ = ["OICGains", "ObjectImpedanceController"]
 

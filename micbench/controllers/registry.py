@@ -9,12 +9,15 @@ installation step.
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import os
 import re
 import sys
 from importlib import metadata
 
+from micbench.controllers.base import Controller
+from micbench.controllers.spatial import SpatialController
 from micbench.errors import PluginError, RegistrationError, one_line, shown
 from micbench.interrupts import plugin_raised
 
@@ -118,8 +121,6 @@ def get_controller(name):
 
 def did_you_mean(name, known):
     """`` (did you mean 'mic'?)`` for the closest of ``known`` to a mistyped ``name``, or ``""``."""
-    import difflib
-
     close = difflib.get_close_matches(str(name), list(known), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
@@ -149,9 +150,6 @@ def _import_attribute(module, attr, name):
 
 def _check_controller_class(obj, name):
     """Refuse, before anything calls it, an object that is not a subclass of :class:`~micbench.controllers.base.Controller`."""
-    from micbench.controllers.base import Controller  # (the bases import numpy and Pinocchio: only once a controller is looked up)
-    from micbench.controllers.spatial import SpatialController
-
     if not (isinstance(obj, type) and issubclass(obj, (Controller, SpatialController))):
         what = type(obj).__name__ if not isinstance(obj, type) else f"class {obj.__module__}.{obj.__qualname__}"
         raise RegistrationError(f"controller {shown(name)} is not a Controller subclass (it is a {what}); a controller "

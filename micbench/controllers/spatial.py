@@ -48,14 +48,16 @@ from typing import ClassVar
 
 import numpy as np
 
+from micbench.controllers.base import Controller, ImpedanceGains, ObjectLevelGains, free_floating_command, resolve_gains, weighted_pseudoinverse
+from micbench.controllers.estimators import make_estimator
+from micbench.controllers.task import make_trajectory
 from micbench.errors import ControllerError, NumericalError, ScenarioError
 from micbench.plant.model import wrap_angle
-from micbench.rotations import (cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3 as _log3,
-                                rpy_matrix as _rpy_matrix, rpy_of as _rpy, skew)
-from micbench.controllers.task import make_trajectory
-from micbench.controllers.base import (Controller, ImpedanceGains, ObjectLevelGains, free_floating_command, resolve_gains,
-                                       weighted_pseudoinverse)
-from micbench.controllers.estimators import make_estimator
+from micbench.plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
+from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, skew
+from micbench.rotations import log3 as _log3
+from micbench.rotations import rpy_matrix as _rpy_matrix
+from micbench.rotations import rpy_of as _rpy
 
 __all__ = ["SpatialController", "SpatialObjectLevelController", "SpatialMIC", "SpatialOIC", "SpatialIC", "spatial_grasp_matrix",
            "skew", "euler_rate_matrix", "euler_rate_matrix_dot", "EULER_SINGULARITY_MARGIN"]
@@ -91,8 +93,6 @@ class SpatialController:
     spaces: ClassVar[tuple] = ("spatial",)
 
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
-        from micbench.plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
-
         self.scenario = scenario
         self.gains, (self.M_d, self.K_d, self.K_p) = resolve_gains(self, scenario, gains, source=source, rows=6)
         imp = scenario.impedance

@@ -28,9 +28,17 @@ supported scenario on both engines and compares them sample by sample.
 
 from __future__ import annotations
 
-import time
+from pathlib import Path
 
 import numpy as np
+
+from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
+from micbench.controllers.ic import ImpedanceController
+from micbench.controllers.mic import MultipleImpedanceController
+from micbench.controllers.oic import ObjectImpedanceController
+from micbench.controllers.task import trajectory_table
+from micbench.engine.fingerprint import code_fingerprint
+from micbench.plant.model import ObjectModel, RobotModel
 
 __all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
 
@@ -45,7 +53,7 @@ def _engine():
     global _module, _import_error
     if _module is None and _import_error is None:
         try:
-            from micbench.engine import _engine as module
+            from micbench.engine import _engine as module  # noqa: PLC0415 (optional: built only where a compiler was)
         except ImportError as exc:  # not built (no compiler at install time)
             _import_error = str(exc)
         else:
@@ -57,22 +65,22 @@ _stale = None
 
 
 def stale_sources(recorded):
-    """The files of ``recorded`` ("path=sha256[:16];...", as the build saw them) that differ now, in order.
+    """The files of ``recorded`` ("path=fingerprint;...", as the build saw them) whose code differs now, in order.
 
     The compiled engine mirrors these Python files (setup.py's
-    ``MIRRORED_SOURCES``); one changed since the build (an edited control
-    law, say) would make the two engines disagree, so the engine is then
-    refused. Paths are relative to the folder that holds ``micbench/``.
+    ``MIRRORED_SOURCES``); a change to the code of one since the build (an
+    edited control law, say) would make the two engines disagree, so the
+    engine is then refused. The fingerprint is of the syntax tree without
+    docstrings (:func:`~micbench.engine.fingerprint.code_fingerprint`): an
+    edited comment or docstring does not count. Paths are relative to the
+    folder that holds ``micbench/``.
     """
-    import hashlib
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[2]  # (the folder that holds micbench/)
     changed = []
     for item in filter(None, recorded.split(";")):
         rel, _, digest = item.partition("=")
         try:
-            now = hashlib.sha256((root / rel).read_bytes()).hexdigest()[:16]
+            now = code_fingerprint((root / rel).read_bytes())
         except OSError:
             now = None
         if now != digest:
@@ -102,12 +110,6 @@ def unavailable_reason():
 
 def unsupported_reason(scenario, ctrl):
     """Why the compiled engine cannot run this scenario with this controller ("" when it can)."""
-    from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
-    from micbench.controllers.ic import ImpedanceController
-    from micbench.controllers.mic import MultipleImpedanceController
-    from micbench.controllers.oic import ObjectImpedanceController
-    from micbench.plant.model import ObjectModel, RobotModel
-
     if getattr(scenario, "space", "planar") != "planar":
         return "it runs planar scenarios only"
     if type(ctrl) not in (MultipleImpedanceController, ObjectImpedanceController, ImpedanceController):
@@ -168,10 +170,6 @@ def _plant_spec(plant):
 
 
 def _controller_spec(ctrl, x0):
-    from micbench.controllers.estimators import ExactEstimator, LowPassEstimator
-    from micbench.controllers.ic import ImpedanceController
-    from micbench.controllers.mic import MultipleImpedanceController
-
     est = ctrl.estimator
     inner = est.inner if type(est) is LowPassEstimator else est
     if not ctrl.uses_estimator or type(inner) is ExactEstimator:
@@ -204,8 +202,6 @@ def _controller_spec(ctrl, x0):
 
 def _desired_tables(ctrl, n, rate):
     """The desired object motion and x~_des, its rate and acceleration at every sample time, shape (n, .)."""
-    from micbench.controllers.task import trajectory_table
-
     t = np.arange(n) / rate  # the simulator's sample times k / rate
     x, xd, xdd = trajectory_table(ctrl.trajectory, t)
     p, v, a = ctrl.task_desired_table(x, xd, xdd)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-__all__ = ["plot_result"]
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+
+__all__ = ["plot_result", "plot_stability_map"]
 
 
 def plot_result(result):
@@ -16,10 +20,7 @@ def plot_result(result):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib
-
     matplotlib.use("Agg")
-    from matplotlib.figure import Figure
 
     s = result.signals
     t = s["t"]
@@ -61,4 +62,28 @@ def plot_result(result):
         ax.set_xlabel("t (s)")
     status = "" if result.status == "ok" else f" -- {result.message}"
     fig.suptitle(f"{result.scenario.name}: {result.controller}{status}")
+    return fig
+
+
+def plot_stability_map(table, keys, *, value="spectral_radius"):
+    """``value`` over two swept keys, with the stability boundary drawn. Returns a Figure.
+
+    ``value`` is ``spectral_radius`` (sampled loops: boundary at 1) or
+    ``spectral_abscissa`` (continuous, 1/s: boundary at 0).
+    """
+    matplotlib.use("Agg")
+
+    x, y = keys
+    level = 1.0 if value == "spectral_radius" else 0.0
+    piv = table.pivot(index=y, columns=x, values=value)
+    values = np.where(np.isfinite(piv.values), piv.values, np.nan)
+    fig = Figure(figsize=(7, 5.5), layout="constrained")
+    ax = fig.subplots()
+    mesh = ax.pcolormesh(piv.columns.values, piv.index.values, values, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label=value.replace("_", " ") + (" (1/s)" if level == 0 else ""))
+    if np.nanmin(values) < level < np.nanmax(values):
+        ax.contour(piv.columns.values, piv.index.values, values, levels=[level], colors="red", linewidths=2)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title(f"stability map (red: {value.replace('_', ' ')} {level:g})")
     return fig

@@ -13,11 +13,21 @@ import io
 import json
 import math
 import os
+import platform
 import re
 import tempfile
 from pathlib import Path
 
+import numpy
+import numpy as np
+import pinocchio
+
 from micbench import __version__
+from micbench.analysis.metrics import compute_metrics
+from micbench.engine import compiled as fastloop
+from micbench.errors import OutputError
+from micbench.output.figures import plot_result
+from micbench.output.folders import run_folder
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "write_run_files", "format_value", "format_rows", "default_out_dir",
            "safe_component"]
@@ -32,8 +42,6 @@ def atomic_write_bytes(path, data: bytes):
             raise IsADirectoryError(21, "Is a directory")
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:
-        from micbench.errors import OutputError
-
         raise OutputError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     try:
         # mkstemp creates the file 0600; give it the permissions a plain open() would
@@ -87,10 +95,7 @@ def format_rows(columns, precision=10):
     faster), else numpy's ``savetxt``; the two give the same bytes
     (``tests/test_engine.py``).
     """
-    import numpy as np
-
     table = np.column_stack(columns) if len(columns) else np.zeros((0, 0))
-    from micbench.engine import compiled as fastloop
 
     engine = fastloop._engine()  # (the formatter mirrors no Python code: a stale build may format too)
     if engine is not None:
@@ -126,8 +131,6 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
     -------
     list of Path
     """
-    from micbench.output.folders import run_folder
-
     with run_folder(out_dir) as stage:
         names = write_run_files(result, stage, metrics=metrics, plot=plot, scenario_path=scenario_path)
     return [Path(out_dir) / n for n in names]
@@ -139,7 +142,7 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
     ``manifest.json`` is written last and names the SHA-256 of every other file.
     """
     folder = Path(folder)
-    metrics = metrics if metrics is not None else result.metrics()
+    metrics = metrics if metrics is not None else compute_metrics(result)
     files = {}
 
     def put(name, data):
@@ -166,15 +169,10 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
     put("timeseries.csv", (",".join(columns) + "\n").encode() + format_rows([result.signals[c] for c in columns]))
 
     if plot:
-        fig = result.plot()
+        fig = plot_result(result)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
         put("figure.png", buf.getvalue())
-
-    import platform
-
-    import numpy
-    import pinocchio
 
     manifest = {
         "micbench_version": __version__,

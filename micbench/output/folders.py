@@ -25,8 +25,10 @@ writer removes the staging folders and temporary files a killed writer
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import errno
 import fcntl
+import json
 import os
 import shutil
 import signal
@@ -212,8 +214,6 @@ def _remove_temporaries(folder):
 
 def is_run_folder(folder):
     """Whether ``folder`` is empty or holds a micbench run (a ``manifest.json`` that micbench wrote)."""
-    import json
-
     folder = Path(folder)
     entries = [e for e in folder.iterdir()]
     if not entries:
@@ -254,8 +254,6 @@ def _fsync_folder(folder):
 def _exchange(a, b):
     """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where the system cannot."""
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         renameat2 = libc.renameat2
     except (OSError, AttributeError):

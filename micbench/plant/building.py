@@ -34,10 +34,16 @@ transform places the end-effector frame.
 
 from __future__ import annotations
 
+import os
+import tempfile
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+
+from micbench.errors import ScenarioError
+from micbench.scenario.reading import read_text_file
 
 __all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "grasp_violation",
            "independent_rows", "constrained_acceleration", "rkmk4_step"]
@@ -150,11 +156,6 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         When the file cannot be parsed, has a joint that is not revolute, or
         has no link ``ee_link``.
     """
-    import xml.etree.ElementTree as ElementTree
-
-    from micbench.errors import ScenarioError
-    from micbench.scenario.schema import read_text_file
-
     # checked here first: UTF-8 XML whose root is <robot> (urdfdom would print its own parse errors, lines of them,
     # straight to the terminal before failing)
     text = read_text_file(urdf_path, what="URDF file", max_bytes=10_000_000)
@@ -164,8 +165,6 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         raise ScenarioError(f"not a URDF file: not well-formed XML ({str(exc).splitlines()[0][:100]})", source=str(urdf_path)) from None
     if root.tag != "robot":
         raise ScenarioError(f"not a URDF file: its root element is <{root.tag[:40]}>, not <robot>", source=str(urdf_path))
-    import os
-    import tempfile
 
     # urdfdom writes its diagnostics to the process's stderr: they are caught here, and the first becomes the reason
     with tempfile.TemporaryFile() as caught:

@@ -37,10 +37,9 @@ import numpy as np
 import pinocchio as pin
 
 from micbench.errors import ScenarioError
+from micbench.plant.building import DHLink, Grasp, add_dh_arm, add_urdf_arm, grasp_rows, grasp_violation, independent_rows, new_model
 from micbench.plant.model import Layout, PlantEvaluation, _symmetric
 from micbench.rotations import cross, euler_rates, rpy_of, skew
-from micbench.plant.building import (DHLink, Grasp, add_dh_arm, add_urdf_arm, grasp_rows, grasp_violation, independent_rows,
-                                     new_model)
 
 __all__ = ["build_spatial_model", "SpatialPlant", "SpatialRobotModel", "SpatialObjectModel", "pose_se3", "COORDINATE_MARGIN"]
 

@@ -27,10 +27,34 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from micbench.scenario.schema import (MAX_ARMS, MAX_LINKS, MAX_POINTS, MAX_WALLS, EstimatorSpec, ModelErrorSpec, SimulationSpec,
-                                      _f, _invalid, _plain, check_grasp_assignment, check_histories, check_segments,
-                                      check_trajectory_family, choice, integer, list_of, mapping, nested, nonnegative,
-                                      nonnegative_integer, optional, path_component, positive, real, text, vector)
+from micbench.scenario.fields import (
+    MAX_ARMS,
+    MAX_LINKS,
+    MAX_POINTS,
+    MAX_WALLS,
+    _f,
+    _Invalid,
+    _invalid,
+    _plain,
+    check_grasp_assignment,
+    check_histories,
+    check_segments,
+    check_trajectory_family,
+    choice,
+    integer,
+    list_of,
+    mapping,
+    nested,
+    nonnegative,
+    nonnegative_integer,
+    optional,
+    path_component,
+    positive,
+    real,
+    text,
+    vector,
+)
+from micbench.scenario.schema import EstimatorSpec, ModelErrorSpec, SimulationSpec
 
 __all__ = ["SpatialScenario", "SpatialBaseSpec", "SpatialArmSpec", "DHLinkSpec", "SpatialObjectSpec", "SpatialObjectInitialSpec",
            "SpatialSegmentSpec", "SpatialBushingSpec", "SpatialFlexibleSpec",
@@ -46,8 +70,6 @@ def _principal_inertia(value):
     moments = vector(3, positive)(value)
     a, b, c = moments
     if a > b + c + 1e-12 * (a + b + c) or b > a + c + 1e-12 * (a + b + c) or c > a + b + 1e-12 * (a + b + c):
-        from micbench.scenario.schema import _Invalid
-
         raise _Invalid(f"principal moments must satisfy the triangle inequality (each at most the sum of the other two) "
                        f"to be a physical body, got {list(moments)}")
     return moments

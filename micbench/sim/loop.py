@@ -25,242 +25,22 @@ Its status is "failed" when the controller cannot act on the plant at all
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+import warnings
 
 import numpy as np
 import pinocchio as pin
 
-from micbench.controllers import make_controller
-from micbench.controllers.base import Measurement
-from micbench.errors import ControllerError, EngineError, NumericalError, PluginError, one_line
-from micbench.interrupts import plugin_raised
-from micbench.plant.model import TASK_ROWS, ObjectModel, Plant, RobotModel, _LWA, wrap_angle
-from micbench.sim.sensors import SensorModel
 from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
+from micbench.engine import compiled
+from micbench.engine import compiled as fastloop
+from micbench.errors import ControllerError, EngineError, NumericalError, one_line
+from micbench.plant.model import _LWA, TASK_ROWS, Plant, wrap_angle
+from micbench.sim.result import SimulationResult
+from micbench.sim.sensors import SensorModel
+from micbench.sim.spatial_loop import simulate_spatial
+from micbench.sim.steps import controller_for_run, divergence, guarded_sample, integrate_sample, sense
 
-__all__ = ["SimulationResult", "simulate", "sense", "control_sample", "integrate_sample", "ControlSample", "build_controller", "guarded_sample",
-           "divergence", "controller_for_run"]
-
-
-@dataclass
-class SimulationResult:
-    """The record of one run, sampled at the control rate.
-
-    Attributes
-    ----------
-    scenario : Scenario
-    controller : str
-    status : {"ok", "diverged", "failed"}
-    message : str
-        Empty when ok; otherwise e.g. ``"diverged at t = 2.310 s"``.
-    signals : dict of str to ndarray
-        Time series, each shape (n_samples,) (see :meth:`to_pandas`).
-    wall_time : float
-        Seconds spent in the simulation loop.
-    """
-
-    scenario: object
-    controller: str
-    status: str
-    message: str
-    signals: dict
-    wall_time: float
-    simulated_time: float
-    extras: dict = field(default_factory=dict)
-
-    @property
-    def real_time_factor(self):
-        """Simulated seconds per wall-clock second."""
-        return self.simulated_time / self.wall_time if self.wall_time > 0 else float("inf")
-
-    def to_pandas(self):
-        """The time series as a :class:`pandas.DataFrame`, one row per control sample."""
-        import pandas as pd
-
-        return pd.DataFrame(self.signals)
-
-    def metrics(self):
-        """The documented metrics (:mod:`micbench.metrics`), as an ordered dict."""
-        from micbench.analysis.metrics import compute_metrics
-
-        return compute_metrics(self)
-
-    def plot(self):
-        """The paper's six-panel figure (Fig. 4 layout); returns a matplotlib Figure."""
-        from micbench.output.figures import plot_result
-
-        return plot_result(self)
-
-
-def _rk_step(plant, q, v, u, h, k1, method):
-    """One fixed step of the plant ODE (qdot = v, vdot = qdd(q, v, u))."""
-    acc = plant.acceleration
-    if method == "euler":  # semi-implicit (symplectic) Euler
-        v1 = v + h * k1
-        return q + h * v1, v1
-    if method == "rk2":  # explicit midpoint
-        qm, vm = q + 0.5 * h * v, v + 0.5 * h * k1
-        return q + h * vm, v + h * acc(qm, vm, u)
-    # classical RK4 on (q, v); the stage rates of q are the stage velocities
-    hh = 0.5 * h
-    v2 = v + hh * k1
-    a2 = acc(q + hh * v, v2, u)
-    v3 = v + hh * a2
-    a3 = acc(q + hh * v2, v3, u)
-    v4 = v + h * a3
-    a4 = acc(q + h * v3, v4, u)
-    q_new = q + (h / 6.0) * (v + 2.0 * (v2 + v3) + v4)
-    v_new = v + (h / 6.0) * (k1 + 2.0 * (a2 + a3) + a4)
-    return q_new, v_new
-
-
-@dataclass
-class ControlSample:
-    """What one control sample computed (see :func:`control_sample`)."""
-
-    sensed: object  # PlantEvaluation under the held command (what the sensors read)
-    after: object   # PlantEvaluation under the new command (its qdd is RK's first stage)
-    measurement: Measurement
-    x: np.ndarray
-    xd: np.ndarray
-    u_cmd: np.ndarray
-    u: np.ndarray
-    state: np.ndarray
-    info: dict
-
-
-def build_controller(scenario, controller, *, source=None):
-    """The controller ``controller`` for ``scenario``, its models built from what it believes (``model_error``)."""
-    believed = scenario.controller_model_scenario()
-    if believed is scenario:
-        models = {}
-    elif getattr(scenario, "space", "planar") == "spatial":
-        from micbench.plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
-
-        models = {"robot_model": SpatialRobotModel(believed, source=source), "object_model": SpatialObjectModel(believed)}
-    else:
-        models = {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
-    return make_controller(controller, scenario, source=source, **models)
-
-
-def sense(plant, sensors, t, q, v, u_held):
-    """The sensors' reading at sample ``t`` (assumption A3: taken with the held command acting).
-
-    Returns ``(prepared, sensed, x_obj, xd_obj, measurement)``: the plant's
-    prepared terms at ``(q, v)``, its evaluation under ``u_held``, the
-    object's true pose and rate, and the controller's :class:`Measurement`.
-    """
-    prepared = plant.prepare(q, v)
-    sensed = plant.solve(prepared, u_held)
-    x_obj, xd_obj = plant.object_pose(q, v)
-    robot = plant._robot_index  # (a slice: copied, as fancy indexing would)
-    meas = sensors.read(Measurement(t, q[robot].copy(), v[robot].copy(), x_obj, xd_obj, tuple(sensed.grasp_forces),
-                                    sensed.contact_force))
-    return prepared, sensed, x_obj, xd_obj, meas
-
-
-def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
-    """One sample of the loop (assumption A3): sense under the held command, compute, clip.
-
-    ``state`` None asks the controller for its initial state first.
-
-    Raises
-    ------
-    ControllerError
-        When the command is not of the plant's shape or not finite (or the
-        controller raises it).
-    """
-    prepared, sensed, x_obj, xd_obj, meas = sense(plant, sensors, t, q, v, u_held)
-    if state is None:
-        state = ctrl.initial_state(meas)
-    u_cmd, state, info = ctrl.step(t, meas, state)
-    u_cmd = np.asarray(u_cmd, float)
-    if u_cmd.shape != (plant.nu,):
-        name = getattr(ctrl, "name", type(ctrl).__name__)
-        raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} (expected ({plant.nu},))")
-    if not np.isfinite(u_cmd).all():
-        name = getattr(ctrl, "name", type(ctrl).__name__)
-        raise NumericalError(f"{name} returned a non-finite command (a singular matrix in its model?)")
-    u = plant.clip(u_cmd)
-    after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
-    return ControlSample(sensed, after, meas, x_obj, xd_obj, u_cmd, u, np.asarray(state), info)
-
-
-def guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held):
-    """:func:`control_sample`, or the run's stop: ``(sample, "ok", "", "")``, ``(None, "diverged", message, "")``
-    for a numerical failure (a singular J_C, a non-finite command), ``(None, "failed", message, traceback)`` for a
-    controller that cannot act on the plant or a plug-in whose code raised (its traceback, else "")."""
-    try:
-        return control_sample(plant, ctrl, sensors, t, q, v, state, u_held), "ok", "", ""
-    except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
-        return None, "diverged", f"diverged at t = {t:.3f} s: {exc}", ""
-    except (ControllerError, ValueError) as exc:
-        return None, "failed", f"controller failed at t = {t:.3f} s: {exc}", getattr(ctrl, "traceback", "")
-    except BaseException as exc:
-        # a plug-in's own bug (SystemExit and a KeyboardInterrupt no signal sent included) fails its run honestly;
-        # in micbench's own controllers it is micbench's bug, and a real Ctrl-C stops the run
-        if _is_builtin(ctrl) or not plugin_raised(exc):
-            raise
-        import traceback
-
-        detail = one_line(exc, 200)
-        return (None, "failed", f"controller failed at t = {t:.3f} s: it raised {type(exc).__name__}" + (f": {detail}" if detail else ""),
-                traceback.format_exc())
-
-
-def _is_builtin(ctrl):
-    return type(ctrl).__module__.split(".")[0] == "micbench" and not isinstance(ctrl, _Unbuilt)
-
-
-class _Unbuilt:
-    """Stands in for a plug-in whose own code raised while it was built: its run fails at the first sample, with the reason."""
-
-    uses_estimator = False
-
-    def __init__(self, name, reason, traceback=""):
-        self.name, self.reason, self.traceback = name, reason, traceback
-
-    def initial_state(self, measurement):
-        raise ControllerError(self.reason)
-
-    def step(self, t, measurement, state):
-        raise ControllerError(self.reason)
-
-
-def controller_for_run(scenario, controller, *, source=None):
-    """:func:`build_controller`, or, when a plug-in's own code raises while it is built (:class:`PluginError`),
-    a stand-in whose run is "failed" with that reason: a result with files, not a crash."""
-    try:
-        return build_controller(scenario, controller, source=source)
-    except PluginError as exc:
-        return _Unbuilt(controller, str(exc), getattr(exc, "traceback", ""))
-
-
-def divergence(sim, k, q, v, constraint_error):
-    """Why the run stops after integrating sample ``k`` to ``k + 1`` (the message), or ``""``.
-
-    A non-finite state or a rate above ``divergence_speed``; an exact
-    grasp's violation at sample ``k`` above ``divergence_drift``.
-    """
-    if not (np.isfinite(q).all() and np.isfinite(v).all()) or np.maximum.reduce(np.abs(v)) > sim.divergence_speed:
-        return f"diverged at t = {(k + 1) * sim.control_period:.3f} s (a rate exceeded {sim.divergence_speed:g} or became non-finite)"
-    if constraint_error > sim.divergence_drift:
-        return (f"diverged at t = {k * sim.control_period:.3f} s (the exact grasps drifted {constraint_error:.3g} m, "
-                f"beyond divergence_drift = {sim.divergence_drift:g} m)")
-    return ""
-
-
-def integrate_sample(plant, sim, q, v, u, qdd0):
-    """Integrate the plant over one control period under the held command ``u``.
-
-    ``qdd0`` is the acceleration at ``(q, v, u)`` (the first stage).
-    """
-    k1 = qdd0
-    for s in range(sim.substeps):
-        if s:
-            k1 = plant.acceleration(q, v, u)
-        q, v = _rk_step(plant, q, v, u, sim.step, k1, sim.integrator)
-    return q, v
+__all__ = ["simulate"]
 
 
 def _log_desired(rec, columns, traj, grasp_points, offsets, n_arms):
@@ -327,8 +107,6 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     ``extras["warnings"]`` (each message once), and the reason of a run that
     stops is followed by the first of them.
     """
-    import warnings
-
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         result = _simulate(scenario, controller, controller_obj=controller_obj, progress=progress, source=source, engine=engine)
@@ -352,8 +130,6 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     if getattr(scenario, "space", "planar") == "spatial":
         if engine == "compiled":
             raise EngineError(f"engine compiled cannot run {scenario.name}: it runs planar scenarios only; use engine auto or python")
-        from micbench.sim.spatial_loop import simulate_spatial
-
         result = simulate_spatial(scenario, controller, controller_obj=controller_obj, progress=progress, source=source)
         result.extras.setdefault("engine", "python")
         result.extras.setdefault("engine_note", "the compiled engine runs planar scenarios only")
@@ -374,8 +150,6 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     n = N + 1
     compiled, engine_note = None, ""
     if engine != "python":
-        from micbench.engine import compiled as fastloop
-
         engine_note = fastloop.unavailable_reason() or fastloop.unsupported_reason(scenario, ctrl)
         if engine_note and engine == "compiled":
             raise EngineError(f"engine compiled cannot run {scenario.name} with {name}: {engine_note}; use engine auto or python")
@@ -503,8 +277,6 @@ def _run_compiled(plant, ctrl, sensors, scenario, progress=None):
     ``timing`` and ``start`` (``time.perf_counter()`` at the start of the
     set-up here: the run's wall time counts from it).
     """
-    from micbench.engine import compiled
-
     start = time.perf_counter()
     sim = scenario.simulation
     q0, v0 = plant.initial_state()

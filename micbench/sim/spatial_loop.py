@@ -32,9 +32,13 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from micbench.controllers.task import make_trajectory
 from micbench.plant.model import wrap_angle
+from micbench.plant.spatial_plant import SpatialPlant
 from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3, rpy_matrix, rpy_of
+from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
+from micbench.sim.steps import controller_for_run, divergence, guarded_sample, integrate_sample
 
 __all__ = ["simulate_spatial", "impedance_residual"]
 
@@ -72,10 +76,6 @@ def impedance_residual(representation, M_d, K_d, K_p, meas, des, F_gen):
 
 def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
     """Run one spatial scenario with one controller (see :func:`micbench.sim.simulate`)."""
-    from micbench.plant.spatial_plant import SpatialPlant
-    from micbench.sim.loop import SimulationResult, controller_for_run, divergence, guarded_sample, integrate_sample
-    from micbench.controllers.task import make_trajectory
-
     plant = SpatialPlant(scenario, source=source)
     plant.check_initial_grasps(source=source)
     ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)

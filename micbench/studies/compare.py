@@ -41,17 +41,44 @@ overrides and controllers give byte-identical files, whatever ``jobs``.
 
 from __future__ import annotations
 
+import csv
+import ctypes
 import hashlib
 import io
 import json
 import math
+import multiprocessing
 import os
-import re
+import signal
 import sys
+import threading
 import time
 import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from rich.markup import escape
+from rich.table import Table
+from rich.text import Text
+
+from micbench import __version__
+from micbench.analysis.metrics import METRICS, TIMING_METRICS, compute_metrics
+from micbench.analysis.stability import ClosedLoop, linearize, stability_report
+from micbench.controllers import controller_names, get_controller, make_controller, register
+from micbench.controllers.registry import ENTRY_POINT_GROUP
+from micbench.errors import RegistrationError, ScenarioError
+from micbench.output.files import _json_clean, format_value, safe_component
+from micbench.output.folders import file_group
+from micbench.plant import make_plant
+from micbench.scenario.loading import load_scenario
+from micbench.sim.loop import simulate
 
 __all__ = [
     "comparison_stem",
@@ -126,8 +153,6 @@ def safe_name(name):
     leading dot is replaced too, so no result is a hidden file
     (:func:`micbench.report.safe_component`).
     """
-    from micbench.output.files import safe_component
-
     return safe_component(name)
 
 
@@ -155,8 +180,6 @@ _UNITS = None
 def _unit_table():
     global _UNITS
     if _UNITS is None:
-        from micbench.analysis.metrics import METRICS
-
         _UNITS = {}
         for m in METRICS:
             parts = [p.strip() for p in m.name.split(" / ")]
@@ -184,8 +207,6 @@ def scenario_files(directory="scenarios"):
     ScenarioError
         If there is none.
     """
-    from micbench.errors import ScenarioError
-
     files = sorted(Path(directory).glob("*.yaml"))
     if not files:
         raise ScenarioError("no *.yaml scenario files here; pass --scenario FILE", source=str(directory))
@@ -291,12 +312,7 @@ def _execute(task):
     """
     path, overrides, spec, register_as = task
     try:
-        from micbench.scenario.schema import load_scenario
-        from micbench.sim.loop import simulate
-
         if register_as:
-            from micbench.controllers import controller_names, get_controller, register
-
             if register_as not in controller_names():
                 register(register_as)(get_controller(spec))
             spec = register_as
@@ -305,11 +321,10 @@ def _execute(task):
     except Exception as exc:  # noqa: BLE001 -- one bad run must not end the comparison
         return _failed(exc, "the run")
     try:
-        metrics = res.metrics()
+        metrics = compute_metrics(res)
     except Exception as exc:  # noqa: BLE001
         return _failed(exc, "the metrics")
     metrics.update(_stability_metrics(res, spec))
-    import numpy as np
 
     signals = {k: np.asarray(res.signals[k]) for k in PLOT_SIGNALS if k in res.signals}
     return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals,
@@ -322,8 +337,6 @@ def _stability_metrics(res, spec):
     if res.status != "ok":
         return {"stable": res.status, "spectral_radius": None}
     try:
-        from micbench.analysis.stability import ClosedLoop, linearize, stability_report
-
         loop = ClosedLoop.from_result(res, spec)
         rep = stability_report(*linearize(loop), loop)
         return {"stable": rep.verdict, "spectral_radius": rep.spectral_radius}
@@ -339,20 +352,13 @@ def _init_worker(sys_path, parent_pid=None):
     (``PR_SET_PDEATHSIG``); elsewhere a watchdog thread ends the worker once
     its parent is gone. No orphan keeps computing.
     """
-    import signal
-
     sys.path[:] = sys_path
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(parent_pid)
 
 
 def _die_with_parent(parent_pid):
-    import signal
-    import threading
-
     try:
-        import ctypes
-
         PR_SET_PDEATHSIG = 1
         if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
             raise OSError("prctl")
@@ -374,10 +380,6 @@ def _die_with_parent(parent_pid):
 # validation, before any run
 # --------------------------------------------------------------------------
 def _entry_point_names():
-    from importlib import metadata
-
-    from micbench.controllers.registry import ENTRY_POINT_GROUP
-
     return {ep.name for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 
@@ -400,11 +402,6 @@ def _prepare(controllers, scenario_paths, overrides):
         names, unique scenario labels, paths, sample counts, each
         controller's spec for a worker and whether a worker can import it.
     """
-    from micbench.controllers import get_controller, make_controller
-    from micbench.errors import RegistrationError, ScenarioError
-    from micbench.plant import make_plant
-    from micbench.scenario.schema import load_scenario
-
     controllers = [str(c) for c in controllers]
     if not controllers:
         raise RegistrationError("name at least one controller to compare")
@@ -493,8 +490,6 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
     calls this with ``jobs > 1`` must do so under
     ``if __name__ == "__main__":``.
     """
-    from micbench.errors import RegistrationError
-
     if jobs is None:
         jobs = os.cpu_count() or 1
     jobs = int(jobs)
@@ -561,10 +556,6 @@ def _run_pool(order, payload, finish, workers, *, target=None):
     only the one that kills its process becomes a "worker died" failure.
     ``target`` is the function each task runs (default :func:`_execute`).
     """
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
-
     ctx = multiprocessing.get_context("spawn")
     sys_path = [os.path.abspath(p) if p == "" or not os.path.isabs(p) else p for p in sys.path]
 
@@ -659,8 +650,6 @@ class ComparisonResult:
 
     def metric_names(self, scenario):
         """The table's metrics for a scenario: scalar metrics of its runs, first-seen order, no timing."""
-        from micbench.analysis.metrics import TIMING_METRICS
-
         names = []
         for r in self._runs_of(scenario):
             for k, v in r.metrics.items():
@@ -772,8 +761,6 @@ class ComparisonResult:
         float, str or None), and ``better`` (the better controllers,
         ``;``-separated; empty if none).
         """
-        import pandas as pd
-
         records = []
         for s, m, unit, cells, winners in self._rows():
             rec = {"scenario": s, "metric": m, "unit": unit}
@@ -784,8 +771,6 @@ class ComparisonResult:
 
     def to_csv(self):
         """The wide table as CSV text (10 significant digits; empty cell: not applicable)."""
-        import csv
-
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["scenario", "metric", "unit", *self.controllers, "better"])
@@ -795,10 +780,6 @@ class ComparisonResult:
 
     def to_markdown(self):
         """Markdown: one table per scenario (better value in bold) and its verdict."""
-        import pandas as pd
-
-        from micbench.output.files import format_value
-
         title = " vs ".join(f"`{c}`" for c in self.controllers)
         out = [f"# {title}", ""]
         files = ", ".join(f"`{f}`" for f in self.scenario_files)
@@ -829,9 +810,6 @@ class ComparisonResult:
 
     def to_json(self):
         """Every metric of every run, status and message, the better controllers and the verdicts, as JSON text."""
-        from micbench import __version__
-        from micbench.output.files import _json_clean
-
         doc = {
             "micbench_version": __version__,
             "controllers": list(self.controllers),
@@ -851,12 +829,6 @@ class ComparisonResult:
 
     def rich_tables(self):
         """Per scenario, a :class:`rich.table.Table` (better value bold, marked ``*``) and the verdict line."""
-        from rich.markup import escape
-        from rich.table import Table
-        from rich.text import Text
-
-        from micbench.output.files import format_value
-
         out = []
         rows = self._rows()
         for s in self.scenarios:
@@ -892,11 +864,7 @@ class ComparisonResult:
         -------
         matplotlib.figure.Figure
         """
-        import matplotlib
-
         matplotlib.use("Agg")
-        import numpy as np
-        from matplotlib.figure import Figure
 
         fig = Figure(figsize=(9, 9), layout="constrained")
         axes = fig.subplots(3, 1, sharex=True)
@@ -953,8 +921,6 @@ class ComparisonResult:
         -------
         list of Path
         """
-        from micbench.output.folders import file_group
-
         stem = comparison_stem(self.controllers)
         with file_group(out_dir, stem, last=f"{stem}.json") as group:
             names = self.write_files(group, plot=plot)
@@ -962,8 +928,6 @@ class ComparisonResult:
 
     def write_files(self, group, *, plot=True):
         """Write this comparison's files into ``group`` (a :func:`micbench.folders.file_group`); their names, figures first."""
-        import json
-
         p = self.paths(group.folder)
         files = {}
 

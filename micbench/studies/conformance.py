@@ -11,6 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from micbench.controllers import controller_form, get_controller
+from micbench.controllers.base import Measurement
+from micbench.plant import make_plant
+from micbench.scenario.loading import load_scenario
+from micbench.sim.loop import simulate
+
 __all__ = ["Check", "check_controller", "DEFAULT_CHECK_SCENARIO"]
 
 DEFAULT_CHECK_SCENARIO = "scenarios/impact.yaml"
@@ -57,12 +63,6 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     -------
     list of Check
     """
-    from micbench.controllers import controller_form, get_controller
-    from micbench.controllers.base import Measurement
-    from micbench.plant import make_plant
-    from micbench.scenario.schema import load_scenario
-    from micbench.sim.loop import simulate
-
     cls = get_controller(controller) if isinstance(controller, str) else controller
     checks = _gains_checks(cls)
     scenario = load_scenario(scenario_path, [f"simulation.duration={duration}"])

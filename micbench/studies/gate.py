@@ -25,6 +25,15 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
+
+from micbench import __version__
+from micbench.analysis.metrics import TIMING_METRICS
+from micbench.errors import ScenarioError
+from micbench.output.files import atomic_write_text
+from micbench.scenario.reading import read_text_file
+from micbench.studies.compare import better_direction
+
 __all__ = ["DEFAULT_TOLERANCE", "QUICK_SCENARIOS", "baseline_from", "load_baseline", "write_baseline", "check_against",
            "GateResult"]
 
@@ -35,8 +44,6 @@ QUICK_SCENARIOS = ("impact", "rigid_impact", "free_motion")
 
 
 def _gated(metrics):
-    from micbench.analysis.metrics import TIMING_METRICS
-
     out = {}
     for key, value in metrics.items():
         if key in TIMING_METRICS or isinstance(value, (list, dict)):
@@ -53,8 +60,6 @@ def baseline_from(result, *, previous=None, overrides=()):
     ``previous`` (an older baseline) keeps its tolerances and quick set, and
     its runs that this result did not redo.
     """
-    from micbench import __version__
-
     previous = previous or {}
     runs = dict(previous.get("runs", {}))
     for r in result.runs:
@@ -72,9 +77,6 @@ def baseline_from(result, *, previous=None, overrides=()):
 
 def load_baseline(path):
     """Read a baseline file; a one-line :class:`~micbench.errors.ScenarioError` if it is missing or malformed."""
-    from micbench.errors import ScenarioError
-    from micbench.scenario.schema import read_text_file
-
     path = Path(path)
     if not path.exists():
         raise ScenarioError("no such baseline; create it with `micbench check --update`", source=str(path))
@@ -97,8 +99,6 @@ def load_baseline(path):
 
 
 def write_baseline(data, path):
-    from micbench.output.files import atomic_write_text
-
     atomic_write_text(Path(path), json.dumps(data, indent=1, ensure_ascii=False) + "\n")
 
 
@@ -134,8 +134,6 @@ class GateResult:
         return [r for r in self.rows if r[-1].startswith("improved")]
 
     def to_pandas(self):
-        import pandas as pd
-
         return pd.DataFrame(self.rows, columns=["run", "metric", "old", "new", "change", "limit", "verdict"])
 
     def summary_line(self):
@@ -157,8 +155,6 @@ def _cell(v):
 
 def check_against(baseline, result):
     """Compare ``result`` (a ComparisonResult) with ``baseline`` (a dict). Returns a :class:`GateResult`."""
-    from micbench.studies.compare import better_direction
-
     gate = GateResult()
     for r in result.runs:
         key = f"{r.scenario}/{r.controller}"

@@ -22,6 +22,7 @@ same seed gives the same points.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import re
@@ -29,6 +30,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+
+from micbench.analysis.metrics import TIMING_METRICS, compute_metrics
+from micbench.controllers import get_controller, make_controller
+from micbench.errors import ControllerError, ScenarioError, one_line, shown
+from micbench.output.files import atomic_write_bytes, atomic_write_text
+from micbench.output.folders import claim_folder
+from micbench.scenario.loading import ScenarioFile, load_scenario
+from micbench.scenario.overrides import grid_points, override_template, parse_sweep_count
+from micbench.sim.loop import simulate
+from micbench.studies.compare import _run_pool
 
 __all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS"]
 
@@ -45,8 +57,6 @@ def parse_random(text):
     ScenarioError
         On a malformed spec or impossible parameters (one line, what is allowed).
     """
-    from micbench.errors import ScenarioError, one_line, shown
-
     field = one_line(text, 80)
     key, sep, spec = text.partition("=")
     match = _RANDOM.match(spec) if sep else None
@@ -80,8 +90,6 @@ def parse_random(text):
             return float(rng.normal(args[0], args[1]))
         return float(args[int(rng.integers(len(args)))])
 
-    from micbench.analysis.stability import override_template
-
     key, template = override_template(key.strip(), source="--random")
     return key, draw, template
 
@@ -98,10 +106,6 @@ MAX_SEED = 2**63 - 1
 
 def count_points(grid=(), random=(), *, samples=0):
     """How many points a sweep has, from its specs alone (nothing is drawn or made)."""
-    import math
-
-    from micbench.analysis.stability import parse_sweep_count
-
     n = math.prod(parse_sweep_count(g, source="--grid")[3] for g in grid) if grid else 1
     return n * (samples if random else 1)
 
@@ -131,9 +135,6 @@ def sweep_points(grid=(), random=(), *, samples=0, seed=0, max_points=MAX_POINTS
         A malformed spec, a seed or sample count out of range, or a sweep
         beyond a bound (the message gives the count and the bound).
     """
-    from micbench.errors import ScenarioError
-    from micbench.analysis.stability import grid_points, parse_sweep_count
-
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ScenarioError(f"must be a whole number 0 to 2**63 - 1, got {seed!r}", source="--seed")
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
@@ -179,12 +180,8 @@ def _run_point(task):
     index, path, overrides, controller = task
     row = {"point": index}
     try:
-        from micbench.analysis.metrics import TIMING_METRICS
-        from micbench.scenario.schema import load_scenario
-        from micbench.sim.loop import simulate
-
         res = simulate(load_scenario(path, overrides), controller, source=str(path))
-        metrics = res.metrics()
+        metrics = compute_metrics(res)
     except Exception as exc:  # noqa: BLE001 -- one bad point must not end the sweep
         text = str(exc).strip().splitlines()
         return row | {"status": "failed", "message": f"{type(exc).__name__}: {text[0] if text else ''}"}
@@ -206,18 +203,10 @@ class SweepResult:
     interrupted: bool = False
 
     def to_pandas(self):
-        import pandas as pd
-
         return pd.DataFrame(self.rows)
 
 
 def _write_table(folder, rows):
-    import io
-
-    import pandas as pd
-
-    from micbench.output.files import atomic_write_bytes, atomic_write_text
-
     df = pd.DataFrame(rows)
     atomic_write_text(folder / "sweep.csv", df.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
     buf = io.BytesIO()
@@ -258,19 +247,12 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         ``interrupted`` is never True here: Ctrl-C writes the table of the
         finished points and re-raises ``KeyboardInterrupt``.
     """
-    from micbench.output.folders import claim_folder
-
     with claim_folder(out, what=str(out)):  # locked and checked writable before the first point is even checked
         return _run_sweep(scenario_path, controller, points, Path(out), overrides=overrides, resume=resume, executor=executor,
                           jobs=jobs, scheduler=scheduler, progress=progress, checking=checking)
 
 
 def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, executor, jobs, scheduler, progress, checking):
-    from micbench.controllers import get_controller, make_controller
-    from micbench.errors import ControllerError, ScenarioError, one_line
-    from micbench.output.files import atomic_write_text
-    from micbench.scenario.schema import ScenarioFile
-
     if executor not in EXECUTORS:
         raise ScenarioError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", source="--executor")
     if executor == "dask" and not scheduler:
@@ -331,8 +313,6 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
             for i, task in tasks.items():
                 finish(i, _run_point(task))
         else:
-            from micbench.studies.compare import _run_pool
-
             _run_pool(list(tasks), tasks.__getitem__, finish, jobs, target=_run_point)
     except KeyboardInterrupt:
         _write_table(folder, [finished[i] for i in sorted(finished)])
@@ -344,8 +324,6 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
 
 def _read_point(path):
     """A finished point's record, or a :class:`ScenarioError` naming the file (corrupt, foreign or not JSON)."""
-    from micbench.errors import ScenarioError, one_line
-
     try:
         rec = json.loads(path.read_bytes().decode("utf-8"))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
@@ -366,10 +344,8 @@ def _json_default(value):
 
 def _run_dask(tasks, finish, scheduler):
     """The same points on a Dask cluster (``pip install 'micbench[dask]'``)."""
-    from micbench.errors import ScenarioError
-
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, as_completed  # noqa: PLC0415 (optional: pip install micbench[dask])
     except ImportError:
         raise ScenarioError("the dask executor needs the optional extra: pip install 'micbench[dask]'",
                             source="--executor") from None

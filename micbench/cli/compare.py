@@ -1,0 +1,227 @@
+"""micbench compare, summary, report and check: controllers side by side, the committed tables and the regression gate."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from micbench.cli.app import EXIT_REGRESSION, UsageError, app
+
+
+@app.command()
+def compare(
+    controllers: List[str] = typer.Argument(..., metavar="CONTROLLER",
+                                            help="Controllers to compare: registered names or 'package.module:Class'."),
+    scenario: List[Path] = typer.Option([], "--scenario", metavar="FILE",
+                                        help="Scenario file (repeatable); default: every scenarios/*.yaml, sorted."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
+                                   help="Override applied to every scenario (repeatable), e.g. --set simulation.duration=2."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: str = typer.Option("results/compare", "--out", "-o", help="Output folder (it may hold other comparisons)."),
+    no_plot: bool = typer.Option(False, "--no-plot", help="Skip the overlay figures."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the written files."),
+):
+    """Compare controllers side by side over a set of scenarios.
+
+    Runs every controller on every scenario (in parallel), prints one table
+    per scenario (better value marked *) with a verdict, and writes
+    <A>_vs_<B>.csv/.md/.json and <scenario>_<A>_vs_<B>.png into the output
+    folder. A run that diverges or fails is a row saying so; bad input exits
+    with code 2 before any run starts. Each run's status and metrics are also
+    saved as it finishes (OUT/runs/A_vs_B/), so Ctrl-C keeps every finished run.
+    The files of one comparison are moved in together at the end; a second
+    micbench writing the same comparison meanwhile is refused (exit 2).
+    """
+    import json
+    import shutil
+
+    from micbench.output.files import _json_clean, atomic_write_text
+    from micbench.output.folders import file_group, output_path
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.compare import comparison_stem, safe_name, scenario_files
+
+    out = output_path(out)
+    paths = scenario or scenario_files()
+    stem = comparison_stem(controllers)
+    runs_dir = out / "runs" / stem
+
+    def save(rec):
+        atomic_write_text(runs_dir / f"{safe_name(rec.scenario)}__{safe_name(rec.controller)}.json",
+                          json.dumps(_json_clean({"scenario": rec.scenario, "controller": rec.controller, "status": rec.status,
+                                                  "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
+
+    # claimed (locked, checked writable) before any run; the previous comparison's saved runs give way to this one's
+    with file_group(out, stem, last=f"{stem}.json") as group:
+        shutil.rmtree(runs_dir, ignore_errors=True)
+        bar = None
+        if not quiet and sys.stderr.isatty():
+            from rich.console import Console as _Console
+            from rich.markup import escape as _escape
+            from rich.progress import Progress
+
+            bar = Progress(console=_Console(stderr=True), transient=True)
+            task = bar.add_task("compare", total=len(paths) * len(controllers))
+            bar.start()
+
+        def progress(rec, done, total):
+            save(rec)
+            if bar is not None:
+                bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
+
+        try:
+            result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress)
+        finally:
+            if bar is not None:
+                bar.stop()
+        written = [out / n for n in result.write_files(group, plot=not no_plot)]
+    if quiet:
+        for p in written:
+            typer.echo(str(p))
+        return
+    from rich.console import Console
+    from rich.markup import escape
+
+    console = Console()
+    for item in result.rich_tables():
+        console.print(item)
+    n_fig = len(written) - 3
+    console.print(escape(f"wrote {written[-3].with_suffix('')}.{{csv,md,json}}" + (f" and {n_fig} figure(s)" if n_fig else "")
+                  + f"  ({len(result.runs)} run(s) in {result.wall_time:.1f} s, {result.jobs} job(s))"))
+
+
+@app.command()
+def summary(
+    controllers: List[str] = typer.Argument(None, metavar="[CONTROLLER]...", help="Controllers (default: ic oic mic)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: str = typer.Option("results/summary.md", "--out", "-o", help="The Markdown file (a .csv is written beside it)."),
+):
+    """Regenerate results/summary.md: every scenario in scenarios/ x every controller, the key metrics.
+
+    The file is a product of this command, never edited by hand.
+    """
+    from micbench.output.folders import file_group, output_file
+    from micbench.output.tables import write_summary
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.compare import scenario_files
+
+    out = output_file(out)
+    with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
+        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs)
+        written = [out.parent / p.name for p in write_summary(result, tables / out.name)]
+    for p in written:
+        typer.echo(str(p))
+
+
+def _scenario_set(quick, where="scenarios"):
+    from micbench.studies.compare import scenario_files
+    from micbench.studies.gate import QUICK_SCENARIOS
+
+    files = scenario_files(where)
+    if quick:
+        files = [f for f in files if Path(f).stem in QUICK_SCENARIOS]
+    return files
+
+
+@app.command()
+def report(
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: str = typer.Option("results", "--out", "-o", help="Folder of the committed tables."),
+    quick: bool = typer.Option(False, "--quick", help="Only the quick scenario set (impact, rigid_impact, free_motion)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures",
+                                 help="Also the figures and per-run files (not committed): OUT/compare/ and OUT/impact/mic/."),
+    scenarios: Path = typer.Option(Path("scenarios"), "--scenarios", metavar="DIR",
+                                   help="The folder of scenarios to tabulate, e.g. scenarios/spatial (with --out results/spatial). "
+                                        "The Figure 4 reproduction is written for the default folder only."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a field in every scenario (repeatable)."),
+):
+    """Regenerate every committed table under results/ from the scenarios, in one command.
+
+    Writes summary.md/.csv (every scenario x ic, oic, mic: the key metrics and
+    the linearised verdict), stability.md (each run's verdict and spectral
+    radius, and the two-mass study) and reproduction.md (the paper's Figure 4
+    targets beside ours). Deterministic to the last printed digit: the same
+    code and scenarios give the same files, byte for byte.
+    """
+    import contextlib
+
+    from micbench.output.files import write_run_files
+    from micbench.output.folders import file_group, output_path, run_folder
+    from micbench.output.tables import write_report
+    from micbench.scenario.loading import load_scenario
+    from micbench.sim.loop import simulate
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.compare import comparison_stem
+
+    out = output_path(out)
+    with contextlib.ExitStack() as claimed:
+        # every folder it writes is claimed (locked, checked writable) before the first run
+        tables = claimed.enter_context(file_group(out, "tables", what=str(out)))  # (the tables are moved in together)
+        with_impact = scenarios == Path("scenarios")
+        if figures:
+            stem = comparison_stem(["ic", "oic", "mic"])
+            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json"))
+            stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
+        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs)
+        impact = None
+        if with_impact:
+            impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
+        for p in write_report(result, impact, tables.staging, source=f"{scenarios.as_posix().rstrip('/')}/"):
+            typer.echo(str(out / p.name))
+        if figures:
+            written = result.write_files(group)
+            if impact is not None:
+                written += write_run_files(impact, stage, scenario_path="scenarios/impact.yaml")
+    if figures:
+        typer.echo(f"and {len(written)} figures and run files under {out / 'compare'}" + (f" and {out / 'impact' / 'mic'}" if impact else ""))
+
+
+@app.command()
+def check(
+    baseline: Path = typer.Argument(Path("results/baseline.json"), help="The committed baseline (JSON)."),
+    update: bool = typer.Option(False, "--update", help="Write the fresh numbers into the baseline (tolerances kept) instead of gating."),
+    quick: bool = typer.Option(False, "--quick", help="Only the baseline's quick scenario set (what .ci/run gates on)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Also write the table of what moved (Markdown) here."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
+                                   help="With --update: overrides for every run, stored in the baseline and reused by every check."),
+):
+    """Gate a fresh comparison against a committed baseline, metric by metric.
+
+    Runs ic, oic and mic on the baseline's scenarios, prints what moved (old,
+    new, change, limit) with each metric's tolerance from the baseline file,
+    and exits 1 on a regression: a status or verdict that changed, a metric
+    that disappeared, or one that moved beyond its limit in the worse
+    direction (or either way, if it has no better direction). --update
+    writes the baseline instead.
+    """
+    from micbench.output.folders import output_file
+    from micbench.studies.compare import compare as run_compare
+    from micbench.studies.gate import baseline_from, check_against, load_baseline, write_baseline
+
+    out = output_file(out) if out is not None else None
+    previous = load_baseline(baseline) if baseline.exists() or not update else None
+    files = _scenario_set(quick)
+    if previous is not None and quick:
+        files = [f for f in files if Path(f).stem in previous.get("quick", [])]
+    controllers = (previous or {}).get("controllers") or ["ic", "oic", "mic"]
+    if set_ and not update:
+        raise UsageError("--set: a check reruns the baseline's own overrides; give --set with --update")
+    overrides = list(set_) if update else list((previous or {}).get("overrides", []))
+    result = run_compare(controllers, files, overrides=overrides, jobs=jobs)
+    if update:
+        write_baseline(baseline_from(result, previous=previous, overrides=overrides), baseline)
+        typer.echo(f"wrote {baseline}: {len(result.runs)} runs")
+        return
+    gate = check_against(previous, result)
+    text = gate.to_markdown()
+    typer.echo(text, nl=False)
+    if out is not None:
+        from micbench.output.files import atomic_write_text
+
+        atomic_write_text(out, text)
+    if gate.regressions:
+        typer.echo(f"micbench check: {len(gate.regressions)} regression(s) against {baseline}", err=True)
+        raise typer.Exit(EXIT_REGRESSION)

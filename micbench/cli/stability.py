@@ -1,0 +1,172 @@
+"""micbench stability: the linearised closed loop of a scenario, or the two-mass model; sweeps and maps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from micbench.cli.app import UsageError, app
+
+
+@app.command()
+def stability(
+    scenario: Optional[Path] = typer.Argument(None, help="Scenario YAML file (not with --model two-mass)."),
+    model: str = typer.Option("planar", "--model", "-m",
+                              help="planar: the scenario's full closed loop; two-mass: the 1-D flexible object of "
+                                   "controllers.md, its parameters set with --set (m1, m2, k, b, m_e, measured, M_d, K_d, "
+                                   "K_p, acceleration, dt, cutoff, period)."),
+    controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
+    at: Optional[float] = typer.Option(None, "--at", help="Operating point: the state a run reaches at this time, s (default: its end)."),
+    set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field (repeatable)."),
+    at_equilibrium: bool = typer.Option(False, "--equilibrium",
+                                        help="Linearise at the equilibrium Newton's method finds from the --at state "
+                                             "(desired motion frozen there); in a sweep, from the unswept scenario's state."),
+    study: bool = typer.Option(False, "--study",
+                               help="With --model two-mass: the verdict along M_d for each standard case (IC, OIC, MIC; "
+                                    "ideal, filtered, sampled; measurement point; end-effector inertia), written to "
+                                    "results/stability/two_mass_study.md."),
+    continuous: bool = typer.Option(False, "--continuous",
+                                    help="Also the continuous-time model (controller evaluated continuously; needs a "
+                                         "controller without sampled memory, e.g. --set estimator.type=exact)."),
+    poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
+    sweep: List[str] = typer.Option([], "--sweep", metavar="KEY=START:STOP:COUNT",
+                                    help="Sweep one or two keys (KEY[n]=... broadcasts to an n-vector, e.g. impedance.M_d[3]=5:30:6)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for the sweep's files (default: results/stability/SCENARIO_CONTROLLER/)."),
+):
+    """Linearise the sampled closed loop and report its stability.
+
+    The loop is the controller's sample-to-sample map (plant state,
+    controller state, held command and the sensors' delay line),
+    differentiated by central finite
+    differences in the tangent space of the grasp constraints. Prints the
+    spectral radius, the verdict, the slowest and least damped modes, and
+    the largest poles with their continuous-time equivalents.
+
+    With --model two-mass it analyses the one-dimensional flexible object of
+    controllers.md instead (continuous, or sampled with --set period=0.001),
+    exactly (the loop is linear), and a one-key sweep prints where the
+    verdict changes.
+    """
+    from micbench.analysis.stability import closed_loop, linearize, stability_report
+    from micbench.output.folders import output_path
+    from micbench.scenario.loading import load_scenario
+
+    out = output_path(out) if out is not None else None
+    if model not in ("planar", "two-mass"):
+        raise UsageError(f"--model: must be planar or two-mass, got {model!r}")
+    if model == "two-mass":
+        if scenario is not None:
+            raise UsageError(f"{scenario}: --model two-mass takes no scenario file; set its parameters with --set "
+                             "(e.g. --set m2=2 --set period=0.001)")
+        if study:
+            from micbench.analysis.twomass import two_mass_study
+            from micbench.output.files import atomic_write_text
+
+            text = two_mass_study().to_markdown(index=False) + "\n"
+            path = (out or Path("results") / "stability") / "two_mass_study.md"
+            atomic_write_text(path, text)
+            typer.echo(text + f"wrote {path}")
+            return
+        _two_mass(controller, set_, sweep, out, poles)
+        return
+    if scenario is None:
+        raise UsageError("give a scenario file (e.g. scenarios/impact.yaml), or --model two-mass")
+    scn = load_scenario(scenario, set_)
+    if sweep:
+        from micbench.analysis.stability import stability_sweep
+        from micbench.output.files import safe_component
+        from micbench.output.folders import file_group
+
+        folder = out or Path("results") / "stability" / f"{scn.name}_{safe_component(controller)}"
+        with file_group(folder, "sweep") as group:  # claimed before the sweep's runs
+            table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
+            typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+            written = _write_sweep(table, sweep, group)
+        typer.echo("wrote " + ", ".join(str(p) for p in written))
+        return
+    from micbench.analysis.stability import equilibrium, saturated_actuators
+
+    loop = closed_loop(scn, controller, at=at, source=str(scenario))
+    if at_equilibrium:
+        residual = equilibrium(loop)
+        typer.echo(f"equilibrium at the desired motion of t = {loop.t0:g} s (scaled residual |F(z) - z| = {residual:.2g})")
+    clipped = saturated_actuators(loop)
+    if clipped:
+        typer.echo(f"note: {len(clipped)} of {loop.nu} commands are at their actuator limits at the operating point "
+                   f"(entries {', '.join(str(i + 1) for i in clipped)}); their loops are open in the linearisation")
+    sys_d, T = linearize(loop)
+    rep = stability_report(sys_d, T, loop)
+    _print_poles(rep, poles, loop.period)
+    if continuous:
+        from micbench.analysis.stability import linearize_continuous
+
+        sys_c, T_c = linearize_continuous(loop)
+        typer.echo("")
+        _print_poles(stability_report(sys_c, T_c, loop), poles, 0.0)
+
+
+def _write_sweep(table, sweep, group, *, value="spectral_radius"):
+    """The sweep's CSV and Markdown tables, and for two keys the map, into a file group (moved in together); the paths."""
+    import io
+
+    from micbench.output.figures import plot_stability_map
+    from micbench.scenario.overrides import parse_sweep
+
+    (group / "sweep.csv").write_text(table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
+    (group / "sweep.md").write_text(table.to_markdown(index=False, floatfmt=".6g") + "\n")
+    names = ["sweep.csv", "sweep.md"]
+    if len(sweep) == 2:
+        buf = io.BytesIO()
+        plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep], value=value).savefig(
+            buf, format="png", dpi=110, metadata={"Software": None})
+        (group / "map.png").write_bytes(buf.getvalue())
+        names.append("map.png")
+    else:
+        group.remove.append("map.png")  # (a previous two-key sweep's map does not belong to this one)
+    return [group.folder / n for n in names]
+
+
+def _print_poles(rep, poles, dt):
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    console.print(rep.to_text())
+    title = f"largest poles of {len(rep.modes)} " + ("(continuous time)" if rep.continuous else f"(dt = {dt:g} s)")
+    table = Table(title=title)
+    for col in ("pole", "|pole|" if not rep.continuous else "|s|", "rate (1/s)", "frequency (rad/s)", "damping", "moves most"):
+        table.add_column(col, justify="right" if col != "moves most" else "left", overflow="fold")
+    for m in rep.modes[:poles]:
+        table.add_row(f"{m.pole.real:.6f}{m.pole.imag:+.6f}j", f"{m.magnitude:.6f}", f"{m.rate:.4g}", f"{m.frequency:.4g}",
+                      f"{m.damping:.3g}", m.label)
+    console.print(table)
+
+
+def _two_mass(controller, set_, sweep, out, poles):
+    from micbench.analysis.twomass import CONTROLLERS, stability_boundary, two_mass_model, two_mass_report, two_mass_sweep
+
+    if controller not in CONTROLLERS:
+        raise UsageError(f"--controller: the two-mass model knows {', '.join(CONTROLLERS)}, not {controller!r}")
+    sets = [f"controller={controller}"] + list(set_)
+    p = two_mass_model(sets)
+    if not sweep:
+        _print_poles(two_mass_report(p), poles, p.period)
+        return
+    from micbench.output.folders import file_group
+
+    folder = out or Path("results") / "stability" / f"two-mass_{controller}"
+    with file_group(folder, "sweep") as group:  # claimed before the sweep; the files moved in together at the end
+        table = two_mass_sweep(sweep, sets)
+        typer.echo(p.describe())
+        typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+        if len(sweep) == 1:
+            key = table.columns[0]
+            changes = stability_boundary(table, key)
+            for lo, hi, before, after in changes:
+                typer.echo(f"boundary: {before} at {key} = {lo:g}, {after} at {hi:g}")
+            if not changes:
+                typer.echo(f"no change of verdict over the sweep of {key}")
+        written = _write_sweep(table, sweep, group, value="spectral_radius" if not p.continuous else "spectral_abscissa")
+    typer.echo("wrote " + ", ".join(str(p_) for p_ in written))
