@@ -1,6 +1,6 @@
-# impact.yaml -- the seed paper's experiment (Moosavian & Papadopoulos,
+# impact.yaml -- the paper's experiment (Moosavian & Papadopoulos,
 # Section IV, Table 1, Figure 4), with every open detail fixed as in
-# shared/spec/paper-scenario.md.
+# docs/paper-scenario.md.
 #
 # Tests: two cooperating 2-link arms on a fixed base carry an object along
 # x_Gdes = 1 - exp(-t) into a wall at x = 1.2 m. Arm 1 holds grasp point 1
@@ -54,7 +54,7 @@ grasps:
     stiffness: [2.0e4, 2.0e4]                            # K_e, N/m
     damping: [500.0, 500.0]                              # B_e, N s/m
     rest_offset: initial                                 # d0 = p_E2(0) - p_g2(0) = (0.107918, 0.063308) m: tension-free at t = 0
-    compliance_frame: inertial                           # the spec's f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2), d0 fixed in the inertial frame
+    compliance_frame: inertial                           # f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2) (docs/paper-scenario.md, Grasps), d0 fixed in the inertial frame
 
 walls:
   - name: wall

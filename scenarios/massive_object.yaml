@@ -4,7 +4,7 @@
 # unacceptable results when the object is massive". Object mass and inertia
 # x10 (30 kg, 5 kg m^2); joint torque limits x10 (1000 N m) so that the task
 # stays feasible. Predicts: IC's object lags (no inertia compensation);
-# MIC/OIC compensate it. A caution from controllers.md applies: with the
+# MIC/OIC compensate it. The sampling caution of docs/control-laws.md applies: with the
 # 10 ms finite-difference estimate and m / M_d = 3 the sampled loop has a gain
 # near (m / M_d - 1) = 2 > 1 at the Nyquist frequency, so MIC and OIC are
 # expected to be unstable here with this estimator (see the README).
@@ -52,7 +52,7 @@ grasps:
     stiffness: [2.0e4, 2.0e4]                            # K_e, N/m
     damping: [500.0, 500.0]                              # B_e, N s/m
     rest_offset: initial                                 # d0 = p_E2(0) - p_g2(0) = (0.107918, 0.063308) m: tension-free at t = 0
-    compliance_frame: inertial                           # the spec's f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2), d0 fixed in the inertial frame
+    compliance_frame: inertial                           # f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2) (docs/paper-scenario.md, Grasps), d0 fixed in the inertial frame
 
 walls:
   - name: wall

@@ -50,7 +50,7 @@ grasps:
     stiffness: [2.0e4, 2.0e4]                            # K_e, N/m
     damping: [500.0, 500.0]                              # B_e, N s/m
     rest_offset: initial                                 # d0 = p_E2(0) - p_g2(0) = (0.107918, 0.063308) m: tension-free at t = 0
-    compliance_frame: inertial                           # the spec's f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2), d0 fixed in the inertial frame
+    compliance_frame: inertial                           # f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2) (docs/paper-scenario.md, Grasps), d0 fixed in the inertial frame
 
 walls:
   - name: wall

@@ -1,13 +1,13 @@
 # momentum_source.yaml -- the paper's impact with an internal angular momentum source.
 #
-# Tests: the seed's object "with an internal source of angular momentum" (its
+# Tests: the paper's object "with an internal source of angular momentum" (its
 # Fig. 2): a rotor inside the object with spin momentum h = 2 N m s along the
 # object's y axis. Its gyroscopic term omega x (R h) enters F_omega (Eq. 7) in
 # the plant and in the controllers' model. Predicts (physics): in planar
 # motion omega is along z, so omega x (R h) has no z component -- the rotor
 # exerts only out-of-plane moments, which the plane carries. Every planar
 # number is identical to impact.yaml's, to the last digit; the rotor matters
-# in spatial motion (a later issue).
+# only in spatial motion.
 name: momentum_source
 description: "Impact with a spinning rotor inside the object (planar: no effect, by physics)"
 seed: 0
@@ -53,7 +53,7 @@ grasps:
     stiffness: [2.0e4, 2.0e4]                            # K_e, N/m
     damping: [500.0, 500.0]                              # B_e, N s/m
     rest_offset: initial                                 # d0 = p_E2(0) - p_g2(0) = (0.107918, 0.063308) m: tension-free at t = 0
-    compliance_frame: inertial                           # the spec's f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2), d0 fixed in the inertial frame
+    compliance_frame: inertial                           # f = K_e (p_E2 - p_g2 - d0) + B_e (v_E2 - v_g2) (docs/paper-scenario.md, Grasps), d0 fixed in the inertial frame
 
 walls:
   - name: wall

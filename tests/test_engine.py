@@ -20,6 +20,7 @@ from micbench.analysis.metrics import compute_metrics
 from micbench.engine import compiled as fastloop
 from micbench.engine.fingerprint import code_fingerprint
 from micbench.errors import EngineError
+from micbench.plant.model import Plant
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 from micbench.studies.compare import scenario_files
@@ -84,7 +85,7 @@ def test_engines_agree_on_every_planar_scenario(path, controller):
     from micbench.sim.steps import build_controller
 
     scn = load_scenario(path, ["simulation.duration=2.0"])
-    assert fastloop.unsupported_reason(scn, build_controller(scn, controller)) == ""  # every shipped planar scenario
+    assert fastloop.unsupported_reason(Plant(scn), build_controller(scn, controller)) == ""  # every shipped planar scenario
     assert_same_run(simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled"))
 
 

@@ -28,10 +28,11 @@ from micbench.controllers.task import (
     desired_ee_motion_table,
     grasp_offsets,
     make_trajectory,
+    trajectory_table,
 )
 from micbench.errors import ControllerError, NumericalError, ScenarioError
 from micbench.linalg import solve, solve_with_abs_det
-from micbench.plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, wrap_angle
+from micbench.plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, model_spec, wrap_angle
 
 __all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains",
            "resolve_gains", "free_floating_command"]
@@ -246,6 +247,9 @@ class Controller:
     Gains: ClassVar[type] = ImpedanceGains
     #: whether the controller uses the scenario's contact-force estimator
     uses_estimator: ClassVar[bool] = True
+    #: the compiled engine's twin of this law ("ic", "oic", "mic"), declared by the class itself, or None: a subclass,
+    #: which may change any law, and a plug-in run on the Python engine (:meth:`engine_spec`)
+    engine_kind: ClassVar[str | None] = None
 
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
         self.scenario = scenario
@@ -299,6 +303,61 @@ class Controller:
             At least ``"contact_force_estimate"`` (shape (3,)).
         """
         raise NotImplementedError
+
+    # -- the compiled engine's view ---------------------------------------
+    def engine_unsupported(self):
+        """Why the compiled engine has no twin of this controller ("" when it has): see :attr:`engine_kind`."""
+        if type(self).__dict__.get("engine_kind") is None:
+            return f"it runs the built-in ic, oic and mic only, not {type(self).__module__}:{type(self).__qualname__}"
+        if type(self.robot) is not RobotModel or type(self.object) is not ObjectModel:
+            return "it runs the built-in robot and object models only"
+        if self.uses_estimator and self.estimator.engine_spec() is None:
+            return f"it runs the built-in estimators only, not {type(self.estimator).__qualname__}"
+        return ""
+
+    def engine_spec(self, x0):
+        """Every constant of this controller as plain data, for the compiled engine, or None where it has no twin.
+
+        Read after :meth:`initial_state` (the end-effector offsets and the
+        base pose to hold are fixed then); ``x0`` is the first measured
+        object pose (the object's mass matrix there). The engine runs the law
+        its ``kind`` names with these numbers and the estimator's
+        :meth:`~micbench.controllers.estimators.ContactEstimator.engine_spec`.
+        """
+        if self.engine_unsupported():
+            return None
+        kind = type(self).__dict__["engine_kind"]
+        estimator = {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0}
+        if self.uses_estimator:
+            estimator = self.estimator.engine_spec()
+        object_level = kind != "ic"
+        k = sum(3 if t == "rigid" else 2 for t in self.grasp_types)
+        F_int = getattr(self, "_F_int", None)
+        rob = self.robot
+        return {
+            "name": self.name, "kind": kind,
+            "robot": {"model": model_spec(rob.model), "ee_frames": [int(f) for f in rob.frames["ee"]]},
+            "estimator": estimator,
+            "floating": bool(self._floating), "base_actuated": bool(rob.base_actuated), "n_base_rows": int(self._n_base_rows),
+            "n_base": len(rob.layout.base),
+            "ee_index": [int(i) for i in self._ee_index], "ufc_index": [int(i) for i in self._ufc_index],
+            "angle_rows": [int(i) for i in self._angle_rows], "grasp_rigid": [int(t == "rigid") for t in self.grasp_types],
+            "M_d": self.M_d, "K_d": self.K_d, "K_p": self.K_p, "F_o": self.F_o,
+            "md_t": self._md_t, "kd_t": self._kd_t, "kp_t": self._kp_t,
+            "W": np.asarray(getattr(self, "_W", np.ones(k)), float), "F_int": np.zeros(k) if F_int is None else np.asarray(F_int, float),
+            "has_F_int": F_int is not None,
+            "M_object": np.asarray(self.object.mass_matrix(x0), float) if object_level else np.eye(3),
+            "grasp_points": self.grasp_points,
+            "base_hold": np.asarray(self.base_hold, float) if self.base_hold is not None and len(self.base_hold) == 3 else np.zeros(3),
+        }
+
+    def engine_tables(self, n, rate):
+        """The desired object motion and x~_des, its rate and acceleration at the first ``n`` sample times, shape (n, .)."""
+        t = np.arange(n) / rate  # the simulator's sample times k / rate
+        x, xd, xdd = trajectory_table(self.trajectory, t)
+        p, v, a = self.task_desired_table(x, xd, xdd)
+        return {"x_des": x, "xd_des": xd, "xdd_des": xdd, "xt_des": np.ascontiguousarray(p), "vt_des": np.ascontiguousarray(v),
+                "at_des": np.ascontiguousarray(a)}
 
     # -- shared pieces --------------------------------------------------
     def object_errors(self, t, m):

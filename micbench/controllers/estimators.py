@@ -29,6 +29,11 @@ class ContactEstimator:
         Length of the flat state vector.
     """
 
+    def engine_spec(self):
+        """What the compiled engine needs of this estimator (:mod:`micbench.engine.compiled`), or None where it has no
+        twin of it (a subclass, a plug-in's, a 3-D one)."""
+        return None
+
     state_size = 0
 
     def initial_state(self, x0, xd0):
@@ -71,6 +76,11 @@ class FiniteDifferenceEstimator(ContactEstimator):
     formula : {"second_difference", "velocity_difference"}
     """
 
+    def engine_spec(self):
+        if type(self) is not FiniteDifferenceEstimator or self.dim != 3:
+            return None
+        return {"type": "finite_difference", "formula": self.formula, "m": self.m, "dt": self.dt, "alpha": 0.0}
+
     def __init__(self, dt, period, formula="second_difference", dim=3):
         self.dt = float(dt)
         self.m = int(round(dt / period))
@@ -110,6 +120,12 @@ class LowPassEstimator(ContactEstimator):
     State: the finite-difference ring, then y (3).
     """
 
+    def engine_spec(self):
+        inner = self.inner.engine_spec() if type(self) is LowPassEstimator else None
+        if inner is None or inner["type"] != "finite_difference":
+            return None
+        return {**inner, "type": "low_pass", "alpha": float(self.alpha)}
+
     def __init__(self, dt, period, cutoff, formula="second_difference", inner=None):
         self.inner = inner or FiniteDifferenceEstimator(dt, period, formula)
         self.cutoff = float(cutoff)
@@ -129,6 +145,11 @@ class LowPassEstimator(ContactEstimator):
 
 class ExactEstimator(ContactEstimator):
     """The true contact wrench, for ideal-case runs (no memory)."""
+
+    def engine_spec(self):
+        if type(self) is not ExactEstimator:
+            return None
+        return {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0}
 
     def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
         return np.array(true_force, float), state

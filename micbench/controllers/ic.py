@@ -36,6 +36,7 @@ class ImpedanceController(Controller):
     """
 
     name = "ic"
+    engine_kind = "ic"  # the compiled engine runs this class (not its subclasses) itself
     summary = "Standard impedance control at each end-effector (Hogan), no object model"
     Gains = ImpedanceGains
     uses_estimator = False

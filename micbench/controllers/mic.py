@@ -46,6 +46,7 @@ class MultipleImpedanceController(ObjectLevelController):
     """
 
     name = "mic"
+    engine_kind = "mic"  # the compiled engine runs this class (not its subclasses) itself
     summary = "Multiple Impedance Control: one impedance at object, end-effectors and base (Eqs. 8-19)"
     Gains = MICGains
     #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)

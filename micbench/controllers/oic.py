@@ -44,6 +44,7 @@ class ObjectImpedanceController(ObjectLevelController):
     """
 
     name = "oic"
+    engine_kind = "oic"  # the compiled engine runs this class (not its subclasses) itself
     summary = "Object Impedance Control (Schneider & Cannon): impedance at the object only"
     Gains = OICGains
     #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)

@@ -19,10 +19,12 @@ coordinate) is tabulated here, with the functions the controllers use, and
 so are the sensors' noise draws (:meth:`~micbench.sensors.SensorModel.noise_table`).
 
 It runs what it reproduces exactly and nothing else
-(:func:`unsupported_reason`): planar scenarios (rigid or flexible objects,
-any sensors), and the built-in ``ic``, ``oic`` and ``mic`` (the
-classes themselves, not subclasses) with the built-in estimators. Anything
-else runs on the Python engine. ``tests/test_engine.py`` runs every
+(:func:`unsupported_reason`): what declares its constants to it, through
+``Plant.engine_spec()`` and ``Controller.engine_spec()`` (the planar plant,
+rigid or flexible objects, any sensors; the built-in ``ic``, ``oic`` and
+``mic``, the classes themselves, not subclasses, with the built-in
+estimators). The engine reads nothing else of them. Anything else runs on
+the Python engine. ``tests/test_engine.py`` runs every
 supported scenario on both engines and compares them sample by sample.
 """
 
@@ -30,15 +32,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
-from micbench.controllers.ic import ImpedanceController
-from micbench.controllers.mic import MultipleImpedanceController
-from micbench.controllers.oic import ObjectImpedanceController
-from micbench.controllers.task import trajectory_table
 from micbench.engine.fingerprint import code_fingerprint
-from micbench.plant.model import ObjectModel, RobotModel
 
 __all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
 
@@ -108,105 +102,21 @@ def unavailable_reason():
     return ""
 
 
-def unsupported_reason(scenario, ctrl):
-    """Why the compiled engine cannot run this scenario with this controller ("" when it can)."""
-    if getattr(scenario, "space", "planar") != "planar":
+def unsupported_reason(plant, ctrl):
+    """Why the compiled engine cannot run this plant with this controller ("" when it can).
+
+    The engine runs what declares its constants to it: a plant with an
+    ``engine_spec()`` (the planar plant) and a controller whose
+    ``engine_spec(x0)`` is not None (the built-in ``ic``, ``oic`` and ``mic``
+    classes themselves, with the built-in estimators). Anything else runs on
+    the Python engine.
+    """
+    if getattr(plant, "engine_spec", None) is None:
         return "it runs planar scenarios only"
-    if type(ctrl) not in (MultipleImpedanceController, ObjectImpedanceController, ImpedanceController):
+    declared = getattr(ctrl, "engine_unsupported", None)
+    if declared is None:
         return f"it runs the built-in ic, oic and mic only, not {type(ctrl).__module__}:{type(ctrl).__qualname__}"
-    if type(ctrl.robot) is not RobotModel or type(ctrl.object) is not ObjectModel:
-        return "it runs the built-in robot and object models only"
-    est = ctrl.estimator
-    inner = est.inner if type(est) is LowPassEstimator else est
-    if ctrl.uses_estimator and not (type(inner) in (FiniteDifferenceEstimator, ExactEstimator) and getattr(inner, "dim", 3) == 3):
-        return f"it runs the built-in estimators only, not {type(est).__qualname__}"
-    return ""
-
-
-def _model_spec(model):
-    """The joints (with their bodies' inertias) and frames of a planar Pinocchio model, in order."""
-    joints = []
-    for j in range(1, model.njoints):
-        shortname = model.joints[j].shortname()
-        kind = {"JointModelPX": "PX", "JointModelPY": "PY", "JointModelRZ": "RZ"}.get(shortname)
-        if kind is None:
-            raise ValueError(f"the compiled engine has no joint of type {shortname}")
-        Y = model.inertias[j]
-        joints.append({"type": kind, "parent": int(model.parents[j]), "placement": model.jointPlacements[j].homogeneous,
-                       "name": model.names[j], "mass": float(Y.mass), "lever": np.array(Y.lever), "inertia": np.array(Y.inertia)})
-    frames = [{"name": f.name, "parent_joint": int(f.parentJoint), "parent_frame": int(f.parentFrame),
-               "placement": f.placement.homogeneous, "type": int(f.type)} for f in list(model.frames)[1:]]
-    return {"joints": joints, "frames": frames, "gravity": np.array(model.gravity.vector)}
-
-
-def _plant_spec(plant):
-    # (a rotor, object.rotor_momentum, adds nothing here: in the plane its gyroscopic moment has no z row,
-    # see plant.model.gyroscopic_moment, and neither the plant nor F_omega of the controllers carries more)
-    def vec(a):  # a grasp term's 2-vector (zeros where the kind has none)
-        return np.zeros(2) if a is None or np.ndim(a) == 0 else np.asarray(a, float)
-
-    grasps = []
-    for kind, fe, fg, K, B, rest in plant._grasp_terms:
-        grasps.append({"kind": kind, "ee_frame": int(fe), "grasp_frame": int(fg), "K": vec(K), "B": vec(B), "rest": vec(rest),
-                       "rest_angle": float(rest) if kind == "rigid" else 0.0})
-    walls = [{"point": p, "normal": n, "stiffness": float(k), "damping": float(b), "frames": [int(f) for f in fids]}
-             for p, n, k, b, fids in plant._wall_terms]
-    L = plant.layout
-    bushings = [{"fa": int(fa), "fb": int(fb), "ia": [int(i) for i in ia], "ib": [int(i) for i in ib], "K": np.asarray(K, float),
-                 "B": np.asarray(B, float)} for fa, fb, ia, ib, K, B in plant._bushing_terms]
-    measured = plant._measure_segment
-    flexible = {"segments": [[int(i) for i in seg] for seg in L.segments], "segment_mass": [float(m) for m in plant._segment_mass],
-                "bushings": bushings,
-                # Plant.object_pose: one segment's pose ("segment"), or the composite CM and the grasp line's angle
-                "measure_segment": -1 if measured is None else next(k for k, seg in enumerate(L.segments)
-                                                                    if np.array_equal(seg, measured)),
-                "line_fa": int(plant._line_frames[0]), "line_fb": int(plant._line_frames[1]),
-                "line_angle0": float(plant._line_angle0)}
-    return {"model": _model_spec(plant.model), "actuated": [int(i) for i in L.actuated], "robot": [int(i) for i in L.robot],
-            **flexible,
-            "object": [int(i) for i in L.segments[0]], "baumgarte_d": float(plant._bg_d), "baumgarte_p": float(plant._bg_p),
-            "tau_external": plant._tau_external.astype(float), "command_limit": plant.command_limit.astype(float),
-            "grasps": grasps, "walls": walls, "ee_frames": [int(f) for f in plant.frames["ee"]]}
-
-
-def _controller_spec(ctrl, x0):
-    est = ctrl.estimator
-    inner = est.inner if type(est) is LowPassEstimator else est
-    if not ctrl.uses_estimator or type(inner) is ExactEstimator:
-        estimator = {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0}
-    else:
-        estimator = {"type": "low_pass" if type(est) is LowPassEstimator else "finite_difference", "formula": inner.formula,
-                     "m": int(inner.m), "dt": float(inner.dt), "alpha": float(getattr(est, "alpha", 0.0))}
-    object_level = not isinstance(ctrl, ImpedanceController)
-    k = sum(3 if t == "rigid" else 2 for t in ctrl.grasp_types)
-    F_int = getattr(ctrl, "_F_int", None)
-    rob = ctrl.robot
-    return {
-        "name": ctrl.name,
-        "kind": "mic" if isinstance(ctrl, MultipleImpedanceController) else ("oic" if object_level else "ic"),
-        "robot": {"model": _model_spec(rob.model), "ee_frames": [int(f) for f in rob.frames["ee"]]},
-        "estimator": estimator,
-        "floating": bool(ctrl._floating), "base_actuated": bool(rob.base_actuated), "n_base_rows": int(ctrl._n_base_rows),
-        "n_base": len(rob.layout.base),
-        "ee_index": [int(i) for i in ctrl._ee_index], "ufc_index": [int(i) for i in ctrl._ufc_index],
-        "angle_rows": [int(i) for i in ctrl._angle_rows], "grasp_rigid": [int(t == "rigid") for t in ctrl.grasp_types],
-        "M_d": ctrl.M_d, "K_d": ctrl.K_d, "K_p": ctrl.K_p, "F_o": ctrl.F_o,
-        "md_t": ctrl._md_t, "kd_t": ctrl._kd_t, "kp_t": ctrl._kp_t,
-        "W": np.asarray(getattr(ctrl, "_W", np.ones(k)), float), "F_int": np.zeros(k) if F_int is None else np.asarray(F_int, float),
-        "has_F_int": F_int is not None,
-        "M_object": np.asarray(ctrl.object.mass_matrix(x0), float) if object_level else np.eye(3),
-        "grasp_points": ctrl.grasp_points,
-        "base_hold": np.asarray(ctrl.base_hold, float) if ctrl.base_hold is not None and len(ctrl.base_hold) == 3 else np.zeros(3),
-    }
-
-
-def _desired_tables(ctrl, n, rate):
-    """The desired object motion and x~_des, its rate and acceleration at every sample time, shape (n, .)."""
-    t = np.arange(n) / rate  # the simulator's sample times k / rate
-    x, xd, xdd = trajectory_table(ctrl.trajectory, t)
-    p, v, a = ctrl.task_desired_table(x, xd, xdd)
-    return {"x_des": x, "xd_des": xd, "xdd_des": xdd, "xt_des": np.ascontiguousarray(p), "vt_des": np.ascontiguousarray(v),
-            "at_des": np.ascontiguousarray(a)}
+    return declared()
 
 
 def run(plant, ctrl, loop, progress=None):
@@ -221,5 +131,5 @@ def run(plant, ctrl, loop, progress=None):
     """
     loop = dict(loop)
     x0 = loop.pop("x0")
-    loop.update(_desired_tables(ctrl, loop["samples"] + 1, loop["control_rate"]))
-    return _engine().run(_plant_spec(plant), _controller_spec(ctrl, x0), loop, progress)
+    loop.update(ctrl.engine_tables(loop["samples"] + 1, loop["control_rate"]))
+    return _engine().run(plant.engine_spec(), ctrl.engine_spec(x0), loop, progress)

@@ -46,6 +46,7 @@ __all__ = [
     "rotation",
     "wrap_angle",
     "gyroscopic_moment",
+    "model_spec",
 ]
 
 #: rows of Pinocchio's 6-D (linear; angular) vectors that a planar task uses
@@ -210,6 +211,31 @@ def build_model(scenario, *, include_object=True, link_scale=None):
               "bushing": bushing_frames}
     assert model.nq == model.nv == idx
     return model, layout, frames
+
+
+def model_spec(model):
+    """The joints (with their bodies' inertias) and frames of a planar Pinocchio model, in order, as plain data.
+
+    What the compiled engine rebuilds its own Pinocchio model from, joint by
+    joint and frame by frame (``Plant.engine_spec``).
+
+    Raises
+    ------
+    ValueError
+        For a joint other than the plane's (prismatic x, y; revolute z).
+    """
+    joints = []
+    for j in range(1, model.njoints):
+        shortname = model.joints[j].shortname()
+        kind = {"JointModelPX": "PX", "JointModelPY": "PY", "JointModelRZ": "RZ"}.get(shortname)
+        if kind is None:
+            raise ValueError(f"the compiled engine has no joint of type {shortname}")
+        Y = model.inertias[j]
+        joints.append({"type": kind, "parent": int(model.parents[j]), "placement": model.jointPlacements[j].homogeneous,
+                       "name": model.names[j], "mass": float(Y.mass), "lever": np.array(Y.lever), "inertia": np.array(Y.inertia)})
+    frames = [{"name": f.name, "parent_joint": int(f.parentJoint), "parent_frame": int(f.parentFrame),
+               "placement": f.placement.homogeneous, "type": int(f.type)} for f in list(model.frames)[1:]]
+    return {"joints": joints, "frames": frames, "gravity": np.array(model.gravity.vector)}
 
 
 def _symmetric(M):
@@ -558,6 +584,39 @@ class Plant:
         if not full:
             return tau_ext, Jc, gamma
         return (tau_ext, Jc, gamma, grasp_forces, contact, cps, fns, np.sqrt(err2))
+
+    # -- the compiled engine's view ---------------------------------------------
+    def engine_spec(self):
+        """Every constant of this plant as plain data, for the compiled engine (:mod:`micbench.engine.compiled`).
+
+        The engine rebuilds the Pinocchio model from ``model`` and evaluates
+        the same grasp, wall and bushing terms as :meth:`prepare` from these
+        constants; nothing else of the plant is read.
+        """
+        # (a rotor, object.rotor_momentum, adds nothing here: in the plane its gyroscopic moment has no z row,
+        # see gyroscopic_moment, and neither the plant nor F_omega of the controllers carries more)
+        def vec(a):  # a grasp term's 2-vector (zeros where the kind has none)
+            return np.zeros(2) if a is None or np.ndim(a) == 0 else np.asarray(a, float)
+
+        grasps = [{"kind": kind, "ee_frame": int(fe), "grasp_frame": int(fg), "K": vec(K), "B": vec(B), "rest": vec(rest),
+                   "rest_angle": float(rest) if kind == "rigid" else 0.0}
+                  for kind, fe, fg, K, B, rest in self._grasp_terms]
+        walls = [{"point": p, "normal": n, "stiffness": float(k), "damping": float(b), "frames": [int(f) for f in fids]}
+                 for p, n, k, b, fids in self._wall_terms]
+        L = self.layout
+        bushings = [{"fa": int(fa), "fb": int(fb), "ia": [int(i) for i in ia], "ib": [int(i) for i in ib], "K": np.asarray(K, float),
+                     "B": np.asarray(B, float)} for fa, fb, ia, ib, K, B in self._bushing_terms]
+        measured = self._measure_segment
+        return {"model": model_spec(self.model), "actuated": [int(i) for i in L.actuated], "robot": [int(i) for i in L.robot],
+                "segments": [[int(i) for i in seg] for seg in L.segments], "segment_mass": [float(m) for m in self._segment_mass],
+                "bushings": bushings,
+                # object_pose: one segment's pose ("segment"), or the composite CM and the grasp line's angle
+                "measure_segment": -1 if measured is None else next(k for k, seg in enumerate(L.segments)
+                                                                    if np.array_equal(seg, measured)),
+                "line_fa": int(self._line_frames[0]), "line_fb": int(self._line_frames[1]), "line_angle0": float(self._line_angle0),
+                "object": [int(i) for i in L.segments[0]], "baumgarte_d": float(self._bg_d), "baumgarte_p": float(self._bg_p),
+                "tau_external": self._tau_external.astype(float), "command_limit": self.command_limit.astype(float),
+                "grasps": grasps, "walls": walls, "ee_frames": [int(f) for f in self.frames["ee"]]}
 
     # -- the object as the controllers' sensors see it -------------------------
     def _composite_cm(self, q):

@@ -150,7 +150,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     n = N + 1
     compiled, engine_note = None, ""
     if engine != "python":
-        engine_note = fastloop.unavailable_reason() or fastloop.unsupported_reason(scenario, ctrl)
+        engine_note = fastloop.unavailable_reason() or fastloop.unsupported_reason(plant, ctrl)
         if engine_note and engine == "compiled":
             raise EngineError(f"engine compiled cannot run {scenario.name} with {name}: {engine_note}; use engine auto or python")
         if not engine_note:

@@ -1,4 +1,4 @@
-# spatial_flexible_object.yaml -- the spatial impact with a flexible object (issue 8).
+# spatial_flexible_object.yaml -- the spatial impact with a flexible object.
 #
 # The box of spatial_impact.yaml cut into two halves along y, each welded to
 # one arm, joined at the middle by a 6-D bushing: 2e4 N/m along each axis
@@ -81,7 +81,7 @@ impedance:                         # the same at the object, each end-effector a
   M_d: [10.0, 10.0, 10.0, 1.0, 1.0, 1.0]
   K_d: [300.0, 300.0, 300.0, 30.0, 30.0, 30.0]
   K_p: [100.0, 100.0, 100.0, 10.0, 10.0, 10.0]
-  orientation: euler               # the seed's Euler angles (Eq. 10)
+  orientation: euler               # the paper's Euler angles (Eq. 10)
 
 estimator:                         # Eq. 13 with Eq. 14b
   type: finite_difference

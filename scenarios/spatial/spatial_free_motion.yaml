@@ -1,4 +1,4 @@
-# spatial_free_motion.yaml -- 3-D free motion on a free-floating base (issue 8).
+# spatial_free_motion.yaml -- 3-D free motion on a free-floating base.
 #
 # The arms and box of spatial_impact.yaml, with the base left free-floating
 # (no thrusters: the arms' reactions move it, and the system's momentum is
@@ -62,7 +62,7 @@ impedance:                         # the same at the object, each end-effector a
   M_d: [10.0, 10.0, 10.0, 1.0, 1.0, 1.0]
   K_d: [300.0, 300.0, 300.0, 30.0, 30.0, 30.0]
   K_p: [100.0, 100.0, 100.0, 10.0, 10.0, 10.0]
-  orientation: euler               # the seed's Euler angles (Eq. 10)
+  orientation: euler               # the paper's Euler angles (Eq. 10)
 
 estimator:                         # Eq. 13 with Eq. 14b
   type: finite_difference

@@ -1,5 +1,5 @@
-# spatial_impact.yaml -- the seed's experiment in 3-D: two 6-DOF arms on a
-# free-flying base push an object into a wall (issue 8).
+# spatial_impact.yaml -- the paper's experiment in 3-D: two 6-DOF arms on a
+# free-flying base push an object into a wall.
 #
 # The planar impact.yaml, lifted: two arms (DH parameters below, the same arm
 # as robots/six_dof_arm.urdf) hold a 3 kg box rigidly at its two ends and
@@ -73,7 +73,7 @@ impedance:                         # the same at the object, each end-effector a
   M_d: [10.0, 10.0, 10.0, 1.0, 1.0, 1.0]
   K_d: [300.0, 300.0, 300.0, 30.0, 30.0, 30.0]
   K_p: [100.0, 100.0, 100.0, 10.0, 10.0, 10.0]
-  orientation: euler               # the seed's Euler angles (Eq. 10)
+  orientation: euler               # the paper's Euler angles (Eq. 10)
 
 estimator:                         # Eq. 13 with Eq. 14b
   type: finite_difference

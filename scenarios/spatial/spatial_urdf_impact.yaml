@@ -1,4 +1,4 @@
-# spatial_urdf_impact.yaml -- the impact task with both arms read from a URDF file (issue 8).
+# spatial_urdf_impact.yaml -- the impact task with both arms read from a URDF file.
 #
 # robots/six_dof_arm.urdf is the DH arm of spatial_impact.yaml written as a
 # URDF (tests/test_spatial.py checks they are the same arm). The base is
