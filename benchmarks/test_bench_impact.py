@@ -58,7 +58,7 @@ def test_simulate_real_time_factor(benchmark, integrator, engine):
 
 @pytest.mark.parametrize("name", ["spatial_impact", "spatial_free_motion", "spatial_urdf_impact"])
 def test_spatial_real_time_factor(benchmark, name):
-    """The spatial scenarios (issue 8), 1 s of each with MIC."""
+    """The spatial scenarios, 1 s of each with MIC."""
     scenario = load_scenario(f"scenarios/spatial/{name}.yaml", ["simulation.duration=1.0"])
     result = benchmark.pedantic(simulate, args=(scenario,), rounds=2, iterations=1)
     assert result.status == "ok"

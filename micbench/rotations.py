@@ -1,4 +1,4 @@
-"""Rotations in the seed's notation: Euler angles (roll, pitch, yaw), S(delta) of Eq. 10, skew matrices.
+"""Rotations in the paper's notation: Euler angles (roll, pitch, yaw), S(delta) of Eq. 10, skew matrices.
 
 R(delta) = Rz(yaw) Ry(pitch) Rx(roll) (URDF's ``rpy``), omega = S(delta) delta'
 with omega in the world frame. det S = cos(pitch): the set is singular at

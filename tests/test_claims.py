@@ -36,7 +36,7 @@ def test_massive_object_ic_is_worse_once_the_estimate_is_fit_for_the_object():
 
 def test_massive_object_mic_chatters_with_the_papers_estimator():
     # what physics adds: with Eq. 14b at 10 ms and m / M_d - 1 = 2 > 1 the sampled loop is unstable
-    # at the Nyquist frequency (controllers.md); the torque limits hold it, so it does not diverge
+    # at the Nyquist frequency (docs/control-laws.md, caution 1); the torque limits hold it, so it does not diverge
     ic, mic = res("massive_object.yaml", "ic"), res("massive_object.yaml", "mic")
     assert mic["control_effort"] > 10 * ic["control_effort"]
     assert mic["estimate_error_rms"] > 100.0  # N, against 2.5 N on impact.yaml

@@ -1,4 +1,4 @@
-"""Closed forms each controller must reproduce (shared/spec/controllers.md)."""
+"""Closed forms each controller must reproduce (docs/control-laws.md)."""
 
 import numpy as np
 import pytest

@@ -3,7 +3,7 @@
 Every check here is computed independently of the plant where it can be:
 planar kinematics are re-derived by hand from the scenario numbers (not from
 Pinocchio), the object's equation of motion is written out from the spec
-(shared/spec/paper-scenario.md), and the conservation laws are checked on
+(docs/paper-scenario.md), and the conservation laws are checked on
 trajectories integrated with the simulator's own fixed step (sim._rk_step).
 """
 

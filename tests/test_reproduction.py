@@ -1,4 +1,4 @@
-"""Reproduction of the paper's Figure 4 (targets in shared/spec/paper-scenario.md).
+"""Reproduction of the paper's Figure 4 (targets in docs/paper-scenario.md, "Figure 4 targets").
 
 One run of ``scenarios/impact.yaml`` with MIC, shared by every test here.
 """

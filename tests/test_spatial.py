@@ -1,4 +1,4 @@
-"""The spatial plant, scenarios and controllers (issue 8)."""
+"""The spatial plant, scenarios and controllers."""
 
 from __future__ import annotations
 
@@ -253,7 +253,7 @@ def test_the_weld_and_pivot_pair_needs_eq14a():
 
     Measured, not derived: a real pole at z = 1.35 (growth 299 1/s) that
     moves arm 2's wrist, the pivot's arm; the simulation diverges slowly in
-    the same way. (It is not the z = -1 sampling boundary of controllers.md.)
+    the same way. (It is not the z = -1 sampling boundary of docs/control-laws.md.)
     """
     from micbench.analysis.stability import closed_loop, linearize, stability_report
 

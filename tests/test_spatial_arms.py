@@ -1,4 +1,4 @@
-"""Spatial arm building blocks (issue 8, first part): DH and URDF arms reduce to the planar plant's arms."""
+"""Spatial arm building blocks: DH and URDF arms reduce to the planar plant's arms."""
 
 import numpy as np
 import pinocchio as pin

@@ -19,7 +19,7 @@ def stable():
 
 @pytest.fixture(scope="module")
 def unstable():
-    # massive object, the paper's 10 ms estimator: the Nyquist instability of controllers.md (m / M_d - 1 = 2)
+    # massive object, the paper's 10 ms estimator: the Nyquist instability of docs/control-laws.md (caution 1) (m / M_d - 1 = 2)
     ov = [f"trajectory.start={REST}", f"trajectory.final={REST}", "walls=[]"] + UNSAT
     loop = closed_loop(load_scenario("scenarios/massive_object.yaml", ov), "mic", at=0.0)
     sys, T = linearize(loop)

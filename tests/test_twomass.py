@@ -1,4 +1,4 @@
-"""The two-mass flexible object of controllers.md: boundaries, remedies, sampling and the measurement point."""
+"""The two-mass flexible object of docs/control-laws.md: boundaries, remedies, sampling and the measurement point."""
 
 import math
 
@@ -18,7 +18,7 @@ def boundaries(sweep, sets):
 
 
 def test_oic_polynomial_is_the_derived_one():
-    # controllers.md: (M_d - m2) m2 s^4 + K_d m2 s^3 + (K_p m2 + M_d k) s^2 + K_d k s + K_p k   (b = 0)
+    # docs/control-laws.md: (M_d - m2) m2 s^4 + K_d m2 s^3 + (K_p m2 + M_d k) s^2 + K_d k s + K_p k   (b = 0)
     p = two_mass_model(["controller=oic", "M_d=4", "m2=1.2", "m1=0.7", "k=3000", "K_d=50", "K_p=80"])
     sys, _ = two_mass_system(p)
     ours = np.poly(np.asarray(sys.A))

@@ -1,4 +1,4 @@
-"""The paper's Figure 4 beside ours: every target of ``paper-scenario.md``, its value, and whether it holds.
+"""The paper's Figure 4 beside ours: every target of docs/paper-scenario.md ("Figure 4 targets"), its value, and whether it holds.
 
 :func:`reproduction_table` reads one finished run of ``scenarios/impact.yaml``
 (MIC); ``micbench report`` writes it to ``results/reproduction.md`` and the

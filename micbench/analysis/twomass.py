@@ -1,4 +1,4 @@
-"""The one-dimensional two-mass flexible object of ``controllers.md``, as python-control models.
+"""The one-dimensional two-mass flexible object of docs/control-laws.md ("The two-mass flexible object"), as python-control models.
 
 The plant: an end-effector of inertia ``m_e`` holds the grasped mass ``m1``
 rigidly and applies the control force ``u`` to it; a spring ``k`` (damper
@@ -12,7 +12,7 @@ acts on ``m2`` (the model's input)::
 The controllers assume a rigid object of mass m = m1 + m2, measured at the
 grasp (x1) or at its centre of mass ((m1 x1 + m2 x2) / m), and regulate it to
 x_des = 0 (stability does not depend on the reference). In one dimension with
-G = 1, F_w = F_o = 0 the laws of ``controllers.md`` read, with
+G = 1, F_w = F_o = 0 the laws of docs/control-laws.md read, with
 e = -x_meas and Fc_hat the contact estimate:
 
 - OIC: a = M_d^-1 (K_d ed + K_p e + Fc_hat), u = m_e a + (m a - Fc_hat).
@@ -30,7 +30,7 @@ weight m_e) sees it.
 Contact estimate (Eq. 13): Fc_hat = m xdd_hat - F_e, with xdd_hat
 
 - ``acceleration: ideal``: the true acceleration of the measured point (the
-  continuous-time analysis of ``controllers.md``; sampled, the acceleration at
+  continuous-time analysis of docs/control-laws.md; sampled, the acceleration at
   the sample under the held command);
 - ``acceleration: finite_difference``: Eq. 14b from measured positions
   ``dt`` apart (sampled models only),
@@ -334,7 +334,7 @@ def stability_boundary(table, key):
 
 #: the cases of :func:`two_mass_study`: (what it shows, overrides)
 STUDY_CASES = (
-    ("OIC, ideal estimate (controllers.md)", ["controller=oic"]),
+    ("OIC, ideal estimate (docs/control-laws.md)", ["controller=oic"]),
     ("OIC, ideal estimate, low-pass 200 Hz", ["controller=oic", "cutoff=200"]),
     ("OIC, ideal estimate, low-pass 50 Hz", ["controller=oic", "cutoff=50"]),
     ("OIC, ideal estimate, low-pass 20 Hz", ["controller=oic", "cutoff=20"]),

@@ -15,7 +15,7 @@ def stability(
     scenario: Optional[Path] = typer.Argument(None, help="Scenario YAML file (not with --model two-mass)."),
     model: str = typer.Option("planar", "--model", "-m",
                               help="planar: the scenario's full closed loop; two-mass: the 1-D flexible object of "
-                                   "controllers.md, its parameters set with --set (m1, m2, k, b, m_e, measured, M_d, K_d, "
+                                   "docs/control-laws.md, its parameters set with --set (m1, m2, k, b, m_e, measured, M_d, K_d, "
                                    "K_p, acceleration, dt, cutoff, period)."),
     controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
     at: Optional[float] = typer.Option(None, "--at", help="Operating point: the state a run reaches at this time, s (default: its end)."),
@@ -45,7 +45,7 @@ def stability(
     the largest poles with their continuous-time equivalents.
 
     With --model two-mass it analyses the one-dimensional flexible object of
-    controllers.md instead (continuous, or sampled with --set period=0.001),
+    docs/control-laws.md instead (continuous, or sampled with --set period=0.001),
     exactly (the loop is linear), and a one-key sweep prints where the
     verdict changes.
     """

@@ -22,7 +22,7 @@ class ImpedanceController(Controller):
         Qt_i     = Ht_i a_Ei,cmd + Ct_i - F_ext,i,      tau = J_C^T Qt
 
     so that each end-effector obeys M_d edd_i + K_d ed_i + K_p e_i + F_ext,i = 0
-    (``controllers.md``). Base rows, when the base is actuated: the same
+    (docs/control-laws.md, "IC"). Base rows, when the base is actuated: the same
     impedance about the initial base pose with no force term (a PD hold with
     dynamics compensation). The desired end-effector motion comes from the
     object's desired motion and the grasp (shared helper). No object model

@@ -40,7 +40,7 @@ class ObjectImpedanceController(ObjectLevelController):
     initial base pose (a PD hold with dynamics compensation). The object
     error is the only feedback: end-effector errors from an RCC or a
     flexible object go uncorrected, and Fc_hat carries the flexible modes'
-    inertial forces back with gain M M_d^-1 (``controllers.md``).
+    inertial forces back with gain M M_d^-1 (docs/control-laws.md, "The two-mass flexible object").
     """
 
     name = "oic"

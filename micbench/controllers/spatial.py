@@ -1,4 +1,4 @@
-"""The spatial forms of IC, OIC and MIC (``controllers.md``; the seed's Eqs. 8-19 in 3-D).
+"""The spatial forms of IC, OIC and MIC (docs/control-laws.md; the paper's Eqs. 8-19 in 3-D).
 
 Used on :class:`~micbench.spatial_scenario.SpatialScenario` scenarios: the
 registered ``ic``, ``oic`` and ``mic`` classes name these as their
@@ -16,7 +16,7 @@ Conventions (world frame throughout):
 
 Orientation (``impedance.orientation``):
 
-* ``euler`` -- the seed's form: the object's pose is x = (x_G, delta), delta
+* ``euler`` -- the paper's form: the object's pose is x = (x_G, delta), delta
   its (roll, pitch, yaw), omega = S(delta) delta' (Eq. 10), and Eq. 7 is
   written in these coordinates: M_delta = T^T M T, generalised forces
   T^T F, T = diag(I, S). The impedance (Eq. 8) acts on e = x_des - x and the

@@ -1,7 +1,7 @@
 """The task: the object's desired motion and what it implies for each body.
 
 Shared by every controller and by the metrics, so that "desired" means the
-same thing everywhere (``controllers.md``, "Desired EE motion"):
+same thing everywhere (docs/control-laws.md, "Desired EE motion"):
 
     p_Ei,des = x_G,des + R(theta_des) r_i^0 + d_i
     v_Ei,des = v_G,des + omega_des x r_i

@@ -1,4 +1,4 @@
-"""Building blocks of the coming 3-D plant (issue 8): spatial arms, a free object, exact grasps.
+"""Building blocks of the 3-D plant: spatial arms, a free object, exact grasps.
 
 So far:
 

@@ -776,7 +776,7 @@ def gyroscopic_moment(theta, omega, rotor_momentum):
     """omega x (R(theta) h) for a planar body spinning at omega about z, shape (3,) (moments about x, y, z).
 
     A rotor's spin momentum h (object frame) adds R h to the body's angular
-    momentum; Euler's equation gains omega x (R h) (the seed's F_omega,
+    momentum; Euler's equation gains omega x (R h) (the paper's F_omega,
     Eq. 7). With omega along z its z component is zero: in the plane the
     rotor changes nothing, and its x, y moments are carried by whatever keeps
     the motion planar.

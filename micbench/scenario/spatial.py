@@ -1,4 +1,4 @@
-"""Spatial scenarios (``space: spatial``): the seed's general formulation in 3-D.
+"""Spatial scenarios (``space: spatial``): the paper's general formulation in 3-D.
 
 The same strict loader as the planar scenarios (:mod:`micbench.scenario`),
 with 3-D fields. Conventions:
@@ -296,7 +296,7 @@ class SpatialImpedanceSpec:
     K_d: tuple = _f(vector(6, nonnegative), doc="damping diagonal", unit="N s/m, N m s/rad")
     K_p: tuple = _f(vector(6, nonnegative), doc="stiffness diagonal", unit="N/m, N m/rad")
     orientation: str = _f(choice(*ORIENTATIONS),
-                          doc="euler: errors in the Euler angles (roll, pitch, yaw) as in the seed (Eq. 10; an error is raised "
+                          doc="euler: errors in the Euler angles (roll, pitch, yaw) as in the paper (Eq. 10; an error is raised "
                               "where S(delta) is singular, pitch near +-90 deg); rotation_vector: the error log(R_des R^T) and "
                               "angular-velocity errors, singularity-free")
 

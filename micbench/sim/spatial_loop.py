@@ -10,7 +10,7 @@ Records (one row per control sample; world frame):
 
 * ``obj_{x,y,z,roll,pitch,yaw}``; ``err_*``, ``derr_*``, ``dderr_*``: the
   object's error x_des - x in those coordinates (Euler angles and their
-  rates, as the seed writes x); ``err_theta``: the angle of R_des R^T (rad,
+  rates, as the paper writes x); ``err_theta``: the angle of R_des R^T (rad,
   >= 0), a representation-free orientation error;
 * ``fc_{x,y,z}``, ``fc_n{x,y,z}``: the walls' wrench on the object about its
   CM; ``fc_est_*``: the controller's estimate in the same form;
