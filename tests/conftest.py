@@ -24,3 +24,15 @@ def impact_path() -> Path:
 def impact_raw() -> dict:
     """A fresh, freely mutable copy of impact.yaml's YAML tree (yaml.safe_load)."""
     return copy.deepcopy(_IMPACT_RAW)
+
+
+#: the groups a test belongs to by what it proves (pyproject's markers); every test is in exactly one
+GROUPS = ("unit", "physics", "paper", "engine", "cli")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        groups = [g for g in GROUPS if item.get_closest_marker(g) is not None]
+        if len(groups) != 1:
+            raise pytest.UsageError(f"{item.nodeid}: a test belongs to exactly one group of {', '.join(GROUPS)} "
+                                    f"(pytestmark = pytest.mark.<group> in its module), not {groups or 'none'}")

@@ -8,6 +8,8 @@ from benchmarks.bench import generated_scenario, scaling, step_cost
 from micbench.analysis.metrics import compute_metrics
 from micbench.sim.loop import simulate
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize("arms", [2, 3, 4])
 def test_generated_scenarios_are_valid_and_run(arms):

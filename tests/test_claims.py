@@ -14,6 +14,8 @@ from micbench.analysis.metrics import compute_metrics
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
+pytestmark = pytest.mark.paper
+
 
 @lru_cache(maxsize=None)
 def run(path, controller, *overrides):

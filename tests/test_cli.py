@@ -10,6 +10,8 @@ import pytest
 
 from micbench.cli import main
 
+pytestmark = pytest.mark.cli
+
 REQUIRED = ["t", "obj_x", "obj_y", "obj_theta", "err_x", "err_y", "err_theta", "fc_x", "fc_y", "fc_est_x", "fc_est_y",
             "tau_1_1", "tau_1_2", "tau_2_1", "tau_2_2"]
 

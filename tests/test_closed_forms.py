@@ -7,6 +7,8 @@ from micbench.analysis.metrics import compute_metrics
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
+pytestmark = pytest.mark.physics
+
 NO_SATURATION = [f"arms.{a}.links.{k}.torque_limit=1e4" for a in (0, 1) for k in (0, 1)]
 
 

@@ -25,6 +25,8 @@ from micbench.controllers.base import Controller
 from micbench.errors import RegistrationError, ScenarioError
 from micbench.studies.compare import BETTER, TIE_TOLERANCE, ComparisonResult, RunRecord, _lookup, _unit_table, better_direction, compare, safe_name
 
+pytestmark = pytest.mark.cli
+
 REPO = Path(__file__).resolve().parents[1]
 IMPACT = "scenarios/impact.yaml"
 SHORT = ["simulation.duration=1.5"]

@@ -9,6 +9,8 @@ from micbench.controllers import controller_names, get_controller, register, unr
 from micbench.controllers.base import Controller
 from micbench.studies.conformance import check_controller
 
+pytestmark = pytest.mark.unit
+
 EXAMPLE = "examples.jt_pd_example:JacobianTransposePD"
 
 

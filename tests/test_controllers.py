@@ -11,6 +11,8 @@ from micbench.errors import RegistrationError
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
+pytestmark = pytest.mark.unit
+
 M = np.diag([3.0, 3.0, 0.5])
 ZERO = np.zeros(3)
 

@@ -6,6 +6,8 @@ from micbench.analysis.metrics import HEADLINE_METRICS, compute_metrics
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
+pytestmark = pytest.mark.physics
+
 
 def test_halving_the_step_changes_no_headline_metric():
     base = load_scenario("scenarios/impact.yaml")

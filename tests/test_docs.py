@@ -2,7 +2,11 @@
 
 from pathlib import Path
 
+import pytest
+
 from micbench.analysis.metrics import METRICS, metrics_markdown
+
+pytestmark = pytest.mark.unit
 
 
 def test_readme_metric_table_is_generated():

@@ -25,6 +25,8 @@ from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 from micbench.studies.compare import scenario_files
 
+pytestmark = pytest.mark.engine
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = [Path(p) for p in scenario_files(str(ROOT / "scenarios"))]
 

@@ -4,6 +4,7 @@ import copy
 import math
 import os
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -11,6 +12,8 @@ from hypothesis import strategies as st
 from micbench.errors import ScenarioError
 from micbench.scenario.loading import scenario_from_dict
 from micbench.sim.loop import simulate
+
+pytestmark = pytest.mark.unit
 
 BASES = {name: yaml.safe_load(open(f"scenarios/{name}.yaml")) for name in ("impact", "flexible_object", "free_floating")}
 

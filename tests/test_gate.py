@@ -9,6 +9,8 @@ from micbench.errors import ScenarioError
 from micbench.studies.compare import compare
 from micbench.studies.gate import baseline_from, check_against, load_baseline, write_baseline
 
+pytestmark = pytest.mark.cli
+
 SHORT = ["simulation.duration=0.3"]
 
 

@@ -1,12 +1,15 @@
 """The plant and MIC beyond the paper's two arms: rigid grasps, three arms, a free-flying base."""
 
 import numpy as np
+import pytest
 import yaml
 
 from micbench.analysis.metrics import compute_metrics
 from micbench.plant import Plant
 from micbench.scenario.loading import scenario_from_dict
 from micbench.sim.loop import simulate
+
+pytestmark = pytest.mark.physics
 
 
 def _base_dict():

@@ -30,6 +30,8 @@ from micbench.scenario.overrides import parse_override
 from micbench.scenario.reading import read_yaml
 from micbench.studies.sweep import ROW_BYTES, sweep_points
 
+pytestmark = pytest.mark.unit
+
 IMPACT = Path("scenarios/impact.yaml")
 IMPACT_TEXT = IMPACT.read_text()
 DERANDOMIZED = settings(deadline=None, derandomize=True, max_examples=60,
@@ -184,6 +186,7 @@ def test_output_paths_that_name_no_folder_of_results_are_refused(value):
 # --------------------------------------------------------------------------
 MARKER_MODULE = '''
 import os
+
 MARK = os.environ["MICBENCH_TEST_MARK"]
 def touch(*a, **k):
     open(MARK, "w").write("called")

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.cli
+
 CLI = [sys.executable, "-m", "micbench.cli"]
 IMPACT = "scenarios/impact.yaml"
 MOMENTS = random.Random(14)  # the signals' moments: random, and the same every run

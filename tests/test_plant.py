@@ -21,6 +21,8 @@ from micbench.scenario.loading import scenario_from_dict
 from micbench.sim.loop import simulate
 from micbench.sim.steps import _rk_step
 
+pytestmark = pytest.mark.physics
+
 IMPACT_PATH = Path(__file__).resolve().parents[1] / "scenarios" / "impact.yaml"
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

@@ -10,6 +10,8 @@ from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 from micbench.sim.sensors import SensorModel
 
+pytestmark = pytest.mark.physics
+
 
 def _truth(t=0.0):
     return Measurement(t, np.zeros(4), np.zeros(4), np.array([0.4, 0.4, 0.0]), np.zeros(3),

@@ -10,6 +10,8 @@ from micbench.analysis.metrics import IMPACT_WINDOW, compute_metrics
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 
+pytestmark = pytest.mark.paper
+
 SCENARIO = "scenarios/impact.yaml"
 
 

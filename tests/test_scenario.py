@@ -15,6 +15,8 @@ from micbench.scenario.loading import load_scenario, scenario_from_dict
 from micbench.scenario.overrides import apply_overrides
 from micbench.scenario.schema import Scenario
 
+pytestmark = pytest.mark.unit
+
 
 def write(tmp_path, data, name="scn.yaml"):
     path = tmp_path / name

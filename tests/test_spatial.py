@@ -15,6 +15,8 @@ from micbench.scenario.loading import load_scenario, scenario_from_dict
 from micbench.sim.loop import simulate
 from micbench.sim.steps import integrate_sample
 
+pytestmark = pytest.mark.physics
+
 SPATIAL = Path("scenarios/spatial")
 SCENARIOS = sorted(SPATIAL.glob("*.yaml"))
 

@@ -9,6 +9,8 @@ from micbench.plant.building import DHLink, add_dh_arm, add_urdf_arm, dh_transfo
 from micbench.plant.model import RobotModel
 from micbench.scenario.loading import load_scenario
 
+pytestmark = pytest.mark.physics
+
 SCENARIO = load_scenario("scenarios/impact.yaml")  # fixed base, Table 1's arms
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 PLANAR_ROWS = [0, 1, 5]  # x, y, rotation about z

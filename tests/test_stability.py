@@ -6,6 +6,8 @@ import pytest
 from micbench.analysis.stability import closed_loop, linearize, stability_report
 from micbench.scenario.loading import load_scenario
 
+pytestmark = pytest.mark.physics
+
 REST = [0.3959278579829388, 0.42737988023382977, 0.0]  # impact.yaml's initial object pose
 UNSAT = [f"arms.{a}.links.{k}.torque_limit=1e7" for a in (0, 1) for k in (0, 1)]
 

@@ -1,7 +1,11 @@
 """results/summary.md is generated, one row per scenario and controller."""
 
+import pytest
+
 from micbench.output.tables import SUMMARY_METRICS, write_summary
 from micbench.studies.compare import compare
+
+pytestmark = pytest.mark.unit
 
 
 def test_summary_matrix(tmp_path):

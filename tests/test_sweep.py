@@ -12,6 +12,8 @@ import pytest
 from micbench.errors import ScenarioError
 from micbench.studies.sweep import parse_random, run_sweep, sweep_points
 
+pytestmark = pytest.mark.cli
+
 SCENARIO = "scenarios/impact.yaml"
 SHORT = ["simulation.duration=0.2"]
 GRID = ["object.mass=2:4:3"]

@@ -8,6 +8,8 @@ import pytest
 from micbench.analysis.twomass import ILL_POSED, stability_boundary, two_mass_model, two_mass_report, two_mass_sweep, two_mass_system
 from micbench.errors import ScenarioError
 
+pytestmark = pytest.mark.physics
+
 SAMPLED_FD = ["period=0.001", "acceleration=finite_difference"]  # 1 kHz, Eq. 14b at 10 ms, held force
 NEARLY_RIGID = ["m1=2.999", "m2=0.001", "b=5"]  # same m = 3 kg, (almost) no far mass
 
