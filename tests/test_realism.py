@@ -6,6 +6,7 @@ import pytest
 from micbench.analysis.metrics import compute_metrics
 from micbench.controllers.base import Measurement
 from micbench.plant import Plant
+from micbench.plant.model import RobotModel
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 from micbench.sim.sensors import SensorModel
@@ -68,7 +69,11 @@ def test_model_error_changes_the_controller_not_the_plant():
     s = load_scenario("scenarios/model_error.yaml")
     believed = s.controller_model_scenario()
     assert believed.object.mass == pytest.approx(4.5) and s.object.mass == 3.0
-    assert believed.arms[1].links[1].mass == pytest.approx(8.8)
+    # the arms' links are scaled where the controllers' model is built (Scenario.link_scale), not in the spec
+    assert believed.arms[1].links[1].mass == 8.0 and believed.link_scale[0] == pytest.approx(1.1)
+    rob = RobotModel(believed).model
+    assert rob.inertias[rob.getJointId("arm2_joint2")].mass == pytest.approx(8.8)
+    assert Plant(s).model.inertias[Plant(s).model.getJointId("arm2_joint2")].mass == 8.0
     assert Plant(s).initial_state()[0] == pytest.approx(Plant(load_scenario("scenarios/impact.yaml")).initial_state()[0])
     exact = simulate(load_scenario("scenarios/impact.yaml", ["simulation.duration=0.5"]))
     wrong = simulate(load_scenario("scenarios/model_error.yaml", ["simulation.duration=0.5"]))

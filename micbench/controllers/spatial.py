@@ -1,6 +1,6 @@
 """The spatial forms of IC, OIC and MIC (docs/control-laws.md; the paper's Eqs. 8-19 in 3-D).
 
-Used on :class:`~micbench.spatial_scenario.SpatialScenario` scenarios: the
+Used on spatial scenarios (``space: spatial``): the
 registered ``ic``, ``oic`` and ``mic`` classes name these as their
 ``spatial_form`` and :func:`~micbench.controllers.make_controller` picks it.
 

@@ -106,7 +106,7 @@ class Layout:
     segments: tuple = ()
 
 
-def build_model(scenario, *, include_object=True, link_scale=None):
+def build_model(scenario, *, include_object=True):
     """Build the Pinocchio model of a scenario's robot (and object).
 
     Parameters
@@ -146,13 +146,17 @@ def build_model(scenario, *, include_object=True, link_scale=None):
     base_frame = model.addFrame(pin.Frame("base", base_joint, 0, base_placement, pin.FrameType.OP_FRAME))
 
     arm_idx, ee_frames = [], []
+    fm, fi = scenario.link_scale
+    scaled = (fm, fi) != (1.0, 1.0)
     for a, arm in enumerate(scenario.arms):
         parent = base_joint
         placement = base_placement * _se2(*arm.mount)
         start = idx
         for j, link in enumerate(arm.links):
             jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"arm{a + 1}_joint{j + 1}")
-            model.appendBodyToJoint(jid, _inertia(link.mass, link.com, link.inertia), pin.SE3.Identity())
+            # (the controllers' believed model scales every link: scenario.link_scale, from model_error)
+            model.appendBodyToJoint(jid, _inertia(link.mass * fm, link.com, link.inertia * fi) if scaled else
+                                    _inertia(link.mass, link.com, link.inertia), pin.SE3.Identity())
             model.addFrame(pin.Frame(f"arm{a + 1}_link{j + 1}", jid, 0, pin.SE3.Identity(), pin.FrameType.BODY))
             parent = jid
             placement = _se2(link.length, 0.0)

@@ -2,7 +2,7 @@
 
 The same interface as the planar :class:`~micbench.plant.model.Plant` (the
 simulator, the stability analysis and the controllers' models see no
-difference), built from a :class:`~micbench.spatial_scenario.SpatialScenario`:
+difference), built from a spatial :class:`~micbench.scenario.schema.Scenario`:
 
 * the base: fixed (the arms hang from the universe at the base pose), or a
   free body (``free_flying``: its wrench is commanded; ``free_floating``:
@@ -73,7 +73,7 @@ def build_spatial_model(scenario, *, include_object=True, grasp_rotations=None, 
 
     Parameters
     ----------
-    scenario : SpatialScenario
+    scenario : Scenario
     include_object : bool
         Add the object (the plant) or not (a controller's model of the robot).
     grasp_rotations : sequence of ndarray (3, 3), optional
@@ -102,7 +102,11 @@ def build_spatial_model(scenario, *, include_object=True, grasp_rotations=None, 
     for a, arm in enumerate(scenario.arms):
         prefix = f"arm{a + 1}"
         mount = base_placement * pose_se3(arm.mount)
-        if arm.dh is not None:
+        if arm.links is not None:  # a planar chain (Table 1's format) in the mount's x-y plane: DH a = length, alpha = d = 0
+            links = [DHLink(k.length, 0.0, 0.0, 0.0, k.mass, (k.com, 0.0, 0.0), (k.inertia,) * 3, k.torque_limit) for k in arm.links]
+            joints, ee = add_dh_arm(model, base_joint, mount, links, prefix)
+            ee_names.append(model.frames[ee].name)
+        elif arm.dh is not None:
             links = [DHLink(l.a, l.alpha, l.d, l.theta0, l.mass, l.com, l.inertia, l.torque_limit) for l in arm.dh]
             joints, ee = add_dh_arm(model, base_joint, mount, links, prefix)
             ee_names.append(model.frames[ee].name)
@@ -182,7 +186,7 @@ class SpatialPlant:
 
     Parameters
     ----------
-    scenario : SpatialScenario
+    scenario : Scenario
     source : str, optional
         The scenario file, for error messages.
     """
@@ -521,7 +525,7 @@ class SpatialRobotModel:
 
     Parameters
     ----------
-    scenario : SpatialScenario
+    scenario : Scenario
         Possibly the controllers' believed copy (``link_scale``).
 
     Notes

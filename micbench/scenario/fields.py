@@ -11,19 +11,23 @@ bounded (README, Robustness).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import math
 import re
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import Callable
 
 from micbench.errors import ScenarioError, one_line, shown
+from micbench.scenario.space import PLANAR
 
 __all__ = ["build_spec", "MAX_MAGNITUDE", "MIN_POSITIVE", "MAX_INTEGER", "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_VALUES", "MAX_LIST",
            "MAX_TEXT", "MAX_ARMS", "MAX_LINKS", "MAX_POINTS", "MAX_WALLS", "NAME_PATTERN", "MAX_CONTROL_RATE", "MAX_SUBSTEPS",
            "MAX_SAMPLES", "MAX_HISTORY", "real", "positive", "nonnegative", "integer", "nonnegative_integer", "text",
            "path_component", "choice", "vector", "optional", "nested", "list_of", "mapping", "check_segments",
-           "check_trajectory_family", "check_grasp_assignment", "check_histories"]
+           "check_trajectory_family", "check_grasp_assignment", "check_histories", "current_space", "building_space", "sized",
+           "points", "SpaceDefault"]
 
 
 class _Invalid(Exception):
@@ -211,10 +215,71 @@ class _FieldInvalid(Exception):
         self.message = message
 
 
-def _f(parser: Callable, default=dataclasses.MISSING, doc: str = "", unit: str = ""):
-    """A scenario field: its parser, default, one-line meaning and unit."""
-    kwargs = {"metadata": {"parse": parser, "doc": doc, "unit": unit}}
-    if default is not dataclasses.MISSING:
+#: the space of the scenario being built (``space:``): parsers whose sizes depend on it read it here
+_SPACE = contextvars.ContextVar("micbench_scenario_space", default=PLANAR)
+
+
+def current_space():
+    """The :class:`~micbench.scenario.space.Space` of the scenario being built (planar outside a build)."""
+    return _SPACE.get()
+
+
+@contextlib.contextmanager
+def building_space(space):
+    """Build fields for ``space`` (a :class:`~micbench.scenario.space.Space`) inside the block."""
+    token = _SPACE.set(space)
+    try:
+        yield space
+    finally:
+        _SPACE.reset(token)
+
+
+def sized(what, element=None, name="numbers"):
+    """A list whose length is the current space's: ``pose`` (3 or 6: a pose, a rate, a wrench or an impedance diagonal)
+    or ``point`` (2 or 3: a position, a direction)."""
+    element = element or real
+
+    def parse(value):
+        space = current_space()
+        n = space.dim if what == "point" else space.pose_size
+        return vector(n, element, name)(value)
+
+    return parse
+
+
+def points(max_length=MAX_POINTS):
+    """A list of positions of the current space's size (``[x, y]`` or ``[x, y, z]``)."""
+    def parse(value):
+        space = current_space()
+        return vector(None, vector(space.dim), "points [" + ", ".join(space.pose_labels[:space.dim]) + "]", max_length)(value)
+
+    return parse
+
+
+@dataclass(frozen=True)
+class SpaceDefault:
+    """A field's default that depends on the space: ``planar`` and ``spatial`` values (a nested spec: built from ``{}``)."""
+
+    planar: object
+    spatial: object
+
+    def value(self, space, cls=None):
+        v = self.planar if space.name == "planar" else self.spatial
+        return _build(v, {}) if isinstance(v, type) else v
+
+
+def _f(parser: Callable, default=dataclasses.MISSING, doc: str = "", unit: str = "", spaces=("planar", "spatial")):
+    """A scenario field: its parser, default, one-line meaning and unit, and the spaces it applies in.
+
+    ``default`` may be a :class:`SpaceDefault`; the dataclass's own default
+    is then its planar value.
+    """
+    kwargs = {"metadata": {"parse": parser, "doc": doc, "unit": unit, "spaces": tuple(spaces), "space_default": None}}
+    if isinstance(default, SpaceDefault):
+        kwargs["metadata"]["space_default"] = default
+        planar = default.planar
+        kwargs["default_factory" if isinstance(planar, type) else "default"] = planar
+    elif default is not dataclasses.MISSING:
         if isinstance(default, (list, dict)):
             kwargs["default_factory"] = lambda d=default: type(d)(d)
         else:
@@ -223,21 +288,32 @@ def _f(parser: Callable, default=dataclasses.MISSING, doc: str = "", unit: str =
 
 
 def _build(cls, data):
-    """Build dataclass ``cls`` from a YAML mapping, strictly."""
-    if not isinstance(data, dict):
-        raise _Invalid(f"must be a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls) if 'parse' in f.metadata)}; got {shown(data)}")
+    """Build dataclass ``cls`` from a YAML mapping, strictly (sizes and defaults of the current space)."""
+    space = current_space()
     # (fields without a parser are internal: set by the loader, never read from YAML)
     fields = {f.name: f for f in dataclasses.fields(cls) if "parse" in f.metadata}
+    if not isinstance(data, dict):
+        raise _Invalid(f"must be a mapping with keys {', '.join(n for n, f in fields.items() if space.name in f.metadata['spaces'])}; "
+                       f"got {shown(data)}")
     for key in data:
         if key not in fields:
             close = [n for n in fields if _similar(str(key), n)]
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             name = one_line(key, 60) if str(key).isprintable() and str(key).strip() else shown(key)  # the message stays one line
-            raise _FieldInvalid(name, f"unknown key{hint}; allowed: {', '.join(fields)}")
+            allowed = [n for n, f in fields.items() if space.name in f.metadata["spaces"]]
+            raise _FieldInvalid(name, f"unknown key{hint}; allowed: {', '.join(allowed)}")
+        if space.name not in fields[key].metadata["spaces"]:
+            other = fields[key].metadata["spaces"][0]
+            raise _FieldInvalid(key, f"applies to {other} scenarios only" + (" (space: spatial)" if other == "spatial" else ""))
     kwargs = {}
     for name, f in fields.items():
         if name not in data:
+            if f.metadata["space_default"] is not None:
+                kwargs[name] = f.metadata["space_default"].value(space)
+                continue
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                if space.name not in f.metadata["spaces"]:
+                    continue
                 raise _FieldInvalid(name, f"is required ({f.metadata.get('doc', '')})".replace(" ()", ""))
             continue
         try:

@@ -7,36 +7,31 @@ import re
 from pathlib import Path
 
 from micbench.errors import ScenarioError, shown
-from micbench.scenario.fields import build_spec
+from micbench.scenario.fields import build_spec, building_space
 from micbench.scenario.overrides import apply_overrides, parse_override
 from micbench.scenario.reading import line_of, read_text_file, read_yaml
 from micbench.scenario.schema import Scenario
-from micbench.scenario.spatial import SpatialScenario
+from micbench.scenario.space import SPACES
 
 __all__ = ["load_scenario", "scenario_from_dict", "ScenarioFile"]
 
 
 def scenario_from_dict(data: dict, *, source: str = "<dict>", root=".") -> Scenario:
-    """Build a :class:`Scenario` (or, with ``space: spatial``, a
-    :class:`~micbench.spatial_scenario.SpatialScenario`) from a raw mapping, strictly.
+    """Build a :class:`~micbench.scenario.schema.Scenario` from a raw mapping, strictly, in the space its ``space`` names.
 
-    ``root`` is the folder that relative paths in a spatial scenario (URDF
-    files) are resolved against.
+    ``root`` is the folder that relative paths (URDF files) are resolved against.
 
     Raises
     ------
     ScenarioError
         With ``source`` and the dotted field path, on any invalid entry.
     """
-    if isinstance(data, dict) and "space" in data:
-        space = data["space"]
-        if space == "spatial":
-            scn = build_spec(SpatialScenario, data, source=source)
-            return dataclasses.replace(scn, root=str(root))
-        if space != "planar":
-            raise ScenarioError(f"must be planar or spatial, got {shown(space)}", source=source, field="space")
-        data = {k: v for k, v in data.items() if k != "space"}
-    return build_spec(Scenario, data, source=source)
+    space = data.get("space", "planar") if isinstance(data, dict) else "planar"
+    if space not in SPACES:
+        raise ScenarioError(f"must be planar or spatial, got {shown(space)}", source=source, field="space")
+    with building_space(SPACES[space]):
+        scn = build_spec(Scenario, data, source=source)
+    return dataclasses.replace(scn, root=str(root))
 
 
 def load_scenario(path, overrides=()) -> Scenario:

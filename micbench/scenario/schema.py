@@ -1,17 +1,24 @@
-"""Scenarios: typed, frozen dataclasses loaded strictly from YAML.
+"""Scenarios: one typed, frozen schema for the plane and for 3-D, loaded strictly from YAML.
 
 A scenario carries every number of one experiment: the spacecraft base, the
-arms (Table 1's format), the object, the grasps, the walls, the desired
-trajectory, the target impedance, the contact-force estimator and the
-simulation settings. Loading is strict: an unknown key, a wrong shape or a
-non-physical value raises :class:`~micbench.errors.ScenarioError` whose
-one-line message names the file, the field and what is allowed.
+arms, the object, the grasps, the walls, the desired trajectory, the target
+impedance, the contact-force estimator and the simulation settings. Loading
+is strict: an unknown key, a wrong shape or a non-physical value raises
+:class:`~micbench.errors.ScenarioError` whose one-line message names the
+file, the field and what is allowed.
+
+``space: planar`` (the default: a file without the key is planar) or
+``space: spatial`` chooses the :class:`~micbench.scenario.space.Space`, and
+with it the sizes of poses, points and wrenches: planar poses are
+``(x, y, theta)`` with ``theta`` counter-clockwise from +x and wrenches
+``(f_x, f_y, n_z)``; spatial poses ``(x, y, z, roll, pitch, yaw)`` with
+R = Rz(yaw) Ry(pitch) Rx(roll) (the URDF convention), velocities and
+wrenches ``(linear, angular)`` in the world frame. A few fields apply in
+one space only (a URDF arm, the RCC grasp), and say so when given in the
+other.
 
 Overrides (``--set object.mass=6``) are applied to the raw YAML tree before
-validation; values are parsed with :func:`yaml.safe_load`, never ``eval``.
-
-Planar convention: positions are ``(x, y)``, poses ``(x, y, theta)`` with
-``theta`` counter-clockwise from +x, wrenches ``(f_x, f_y, n_z)``.
+validation; values are parsed as YAML, never evaluated.
 """
 
 from __future__ import annotations
@@ -21,7 +28,8 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from pathlib import Path
+from typing import Any
 
 from micbench.scenario.fields import (
     MAX_ARMS,
@@ -31,7 +39,9 @@ from micbench.scenario.fields import (
     MAX_SAMPLES,
     MAX_SUBSTEPS,
     MAX_WALLS,
+    SpaceDefault,
     _f,
+    _Invalid,
     _invalid,
     _plain,
     check_grasp_assignment,
@@ -39,6 +49,7 @@ from micbench.scenario.fields import (
     check_segments,
     check_trajectory_family,
     choice,
+    current_space,
     integer,
     list_of,
     mapping,
@@ -47,15 +58,37 @@ from micbench.scenario.fields import (
     nonnegative_integer,
     optional,
     path_component,
+    points,
     positive,
     real,
+    sized,
     text,
     vector,
 )
+from micbench.scenario.space import SPACES
 
-__all__ = ["LinkSpec", "ArmSpec", "BaseSpec", "ObjectSpec", "SegmentSpec", "BushingSpec", "FlexibleSpec", "ObjectInitialSpec",
-           "GraspSpec", "WallSpec", "TrajectorySpec", "ImpedanceSpec", "EstimatorSpec", "SensorSpec", "ModelErrorSpec",
-           "SimulationSpec", "Scenario"]
+__all__ = ["LinkSpec", "DHLinkSpec", "ArmSpec", "BaseSpec", "ObjectSpec", "SegmentSpec", "BushingSpec", "FlexibleSpec",
+           "ObjectInitialSpec", "GraspSpec", "WallSpec", "TrajectorySpec", "ImpedanceSpec", "EstimatorSpec", "SensorSpec",
+           "ModelErrorSpec", "SimulationSpec", "Scenario", "ORIENTATIONS"]
+
+#: orientation representations of the controllers' errors (the same in the plane: one angle)
+ORIENTATIONS = ("euler", "rotation_vector")
+_SPATIAL = ("spatial",)
+_PLANAR = ("planar",)
+
+
+def _inertia(value):
+    """A body's rotational inertia: a positive moment about z (planar), or three principal moments (spatial) that
+    satisfy the triangle inequality (each at most the sum of the other two), as a physical body's must."""
+    if current_space().name == "planar":
+        return positive(value)
+    moments = vector(3, positive)(value)
+    a, b, c = moments
+    tol = 1e-12 * (a + b + c)
+    if a > b + c + tol or b > a + c + tol or c > a + b + tol:
+        raise _Invalid(f"principal moments must satisfy the triangle inequality (each at most the sum of the other two) "
+                       f"to be a physical body, got {list(moments)}")
+    return moments
 
 
 # --------------------------------------------------------------------------
@@ -63,47 +96,85 @@ __all__ = ["LinkSpec", "ArmSpec", "BaseSpec", "ObjectSpec", "SegmentSpec", "Bush
 # --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LinkSpec:
-    """One link of an arm, in Table 1's format (planar: lengths along the link)."""
+    """One link of a planar chain, in Table 1's format: lengths along the link, joints about the mount's z axis."""
 
     length: float = _f(positive, doc="joint-to-joint length", unit="m")
     com: float = _f(nonnegative, doc="distance of the centre of mass from the proximal joint, along the link", unit="m")
     mass: float = _f(positive, doc="link mass", unit="kg")
-    inertia: float = _f(positive, doc="moment of inertia about the centre of mass", unit="kg m^2")
+    inertia: float = _f(positive, doc="moment of inertia about the centre of mass (about z)", unit="kg m^2")
     torque_limit: float = _f(positive, doc="joint torque limit (commands are clipped)", unit="N m")
 
 
 @dataclass(frozen=True)
-class ArmSpec:
-    """An arm: a chain of revolute joints mounted on the base."""
+class DHLinkSpec:
+    """One revolute joint and its link, Denavit-Hartenberg (standard, distal).
 
-    links: tuple = _f(list_of(LinkSpec, 1, MAX_LINKS), doc="links from the base outward")
+    Joint i turns about its own z axis; the next joint's frame is reached by
+    Rz(theta0) Tz(d) Tx(a) Rx(alpha) from joint i's frame after its rotation.
+    """
+
+    a: float = _f(real, doc="link length a_i", unit="m")
+    alpha: float = _f(real, doc="link twist alpha_i", unit="rad")
+    d: float = _f(real, doc="link offset d_i", unit="m")
+    mass: float = _f(positive, doc="link mass", unit="kg")
+    com: tuple = _f(vector(3), doc="centre of mass in joint i's frame", unit="m")
+    inertia: tuple = _f(_inertia, doc="principal moments about the centre of mass, along joint i's axes", unit="kg m^2")
+    torque_limit: float = _f(positive, doc="joint torque limit (commands are clipped)", unit="N m")
+    theta0: float = _f(real, default=0.0, doc="joint angle offset theta_i at q_i = 0", unit="rad")
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """An arm: a chain of revolute joints mounted on the base (a planar chain, DH parameters or a URDF file)."""
+
     q0: tuple = _f(vector(None, max_length=MAX_LINKS), doc="initial joint angles (q1 from the mount's x axis, then relative)", unit="rad")
-    mount: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="joint 1 pose on the base (x, y, angle)", unit="m, rad")
+    links: tuple | None = _f(optional(list_of(LinkSpec, 1, MAX_LINKS)), default=None,
+                             doc="a planar chain in Table 1's format, from the base outward (planar: required)")
+    mount: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
+                      doc="joint 1's frame on the base: (x, y, angle), or (x, y, z, roll, pitch, yaw)", unit="m, rad")
+    dh: tuple | None = _f(optional(list_of(DHLinkSpec, 1, MAX_LINKS)), default=None, spaces=_SPATIAL,
+                          doc="links from the base outward, Denavit-Hartenberg (or give links or urdf)")
+    urdf: str | None = _f(optional(text), default=None, spaces=_SPATIAL,
+                          doc="URDF file of the arm, relative to the scenario file (or give links or dh)")
+    ee_link: str | None = _f(optional(text), default=None, spaces=_SPATIAL, doc="urdf: the link whose frame is the end-effector")
     qd0: tuple | None = _f(optional(vector(None, max_length=MAX_LINKS)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
     name: str | None = _f(optional(text), default=None, doc="label used in tables")
 
     def __post_init__(self):
-        n = len(self.links)
-        if len(self.q0) != n:
-            raise _invalid("q0", f"must have one angle per link ({n}), got {len(self.q0)}")
+        given = [k for k in ("links", "dh", "urdf") if getattr(self, k) is not None]
+        if len(given) != 1:
+            if current_space().name == "planar":
+                raise _invalid("links", "is required (links from the base outward, in Table 1's format)")
+            raise _invalid("dh", "give exactly one of dh (a list of links), urdf (a file) or links (a planar chain)")
+        if self.urdf is not None and self.ee_link is None:
+            raise _invalid("ee_link", "is required with urdf: the URDF link whose frame is the end-effector")
+        if self.urdf is None and self.ee_link is not None:
+            raise _invalid("ee_link", "applies to urdf arms only (a dh or links arm's end-effector is after its last link)")
+        chain = self.links if self.links is not None else self.dh
+        if chain is not None and len(self.q0) != len(chain):
+            raise _invalid("q0", f"must have one angle per link ({len(chain)}), got {len(self.q0)}")
         if self.qd0 is None:
-            object.__setattr__(self, "qd0", (0.0,) * n)
-        elif len(self.qd0) != n:
-            raise _invalid("qd0", f"must have one rate per link ({n}), got {len(self.qd0)}")
+            object.__setattr__(self, "qd0", (0.0,) * len(self.q0))
+        elif len(self.qd0) != len(self.q0):
+            raise _invalid("qd0", f"must have one rate per joint ({len(self.q0)}), got {len(self.qd0)}")
 
 
 @dataclass(frozen=True)
 class BaseSpec:
     """The spacecraft base."""
 
-    mode: str = _f(choice("fixed", "free_flying", "free_floating"), doc="fixed, free_flying (actuated base wrench) or free_floating (no base actuation)")
+    mode: str = _f(choice("fixed", "free_flying", "free_floating"),
+                   doc="fixed, free_flying (actuated base wrench) or free_floating (no base actuation)")
     mass: float = _f(positive, default=500.0, doc="base mass", unit="kg")
-    inertia: float = _f(positive, default=100.0, doc="base moment of inertia about its centre of mass", unit="kg m^2")
-    pose: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial pose of the base centre of mass (x, y, theta)", unit="m, rad")
-    velocity: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial base velocity (vx, vy, omega)", unit="m/s, rad/s")
+    inertia: Any = _f(_inertia, default=SpaceDefault(100.0, (100.0, 100.0, 100.0)),
+                      doc="about its CM: a moment (planar) or three principal moments along the base axes (spatial)", unit="kg m^2")
+    pose: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6), doc="initial pose of the base CM", unit="m, rad")
+    velocity: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
+                         doc="initial base velocity: (vx, vy, omega), or (linear, angular) in the world frame", unit="m/s, rad/s")
     force_limit: float = _f(positive, default=200.0, doc="free_flying: thruster force limit per axis", unit="N")
-    torque_limit: float = _f(positive, default=100.0, doc="free_flying: base torque limit", unit="N m")
-    desired_pose: tuple | None = _f(optional(vector(3)), default=None, doc="free_flying: the pose the controllers hold (default: the initial pose)", unit="m, rad")
+    torque_limit: float = _f(positive, default=100.0, doc="free_flying: base torque limit (per axis)", unit="N m")
+    desired_pose: tuple | None = _f(optional(sized("pose")), default=None,
+                                    doc="free_flying: the pose the controllers hold (default: the initial pose)", unit="m, rad")
 
 
 @dataclass(frozen=True)
@@ -111,36 +182,49 @@ class ObjectInitialSpec:
     """Where the object starts: attached at a grasp, or at an explicit pose."""
 
     at_grasp: int | None = _f(optional(integer), default=None, doc="place the object so this grasp (1-based) closes exactly")
-    pose: tuple | None = _f(optional(vector(3)), default=None, doc="explicit pose (x_G, y_G, theta)", unit="m, rad")
-    theta: float = _f(real, default=0.0, doc="initial orientation when placed at a grasp", unit="rad")
-    velocity: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="initial object rate", unit="m/s, rad/s")
+    pose: tuple | None = _f(optional(sized("pose")), default=None, doc="explicit pose of the object's CM", unit="m, rad")
+    theta: float = _f(real, default=0.0, spaces=_PLANAR, doc="at_grasp: the object's initial orientation", unit="rad")
+    orientation: tuple | None = _f(optional(vector(3)), default=None, spaces=_SPATIAL,
+                                   doc="at_grasp: the object's (roll, pitch, yaw); default: the grasping end-effector's, for a "
+                                       "rigid grasp (it must be), else zero", unit="rad")
+    velocity: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
+                         doc="initial object velocity: its rate (planar), or (linear, angular) in the world frame", unit="m/s, rad/s")
 
     def __post_init__(self):
         if (self.at_grasp is None) == (self.pose is None):
             raise _invalid("at_grasp", "give exactly one of object.initial.at_grasp or object.initial.pose")
+        if self.pose is not None and self.orientation is not None:
+            raise _invalid("orientation", "applies with at_grasp only (a pose carries its orientation)")
 
 
 @dataclass(frozen=True)
 class SegmentSpec:
-    """One rigid segment of a flexible object."""
+    """One rigid segment of a flexible object (its axes along the object's at rest)."""
 
     mass: float = _f(positive, doc="segment mass", unit="kg")
-    inertia: float = _f(positive, doc="moment of inertia about the segment's CM", unit="kg m^2")
-    com: tuple = _f(vector(2), doc="the segment's CM in the object frame, at rest", unit="m")
+    inertia: Any = _f(_inertia, doc="about the segment's CM: a moment, or three principal moments along the object axes", unit="kg m^2")
+    com: tuple = _f(sized("point"), doc="the segment's CM in the object frame, at rest", unit="m")
 
 
 @dataclass(frozen=True)
 class BushingSpec:
-    """A planar bushing joining segment i to segment i + 1 (in list order).
+    """A bushing joining segment i to segment i + 1 (in list order).
 
-    Its translational spring acts on the separation of the two attachment
-    points (coincident at rest), expressed in segment i's frame (axial: its
-    x axis, lateral: its y axis); the bending spring on the relative angle.
+    Its translational spring acts on the separation d of the two attachment
+    points (coincident at rest), expressed in segment i's frame; its
+    rotational spring on the relative rotation (the relative angle in the
+    plane; the rotation vector of R_i^T R_(i+1) in 3-D). The potential
+    0.5 d^T K_t d + 0.5 phi^T K_r phi is exact: the forces are its gradient,
+    and without damping the bushing conserves energy. Damping acts on the
+    attachment points' relative velocity and the relative angular velocity,
+    in segment i's axes.
     """
 
-    point: tuple = _f(vector(2), doc="the joint in the object frame, at rest", unit="m")
-    stiffness: tuple = _f(vector(3, nonnegative), doc="axial, lateral, bending", unit="N/m, N/m, N m/rad")
-    damping: tuple = _f(vector(3, nonnegative), default=(0.0, 0.0, 0.0), doc="axial, lateral, bending", unit="N s/m, N s/m, N m s/rad")
+    point: tuple = _f(sized("point"), doc="the joint in the object frame, at rest", unit="m")
+    stiffness: tuple = _f(sized("pose", nonnegative), doc="planar: axial, lateral, bending; spatial: along and about segment i's x, y, z",
+                          unit="N/m (translation), N m/rad (rotation)")
+    damping: tuple = _f(sized("pose", nonnegative), default=SpaceDefault((0.0,) * 3, (0.0,) * 6), doc="the same rows",
+                        unit="N s/m, N m s/rad")
 
 
 @dataclass(frozen=True)
@@ -151,30 +235,50 @@ class FlexibleSpec:
     bushings: tuple = _f(list_of(BushingSpec, 1, MAX_POINTS), doc="one per consecutive pair of segments")
     grasp_segments: tuple = _f(vector(None, integer, "segment numbers", MAX_POINTS), doc="the segment (1-based) each grasp point is on")
     measured_pose: str = _f(choice("composite", "segment"), default="composite",
-                            doc="what the controllers' sensors see: composite (the composite CM and the angle of the line "
-                                "through the first and last grasp points, as a marker-tracking camera would) or segment")
-    measured_segment: int = _f(integer, default=1, doc="segment: which segment's pose is measured (1-based)")
+                            doc="what the controllers' sensors see: composite (the composite CM, with the angle of the line through "
+                                "the first and last grasp points in the plane, as a marker-tracking camera would, and the "
+                                "orientation of measured_segment in 3-D) or segment (that segment's pose)")
+    measured_segment: int = _f(integer, default=1, doc="the segment whose pose (segment) or 3-D orientation (composite) is measured")
 
     def __post_init__(self):
         check_segments(self)
 
 
+def _composite(flex):
+    """The segments' composite mass, CM and inertia about it: a moment (planar) or a 3x3 tensor (spatial)."""
+    m = sum(sg.mass for sg in flex.segments)
+    dim = len(flex.segments[0].com)
+    c = [sum(sg.mass * sg.com[k] for sg in flex.segments) / m for k in range(dim)]
+    if dim == 2:
+        inertia = sum(sg.inertia + sg.mass * ((sg.com[0] - c[0]) ** 2 + (sg.com[1] - c[1]) ** 2) for sg in flex.segments)
+        return m, c, inertia
+    tensor = [[0.0] * 3 for _ in range(3)]
+    for sg in flex.segments:  # parallel axes: I_k + m_k (|r|^2 1 - r r^T)
+        r = [sg.com[k] - c[k] for k in range(3)]
+        rr = sum(x * x for x in r)
+        for i in range(3):
+            for j in range(3):
+                tensor[i][j] += (sg.inertia[i] if i == j else 0.0) + sg.mass * ((rr if i == j else 0.0) - r[i] * r[j])
+    return m, c, tensor
+
+
 @dataclass(frozen=True)
 class ObjectSpec:
-    """The held object: a rigid body with grasp points in its own frame."""
+    """The held object: a rigid body with grasp points in its own frame (origin at its CM), or flexible."""
 
     mass: float = _f(positive, doc="object mass m", unit="kg")
-    inertia: float = _f(positive, doc="moment of inertia I_G about the centre of mass", unit="kg m^2")
-    grasp_points: tuple = _f(vector(None, vector(2), "points [x, y]", MAX_POINTS), doc="grasp points r_e^0 in the object frame", unit="m")
+    inertia: Any = _f(_inertia, doc="about the CM: I_G (planar), or three principal moments along the object axes (spatial)",
+                      unit="kg m^2")
+    grasp_points: tuple = _f(points(), doc="grasp points r_e^0 in the object frame", unit="m")
     initial: ObjectInitialSpec = _f(nested(ObjectInitialSpec), doc="initial placement")
-    rotor_momentum: tuple = _f(vector(3), default=(0.0, 0.0, 0.0),
+    rotor_momentum: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), spaces=_PLANAR,
                                doc="spin angular momentum h of an internal rotor, object frame (x, y, z)", unit="N m s")
     flexible: FlexibleSpec | None = _f(optional(nested(FlexibleSpec)), default=None,
                                        doc="segments and bushings (default: one rigid body)")
 
     def __post_init__(self):
         if not self.grasp_points:
-            raise _invalid("grasp_points", "must list at least one point [x, y]")
+            raise _invalid("grasp_points", f"must list at least one point [{', '.join(current_space().pose_labels[:current_space().dim])}]")
         flex = self.flexible
         if flex is None:
             return
@@ -183,15 +287,27 @@ class ObjectSpec:
         if any(self.rotor_momentum):
             raise _invalid("rotor_momentum", "is not supported on a flexible object (put the rotor in a rigid one)")
         # the controllers' rigid model is the composite body: it must be this one
-        m = sum(sg.mass for sg in flex.segments)
-        cx = sum(sg.mass * sg.com[0] for sg in flex.segments) / m
-        cy = sum(sg.mass * sg.com[1] for sg in flex.segments) / m
-        inertia = sum(sg.inertia + sg.mass * ((sg.com[0] - cx) ** 2 + (sg.com[1] - cy) ** 2) for sg in flex.segments)
-        if math.hypot(cx, cy) > 1e-9:
-            raise _invalid("flexible.segments", f"the composite CM must be the object frame's origin; it is at ({cx:.6g}, {cy:.6g})")
-        if abs(m - self.mass) > 1e-9 * m or abs(inertia - self.inertia) > 1e-9 * inertia:
+        m, c, inertia = _composite(flex)
+        if math.sqrt(sum(x * x for x in c)) > 1e-9:
+            raise _invalid("flexible.segments", f"the composite CM must be the object frame's origin; it is at "
+                                                f"({', '.join(f'{x:.6g}' for x in c)})")
+        if len(c) == 2:
+            if abs(m - self.mass) > 1e-9 * m or abs(inertia - self.inertia) > 1e-9 * inertia:
+                raise _invalid("mass", f"mass and inertia must be the segments' composite values (the controllers' rigid model): "
+                                       f"mass {m:.10g} kg, inertia {inertia:.10g} kg m^2; got {self.mass:g} and {self.inertia:g}")
+            return
+        diag = [inertia[i][i] for i in range(3)]
+        off = max(abs(inertia[i][j]) for i in range(3) for j in range(3) if i != j)
+        scale = max(diag)
+        if (abs(m - self.mass) > 1e-9 * m or off > 1e-9 * scale
+                or any(abs(a - b) > 1e-9 * scale for a, b in zip(diag, self.inertia))):
             raise _invalid("mass", f"mass and inertia must be the segments' composite values (the controllers' rigid model): "
-                                   f"mass {m:.10g} kg, inertia {inertia:.10g} kg m^2; got {self.mass:g} and {self.inertia:g}")
+                                   f"mass {m:.10g} kg, inertia [{diag[0]:.10g}, {diag[1]:.10g}, {diag[2]:.10g}] kg m^2 "
+                                   f"(off-diagonal {off:.3g}); got {self.mass:g} and {list(self.inertia)}")
+
+
+def _rest_offset(value):
+    return value if value == "initial" else sized("point")(value)
 
 
 @dataclass(frozen=True)
@@ -200,19 +316,23 @@ class GraspSpec:
 
     arm: int = _f(integer, doc="arm number (1-based)")
     point: int = _f(integer, doc="grasp point number (1-based)")
-    type: str = _f(choice("pivot", "rigid", "rcc"), doc="pivot (force only, exact), rigid (weld, exact) or rcc (spring-damper, force only)")
-    stiffness: tuple | None = _f(optional(vector(2, nonnegative)), default=None, doc="rcc: K_e diagonal", unit="N/m")
-    damping: tuple | None = _f(optional(vector(2, nonnegative)), default=None, doc="rcc: B_e diagonal", unit="N s/m")
-    rest_offset: Any = _f(lambda v: v if v == "initial" else vector(2)(v), default="initial",
+    type: str = _f(choice("pivot", "rigid", "rcc"),
+                   doc="pivot (force only, exact: a spherical joint in 3-D), rigid (weld, exact) or rcc (spring-damper, force only; "
+                       "planar)")
+    stiffness: tuple | None = _f(optional(sized("point", nonnegative)), default=None, spaces=_PLANAR, doc="rcc: K_e diagonal", unit="N/m")
+    damping: tuple | None = _f(optional(sized("point", nonnegative)), default=None, spaces=_PLANAR, doc="rcc: B_e diagonal", unit="N s/m")
+    rest_offset: Any = _f(_rest_offset, default="initial", spaces=_PLANAR,
                           doc="rcc: rest offset d0 = p_E - p_g (inertial, at t = 0), or 'initial' for tension-free at t = 0", unit="m")
-    compliance_frame: str | None = _f(optional(choice("end_effector", "inertial")), default=None,
+    compliance_frame: str | None = _f(optional(choice("end_effector", "inertial")), default=None, spaces=_PLANAR,
                                       doc="rcc: end_effector (the compliance centre is fixed in the end-effector frame and the force "
-                                          "passes through one point: energy and angular momentum conserved) or inertial (the spec's "
-                                          "f = K (p_E - p_g - d0) with d0 fixed in the inertial frame: energy conserved, angular "
-                                          "momentum not); default end_effector")
+                                          "passes through one point: energy and angular momentum conserved) or inertial "
+                                          "(f = K (p_E - p_g - d0) with d0 fixed in the inertial frame, docs/paper-scenario.md: "
+                                          "energy conserved, angular momentum not); default end_effector")
 
     def __post_init__(self):
         if self.type == "rcc":
+            if current_space().name != "planar":
+                raise _invalid("type", "rcc grasps are planar; in 3-D hold a point with pivot or rigid")
             for name in ("stiffness", "damping"):
                 if getattr(self, name) is None:
                     raise _invalid(name, "is required for an rcc grasp (two numbers, diagonal)")
@@ -226,38 +346,40 @@ class GraspSpec:
 
 @dataclass(frozen=True)
 class WallSpec:
-    """A unilateral penalty wall (a line in the plane)."""
+    """A unilateral penalty wall: a line (planar) or a plane (spatial) through a point, its normal into free space."""
 
-    point: tuple = _f(vector(2), doc="a point on the wall", unit="m")
-    normal: tuple = _f(vector(2), doc="normal pointing from the wall into free space")
+    point: tuple = _f(sized("point"), doc="a point on the wall", unit="m")
+    normal: tuple = _f(sized("point"), doc="normal pointing from the wall into free space")
     stiffness: float = _f(positive, doc="penalty stiffness k_w", unit="N/m")
-    contact_points: tuple = _f(vector(None, vector(2), "points [x, y]", MAX_POINTS), doc="object-frame points that can touch the wall", unit="m")
+    contact_points: tuple = _f(points(), doc="object-frame points that can touch the wall", unit="m")
     damping: float = _f(nonnegative, default=0.0, doc="penalty damping (acts only while in contact, never pulls)", unit="N s/m")
     name: str = _f(text, default="wall", doc="label")
 
     def __post_init__(self):
-        norm = math.hypot(*self.normal)
+        norm = math.sqrt(sum(c * c for c in self.normal))
         if norm < 1e-12:
             raise _invalid("normal", "must be a non-zero vector")
         object.__setattr__(self, "normal", tuple(c / norm for c in self.normal))
         if not self.contact_points:
-            raise _invalid("contact_points", "must list at least one object point [x, y]")
+            raise _invalid("contact_points", "must list at least one object point")
 
 
 @dataclass(frozen=True)
 class TrajectorySpec:
-    """Desired object motion.
+    """Desired object motion, each coordinate of the pose.
 
     ``exponential``: x_des(t) = final + (start - final) exp(-t / time_constant).
     ``quadratic``: x_des(t) = start + velocity t + acceleration t^2 / 2.
+    In 3-D the angles' rates are Euler-angle rates; the desired angular
+    velocity is S(delta_des) delta_des' (Eq. 10).
     """
 
-    start: tuple = _f(vector(3), doc="x_des(0): (x_G, y_G, theta)", unit="m, rad")
+    start: tuple = _f(sized("pose"), doc="x_des(0): (x_G, y_G, theta), or (x, y, z, roll, pitch, yaw)", unit="m, rad")
     type: str = _f(choice("exponential", "quadratic"), default="exponential", doc="trajectory family")
-    final: tuple | None = _f(optional(vector(3)), default=None, doc="exponential: x_des(infinity)", unit="m, rad")
+    final: tuple | None = _f(optional(sized("pose")), default=None, doc="exponential: x_des(infinity)", unit="m, rad")
     time_constant: float | None = _f(optional(positive), default=None, doc="exponential: time constant", unit="s")
-    velocity: tuple | None = _f(optional(vector(3)), default=None, doc="quadratic: xd_des(0)", unit="m/s, rad/s")
-    acceleration: tuple | None = _f(optional(vector(3)), default=None, doc="quadratic: constant xdd_des", unit="m/s^2, rad/s^2")
+    velocity: tuple | None = _f(optional(sized("pose")), default=None, doc="quadratic: xd_des(0)", unit="m/s, rad/s")
+    acceleration: tuple | None = _f(optional(sized("pose")), default=None, doc="quadratic: constant xdd_des", unit="m/s^2, rad/s^2")
 
     def __post_init__(self):
         check_trajectory_family(self)
@@ -265,18 +387,23 @@ class TrajectorySpec:
 
 @dataclass(frozen=True)
 class ImpedanceSpec:
-    """Target impedance M_d edd + K_d ed + K_p e + F = 0, for the object and each body alike (diagonals)."""
+    """Target impedance M_d edd + K_d ed + K_p e + F = 0, for the object and each body alike (diagonals over the pose)."""
 
-    M_d: tuple = _f(vector(3, positive), doc="desired mass diagonal (x, y, theta)", unit="kg, kg m^2")
-    K_d: tuple = _f(vector(3, nonnegative), doc="damping diagonal", unit="N s/m, N m s/rad")
-    K_p: tuple = _f(vector(3, nonnegative), doc="stiffness diagonal", unit="N/m, N m/rad")
+    M_d: tuple = _f(sized("pose", positive), doc="desired mass diagonal", unit="kg, kg m^2")
+    K_d: tuple = _f(sized("pose", nonnegative), doc="damping diagonal", unit="N s/m, N m s/rad")
+    K_p: tuple = _f(sized("pose", nonnegative), doc="stiffness diagonal", unit="N/m, N m/rad")
+    orientation: str = _f(choice(*ORIENTATIONS), default="euler",
+                          doc="euler: errors in the Euler angles (roll, pitch, yaw) as in the paper (Eq. 10; an error is raised "
+                              "where S(delta) is singular, pitch near +-90 deg); rotation_vector: the error log(R_des R^T) and "
+                              "angular-velocity errors, singularity-free; in the plane the two are one angle")
 
 
 @dataclass(frozen=True)
 class EstimatorSpec:
     """The contact-force estimator (Eq. 13-14)."""
 
-    type: str = _f(choice("finite_difference", "low_pass", "exact"), doc="finite_difference, low_pass (finite difference + first-order filter) or exact (truth)")
+    type: str = _f(choice("finite_difference", "low_pass", "exact"),
+                   doc="finite_difference, low_pass (finite difference + first-order filter) or exact (truth)")
     dt: float = _f(positive, default=0.010, doc="finite-difference spacing Delta t of Eq. 14", unit="s")
     formula: str = _f(choice("second_difference", "velocity_difference"), default="second_difference",
                       doc="Eq. 14b (poses) or Eq. 14a (rates)")
@@ -299,11 +426,14 @@ class SensorSpec:
     exact. A delay hands the controller the measurement taken that long ago.
     """
 
-    pose_noise: tuple = _f(vector(3, nonnegative), default=(0.0, 0.0, 0.0), doc="object pose noise std (x, y, theta)", unit="m, m, rad")
-    pose_bias: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="object pose bias", unit="m, m, rad")
-    rate_noise: tuple = _f(vector(3, nonnegative), default=(0.0, 0.0, 0.0), doc="object rate noise std", unit="m/s, m/s, rad/s")
+    pose_noise: tuple = _f(sized("pose", nonnegative), default=SpaceDefault((0.0,) * 3, (0.0,) * 6), doc="object pose noise std",
+                           unit="m, rad")
+    pose_bias: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6), doc="object pose bias", unit="m, rad")
+    rate_noise: tuple = _f(sized("pose", nonnegative), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
+                           doc="object rate noise std (Euler-angle rates in 3-D)", unit="m/s, rad/s")
     wrench_noise: float = _f(nonnegative, default=0.0, doc="wrist force noise std, each component", unit="N (N m for moments)")
-    wrench_bias: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="wrist force bias (f_x, f_y, n_z; n_z for rigid grasps only)", unit="N, N, N m")
+    wrench_bias: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
+                            doc="wrist force bias (force, then moment; the moment for rigid grasps only)", unit="N, N m")
     delay: float = _f(nonnegative, default=0.0, doc="measurement delay, a whole number of control periods", unit="s")
 
 
@@ -312,9 +442,9 @@ class ModelErrorSpec:
     """How far the controllers' model is from the plant: factors on the modelled inertias (1 = exact)."""
 
     object_mass: float = _f(positive, default=1.0, doc="factor on the object mass in the controllers' model")
-    object_inertia: float = _f(positive, default=1.0, doc="factor on the object moment of inertia")
+    object_inertia: float = _f(positive, default=1.0, doc="factor on the object's rotational inertia")
     link_mass: float = _f(positive, default=1.0, doc="factor on every arm link's mass")
-    link_inertia: float = _f(positive, default=1.0, doc="factor on every arm link's moment of inertia")
+    link_inertia: float = _f(positive, default=1.0, doc="factor on every arm link's rotational inertia")
 
     @property
     def exact(self):
@@ -366,11 +496,11 @@ class SimulationSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One experiment, every number explicit.
+    """One experiment, every number explicit, in the plane or in 3-D (``space``).
 
-    Build with :func:`load_scenario` (from YAML, strict) or
-    :func:`scenario_from_dict`; change with :func:`dataclasses.replace` or
-    overrides.
+    Build with :func:`~micbench.scenario.load_scenario` (from YAML, strict)
+    or :func:`~micbench.scenario.scenario_from_dict`; change with
+    :func:`dataclasses.replace` or overrides.
     """
 
     name: str = _f(path_component, doc="short name: the results folder (letters, digits, . _ -)")
@@ -379,19 +509,25 @@ class Scenario:
     object: ObjectSpec = _f(nested(ObjectSpec), doc="the held object")
     grasps: tuple = _f(list_of(GraspSpec, 1, MAX_ARMS), doc="one grasp per arm")
     trajectory: TrajectorySpec = _f(nested(TrajectorySpec), doc="desired object motion")
-    impedance: ImpedanceSpec = _f(nested(ImpedanceSpec), doc="target impedance")
+    impedance: ImpedanceSpec = _f(nested(ImpedanceSpec), doc="target impedance (and, in 3-D, its orientation representation)")
     estimator: EstimatorSpec = _f(nested(EstimatorSpec), doc="contact-force estimator")
     simulation: SimulationSpec = _f(nested(SimulationSpec), doc="sampling and integration")
+    space: str = _f(choice("planar", "spatial"), default="planar", doc="planar (the default) or spatial: the space's sizes and rows")
     description: str = _f(text, default="", doc="what the scenario tests")
     seed: int = _f(nonnegative_integer, default=0, doc="random seed (noise, sampling); same seed, same numbers")
-    gravity: tuple = _f(vector(2), default=(0.0, 0.0), doc="gravity (microgravity by default)", unit="m/s^2")
+    gravity: tuple = _f(sized("point"), default=SpaceDefault((0.0, 0.0), (0.0, 0.0, 0.0)), doc="gravity (microgravity by default)",
+                        unit="m/s^2")
     walls: tuple = _f(list_of(WallSpec, 0, MAX_WALLS), default=(), doc="penalty walls")
-    external_wrench: tuple = _f(vector(3), default=(0.0, 0.0, 0.0), doc="F_o: other constant wrench on the object", unit="N, N m")
+    external_wrench: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
+                                doc="F_o: other constant wrench on the object (world frame, about its CM)", unit="N, N m")
     controllers: dict = _f(mapping, default={}, doc="per-controller options, keyed by controller name")
-    sensors: SensorSpec = _f(nested(SensorSpec), default=SensorSpec(), doc="measurement noise, bias and delay")
+    sensors: SensorSpec = _f(nested(SensorSpec), default=SpaceDefault(SensorSpec, SensorSpec), doc="measurement noise, bias and delay")
     model_error: ModelErrorSpec = _f(nested(ModelErrorSpec), default=ModelErrorSpec(), doc="the controllers' model error")
-    #: planar (this schema) or spatial (:class:`~micbench.spatial_scenario.SpatialScenario`)
-    space: ClassVar[str] = "planar"
+    #: the folder of the scenario file (URDF paths are relative to it); not a YAML key
+    root: str = dataclasses.field(default=".", metadata={"internal": True})
+    #: the controllers' model error on the arms' links (mass, rotational inertia), applied where the model is built
+    #: (``controller_model_scenario``); not a YAML key
+    link_scale: tuple = dataclasses.field(default=(1.0, 1.0), metadata={"internal": True})
 
     def __post_init__(self):
         check_grasp_assignment(self)
@@ -405,24 +541,38 @@ class Scenario:
 
     # ---------------------------------------------------------------
     @property
+    def geometry(self):
+        """The :class:`~micbench.scenario.space.Space` this scenario lives in (sizes, labels, rows)."""
+        return SPACES[self.space]
+
+    @property
     def grasp_of_arm(self) -> tuple:
         """``grasp_of_arm[i]`` is the :class:`GraspSpec` of arm ``i`` (0-based)."""
         by_arm = {g.arm: g for g in self.grasps}
         return tuple(by_arm[i + 1] for i in range(len(self.arms)))
+
+    def urdf_path(self, arm) -> Path:
+        """The URDF file of ``arm`` (an :class:`ArmSpec`), resolved against the scenario's folder."""
+        p = Path(arm.urdf)
+        return p if p.is_absolute() else Path(self.root) / p
 
     def controller_model_scenario(self):
         """This scenario as the controllers believe it: the inertias scaled by ``model_error``."""
         me = self.model_error
         if me.exact:
             return self
-        arms = tuple(dataclasses.replace(a, links=tuple(dataclasses.replace(k, mass=k.mass * me.link_mass, inertia=k.inertia * me.link_inertia)
-                                                          for k in a.links)) for a in self.arms)
-        obj = dataclasses.replace(self.object, mass=self.object.mass * me.object_mass, inertia=self.object.inertia * me.object_inertia)
-        return dataclasses.replace(self, arms=arms, object=obj)
+        inertia = self.object.inertia
+        inertia = inertia * me.object_inertia if self.space == "planar" else tuple(i * me.object_inertia for i in inertia)
+        obj = dataclasses.replace(self.object, mass=self.object.mass * me.object_mass, inertia=inertia)
+        return dataclasses.replace(self, object=obj, link_scale=(me.link_mass, me.link_inertia))
 
     def to_dict(self) -> dict:
-        """Plain-data form (lists and floats), as it would be written to YAML."""
-        return _plain(dataclasses.asdict(self))
+        """Plain-data form (lists and floats), as it would be written to YAML (the internal fields left out)."""
+        data = _plain(dataclasses.asdict(self))
+        for f in dataclasses.fields(self):
+            if f.metadata.get("internal"):
+                data.pop(f.name, None)
+        return data
 
     def content_hash(self) -> str:
         """SHA-256 of the canonical, fully resolved scenario (after overrides)."""
