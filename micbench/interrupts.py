@@ -11,9 +11,11 @@ library) every ``KeyboardInterrupt`` is taken as real.
 
 from __future__ import annotations
 
+import contextlib
 import signal
+import threading
 
-__all__ = ["Terminated", "install", "uninstall", "is_real_interrupt", "plugin_raised", "last_signal"]
+__all__ = ["Terminated", "install", "uninstall", "is_real_interrupt", "plugin_raised", "last_signal", "held"]
 
 
 class Terminated(KeyboardInterrupt):
@@ -68,3 +70,24 @@ def plugin_raised(exc):
     if isinstance(exc, KeyboardInterrupt):
         return not is_real_interrupt(exc)
     return isinstance(exc, (Exception, SystemExit, GeneratorExit))
+
+
+@contextlib.contextmanager
+def held():
+    """Hold SIGINT and SIGTERM while the block runs; one that arrives meanwhile is delivered just after it.
+
+    For what must not be cut in two: a commit of renames
+    (:mod:`micbench.output.folders`), and the command line's imports of
+    numpy, Pinocchio and the rest (an interrupt inside a half-done import of
+    a C extension ends the interpreter by the signal instead of the clean
+    exit code). Outside the main thread, or where the system has no signal
+    masks, the block runs unheld.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)

@@ -20,7 +20,7 @@ from micbench.analysis.metrics import compute_metrics
 from micbench.engine import compiled as fastloop
 from micbench.engine.fingerprint import code_fingerprint
 from micbench.errors import EngineError
-from micbench.plant.model import Plant
+from micbench.plant.plant import Plant
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 from micbench.studies.compare import scenario_files

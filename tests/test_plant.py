@@ -1,4 +1,4 @@
-"""Validation of the plant (micbench.plant.model.Plant) against physics.
+"""Validation of the plant (micbench.plant.plant.Plant) against physics.
 
 Every check here is computed independently of the plant where it can be:
 planar kinematics are re-derived by hand from the scenario numbers (not from
@@ -16,7 +16,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from micbench.plant.model import Plant
+from micbench.plant.plant import Plant
 from micbench.scenario.loading import scenario_from_dict
 from micbench.sim.loop import simulate
 from micbench.sim.steps import _rk_step
@@ -493,3 +493,21 @@ def test_clip_free_flying_base_limits():
     assert plant.nu == 7  # base (f_x, f_y, n) then the four joints
     u = np.array([300.0, -300.0, 60.0, 101.0, -101.0, 31.0, -29.0])
     np.testing.assert_array_equal(plant.clip(u), [200.0, -200.0, 50.0, 100.0, -100.0, 30.0, -29.0])
+
+
+def test_the_planar_bushing_is_the_general_bushing_in_closed_form():
+    """In the plane the bushing takes its closed form (the relative rotation is an angle); at any state it is the
+    general form's gradient of the same potential and the same damper, to rounding."""
+    from micbench.scenario.loading import load_scenario
+
+    plant = Plant(load_scenario("scenarios/flexible_object.yaml", ["object.flexible.bushings.0.stiffness=[2.0e4, 3.0e4, 500.0]"]))
+    rng = np.random.default_rng(7)
+    q0, v0 = plant.initial_state()
+    for _ in range(20):
+        q, v = q0 + 0.05 * rng.standard_normal(plant.nq), rng.standard_normal(plant.nq)
+        pin.computeAllTerms(plant.model, plant.data, q, v)
+        pin.updateFramePlacements(plant.model, plant.data)
+        for (fa, fb, K, _), (ia, ib) in zip(plant._bushing_terms, plant._bushing_angles):
+            closed = plant._bushing_force_planar(fa, fb, K, v, q, ia, ib)
+            general = plant._bushing_force(fa, fb, K, v)
+            np.testing.assert_allclose(closed, general, rtol=0, atol=1e-9 * np.max(np.abs(general)))

@@ -351,7 +351,7 @@ def test_the_flexible_box_destabilises_the_object_level_controllers():
 
 def test_spatial_runs_are_deterministic_with_noisy_sensors_and_model_error():
     """Same scenario, same seed: identical numbers, with seeded sensor noise and a model error on the links and the object."""
-    from micbench.plant.spatial_plant import SpatialRobotModel
+    from micbench.plant.model import SpatialRobotModel
 
     sets = ["simulation.duration=0.15", "sensors.pose_noise=[1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3]", "sensors.wrench_noise=0.1",
             "sensors.delay=0.002", "model_error.link_mass=1.2", "model_error.object_inertia=0.8"]

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from micbench.cli.app import UsageError, app
+from micbench.interrupts import held
 
 
 @app.command()
@@ -24,7 +25,8 @@ def bench(
     2-4 arms and 2-7 joints per arm, and a profile. Timings are measurements,
     not tests; a full run takes several minutes.
     """
-    from micbench.output.folders import output_file
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from micbench.output.folders import output_file
 
     out = output_file(out)
     _benchmark_suite().write_bench(out, quick=quick, jobs=jobs, progress=lambda msg: typer.echo(msg, err=True))

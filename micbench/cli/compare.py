@@ -9,6 +9,7 @@ from typing import List, Optional
 import typer
 
 from micbench.cli.app import EXIT_REGRESSION, UsageError, app
+from micbench.interrupts import held
 
 
 @app.command()
@@ -35,13 +36,14 @@ def compare(
     The files of one comparison are moved in together at the end; a second
     micbench writing the same comparison meanwhile is refused (exit 2).
     """
-    import json
-    import shutil
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        import json
+        import shutil
 
-    from micbench.output.files import _json_clean, atomic_write_text
-    from micbench.output.folders import file_group, output_path
-    from micbench.studies.compare import compare as run_compare
-    from micbench.studies.compare import comparison_stem, safe_name, scenario_files
+        from micbench.output.files import _json_clean, atomic_write_text
+        from micbench.output.folders import file_group, output_path
+        from micbench.studies.compare import compare as run_compare
+        from micbench.studies.compare import comparison_stem, safe_name, scenario_files
 
     out = output_path(out)
     paths = scenario or scenario_files()
@@ -102,10 +104,11 @@ def summary(
 
     The file is a product of this command, never edited by hand.
     """
-    from micbench.output.folders import file_group, output_file
-    from micbench.output.tables import write_summary
-    from micbench.studies.compare import compare as run_compare
-    from micbench.studies.compare import scenario_files
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from micbench.output.folders import file_group, output_file
+        from micbench.output.tables import write_summary
+        from micbench.studies.compare import compare as run_compare
+        from micbench.studies.compare import scenario_files
 
     out = output_file(out)
     with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
@@ -145,15 +148,16 @@ def report(
     targets beside ours). Deterministic to the last printed digit: the same
     code and scenarios give the same files, byte for byte.
     """
-    import contextlib
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        import contextlib
 
-    from micbench.output.files import write_run_files
-    from micbench.output.folders import file_group, output_path, run_folder
-    from micbench.output.tables import write_report
-    from micbench.scenario.loading import load_scenario
-    from micbench.sim.loop import simulate
-    from micbench.studies.compare import compare as run_compare
-    from micbench.studies.compare import comparison_stem
+        from micbench.output.files import write_run_files
+        from micbench.output.folders import file_group, output_path, run_folder
+        from micbench.output.tables import write_report
+        from micbench.scenario.loading import load_scenario
+        from micbench.sim.loop import simulate
+        from micbench.studies.compare import compare as run_compare
+        from micbench.studies.compare import comparison_stem
 
     out = output_path(out)
     with contextlib.ExitStack() as claimed:
@@ -197,9 +201,10 @@ def check(
     direction (or either way, if it has no better direction). --update
     writes the baseline instead.
     """
-    from micbench.output.folders import output_file
-    from micbench.studies.compare import compare as run_compare
-    from micbench.studies.gate import baseline_from, check_against, load_baseline, write_baseline
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from micbench.output.folders import output_file
+        from micbench.studies.compare import compare as run_compare
+        from micbench.studies.gate import baseline_from, check_against, load_baseline, write_baseline
 
     out = output_file(out) if out is not None else None
     previous = load_baseline(baseline) if baseline.exists() or not update else None

@@ -7,16 +7,18 @@ from pathlib import Path
 import typer
 
 from micbench.cli.app import app
+from micbench.interrupts import held
 
 
 @app.command("list")
 def list_():
     """List the controllers (name, summary, source), the scenarios under scenarios/ (spatial ones in scenarios/spatial/)
     and whether the compiled engine is built."""
-    from rich.console import Console
-    from rich.table import Table
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from rich.console import Console
+        from rich.table import Table
 
-    from micbench.controllers import describe_controllers
+        from micbench.controllers import describe_controllers
 
     console = Console()
     table = Table(title="controllers")
@@ -59,10 +61,11 @@ def check_controller(
     flat array; its step is pure in (t, measurement, state); the closed loop
     runs and is deterministic.
     """
-    from rich.console import Console
-    from rich.table import Table
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from rich.console import Console
+        from rich.table import Table
 
-    from micbench.studies.conformance import check_controller as run_checks
+        from micbench.studies.conformance import check_controller as run_checks
 
     checks = run_checks(controller, str(scenario))
     table = Table(title=f"check-controller {controller}")
@@ -79,6 +82,7 @@ def check_controller(
 @app.command()
 def metrics():
     """Print the documentation of every metric (name, unit, definition) as Markdown."""
-    from micbench.analysis.metrics import metrics_markdown
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from micbench.analysis.metrics import metrics_markdown
 
     typer.echo(metrics_markdown(), nl=False)

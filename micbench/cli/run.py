@@ -9,6 +9,7 @@ from typing import List, Optional
 import typer
 
 from micbench.cli.app import EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, app
+from micbench.interrupts import held
 
 
 @app.command()
@@ -34,11 +35,12 @@ def run(
     could not be done at all, e.g. a controller that cannot act on this
     plant); bad input exits with code 2.
     """
-    from micbench.analysis.metrics import compute_metrics
-    from micbench.output.files import default_out_dir, format_value, write_run_files
-    from micbench.output.folders import output_path, run_folder
-    from micbench.scenario.loading import load_scenario
-    from micbench.sim.loop import simulate
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from micbench.analysis.metrics import compute_metrics
+        from micbench.output.files import default_out_dir, format_value, write_run_files
+        from micbench.output.folders import output_path, run_folder
+        from micbench.scenario.loading import load_scenario
+        from micbench.sim.loop import simulate
 
     scn = load_scenario(scenario, set_)
     out_dir = output_path(out) if out is not None else default_out_dir(scn.name, controller)

@@ -8,6 +8,7 @@ from typing import List, Optional
 import typer
 
 from micbench.cli.app import UsageError, app
+from micbench.interrupts import held
 
 
 @app.command()
@@ -49,9 +50,10 @@ def stability(
     exactly (the loop is linear), and a one-key sweep prints where the
     verdict changes.
     """
-    from micbench.analysis.stability import closed_loop, linearize, stability_report
-    from micbench.output.folders import output_path
-    from micbench.scenario.loading import load_scenario
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from micbench.analysis.stability import closed_loop, linearize, stability_report
+        from micbench.output.folders import output_path
+        from micbench.scenario.loading import load_scenario
 
     out = output_path(out) if out is not None else None
     if model not in ("planar", "two-mass"):

@@ -9,6 +9,7 @@ from typing import List, Optional
 import typer
 
 from micbench.cli.app import app
+from micbench.interrupts import held
 
 
 @app.command()
@@ -40,12 +41,13 @@ def sweep(
     Ctrl-C with the points finished so far, which --resume then skips.
     The table is the same whichever executor and number of workers ran it.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    with held():  # (an interrupt during these imports is delivered once they are done)
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from micbench.output.files import safe_component
-    from micbench.output.folders import output_path
-    from micbench.scenario.loading import load_scenario
-    from micbench.studies.sweep import run_sweep, sweep_points
+        from micbench.output.files import safe_component
+        from micbench.output.folders import output_path
+        from micbench.scenario.loading import load_scenario
+        from micbench.studies.sweep import run_sweep, sweep_points
 
     scn = load_scenario(scenario, set_)
     points = sweep_points(grid, random, samples=samples, seed=seed, max_points=max_points,

@@ -52,8 +52,7 @@ from micbench.controllers.base import Controller, ImpedanceGains, ObjectLevelGai
 from micbench.controllers.estimators import make_estimator
 from micbench.controllers.task import make_trajectory
 from micbench.errors import ControllerError, NumericalError, ScenarioError
-from micbench.plant.model import wrap_angle
-from micbench.plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
+from micbench.plant.model import SpatialObjectModel, SpatialRobotModel, wrap_angle
 from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, skew
 from micbench.rotations import log3 as _log3
 from micbench.rotations import rpy_matrix as _rpy_matrix

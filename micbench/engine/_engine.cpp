@@ -179,7 +179,7 @@ struct Terms {
 
 double frame_angle(const Eigen::Matrix3d & R) { return std::atan2(R(1, 0), R(0, 0)); }
 
-// the mass matrix from the upper triangle crba fills (model.py's _symmetric)
+// the mass matrix from the upper triangle crba fills (plant/model.py's symmetric_mass_matrix)
 MatrixXd symmetric_mass_matrix(const pinocchio::Data & data) {
   MatrixXd H = data.M;
   H.triangularView<Eigen::StrictlyLower>() = H.transpose();

@@ -33,6 +33,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from micbench.engine.fingerprint import code_fingerprint
+from micbench.interrupts import held
 
 __all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
 
@@ -47,7 +48,8 @@ def _engine():
     global _module, _import_error
     if _module is None and _import_error is None:
         try:
-            from micbench.engine import _engine as module  # noqa: PLC0415 (optional: built only where a compiler was)
+            with held():  # (a C extension's import is not to be cut in two by an interrupt)
+                from micbench.engine import _engine as module  # noqa: PLC0415 (optional: built only where a compiler was)
         except ImportError as exc:  # not built (no compiler at install time)
             _import_error = str(exc)
         else:

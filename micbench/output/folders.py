@@ -31,12 +31,11 @@ import fcntl
 import json
 import os
 import shutil
-import signal
 import tempfile
-import threading
 from pathlib import Path
 
 from micbench.errors import OutputError, shown
+from micbench.interrupts import held
 
 __all__ = ["output_path", "output_file", "run_folder", "file_group", "claim_folder", "FolderLock", "signals_deferred", "is_run_folder",
            "remove_stale", "STAGING", "MANIFEST"]
@@ -97,17 +96,8 @@ def output_file(value, *, option="--out"):
     return path
 
 
-@contextlib.contextmanager
-def signals_deferred():
-    """Hold SIGINT and SIGTERM (delivered just after) while the block runs: a commit of renames is never cut in two."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+#: SIGINT and SIGTERM held (delivered just after) while a commit of renames runs, so that it is never cut in two
+signals_deferred = held
 
 
 class FolderLock:

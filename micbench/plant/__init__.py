@@ -1,14 +1,20 @@
-"""The plant: physics of base, arms, object, grasps and walls (no control)."""
+"""The plant: physics of base, arms, object, grasps and walls, in the plane or in 3-D (no control).
 
-from micbench.plant.model import *  # noqa: F401,F403
-from micbench.plant.model import __all__ as _model_all
-from micbench.plant.spatial_plant import SpatialPlant
+:class:`~micbench.plant.plant.Plant` is the one plant, with the interface
+:class:`~micbench.plant.plant.PlantInterface` declares; the scenario's
+Pinocchio model comes from :func:`~micbench.plant.model.build_model` (the
+controllers build their own models of the robot and the object there too);
+:mod:`~micbench.plant.building` holds the building blocks (DH and URDF
+arms, exact grasps).
+"""
 
-__all__ = list(_model_all) + ["make_plant"]
+from micbench.plant.model import Layout, ObjectModel, RobotModel, SpatialObjectModel, SpatialRobotModel, build_model
+from micbench.plant.plant import Plant, PlantEvaluation, PlantInterface
+
+__all__ = ["Plant", "PlantEvaluation", "PlantInterface", "Layout", "build_model", "RobotModel", "ObjectModel", "SpatialRobotModel",
+           "SpatialObjectModel", "make_plant"]
 
 
 def make_plant(scenario, *, source=None):
-    """The plant of a scenario: :class:`Plant` (planar) or :class:`~micbench.plant.spatial_plant.SpatialPlant` (``space: spatial``)."""
-    if getattr(scenario, "space", "planar") == "spatial":
-        return SpatialPlant(scenario, source=source)
-    return Plant(scenario)  # noqa: F405
+    """The plant of a scenario (planar or spatial): a :class:`Plant`."""
+    return Plant(scenario, source=source)

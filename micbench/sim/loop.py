@@ -34,7 +34,8 @@ from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, ma
 from micbench.engine import compiled
 from micbench.engine import compiled as fastloop
 from micbench.errors import ControllerError, EngineError, NumericalError, one_line
-from micbench.plant.model import _LWA, TASK_ROWS, Plant, wrap_angle
+from micbench.plant.model import _LWA, TASK_ROWS, wrap_angle
+from micbench.plant.plant import Plant
 from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
 from micbench.sim.spatial_loop import simulate_spatial
@@ -134,7 +135,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
         result.extras.setdefault("engine", "python")
         result.extras.setdefault("engine_note", "the compiled engine runs planar scenarios only")
         return result
-    plant = Plant(scenario)
+    plant = Plant(scenario, source=source)
     plant.check_initial_grasps(source=source)
     ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)

@@ -4,7 +4,7 @@ The loop is the same -- sense under the held command, compute, clip,
 integrate (:func:`~micbench.sim.control_sample`,
 :func:`~micbench.sim.integrate_sample`) -- and so are the stop conditions,
 plus one: a free body reaching its Euler coordinates' singularity
-(:meth:`~micbench.plant.spatial_plant.SpatialPlant.coordinate_singularity`).
+(:meth:`~micbench.plant.plant.Plant.coordinate_singularity`).
 
 Records (one row per control sample; world frame):
 
@@ -34,7 +34,7 @@ import pinocchio as pin
 
 from micbench.controllers.task import make_trajectory
 from micbench.plant.model import wrap_angle
-from micbench.plant.spatial_plant import SpatialPlant
+from micbench.plant.plant import Plant
 from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3, rpy_matrix, rpy_of
 from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
@@ -76,7 +76,7 @@ def impedance_residual(representation, M_d, K_d, K_p, meas, des, F_gen):
 
 def simulate_spatial(scenario, controller="mic", *, controller_obj=None, progress=None, source=None):
     """Run one spatial scenario with one controller (see :func:`micbench.sim.simulate`)."""
-    plant = SpatialPlant(scenario, source=source)
+    plant = Plant(scenario, source=source)
     plant.check_initial_grasps(source=source)
     ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)

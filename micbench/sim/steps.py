@@ -19,8 +19,7 @@ from micbench.controllers import make_controller
 from micbench.controllers.base import Measurement
 from micbench.errors import ControllerError, NumericalError, PluginError, one_line
 from micbench.interrupts import plugin_raised
-from micbench.plant.model import ObjectModel, RobotModel
-from micbench.plant.spatial_plant import SpatialObjectModel, SpatialRobotModel
+from micbench.plant.model import ObjectModel, RobotModel, SpatialObjectModel, SpatialRobotModel
 
 __all__ = ["sense", "control_sample", "guarded_sample", "integrate_sample", "divergence", "ControlSample", "build_controller",
            "controller_for_run"]
