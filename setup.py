@@ -40,10 +40,10 @@ def _cmeel_include():
 #: the Python code the compiled engine mirrors (micbench/engine/compiled.py): the fingerprints of their syntax trees
 #: (docstrings and comments left out) are built into it, and micbench refuses the compiled engine when the code of one
 #: of these files has changed since (rebuild: pip install -e .)
-MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/sim/steps.py", "micbench/plant/model.py", "micbench/plant/plant.py", "micbench/controllers/base.py",
-                    "micbench/controllers/mic.py", "micbench/controllers/oic.py", "micbench/controllers/ic.py",
-                    "micbench/controllers/estimators.py", "micbench/controllers/task.py", "micbench/linalg.py",
-                    "micbench/sim/sensors.py"]
+MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/sim/steps.py", "micbench/sim/records.py", "micbench/sim/sensors.py",
+                    "micbench/plant/model.py", "micbench/plant/plant.py", "micbench/controllers/base.py", "micbench/controllers/mic.py",
+                    "micbench/controllers/oic.py", "micbench/controllers/ic.py", "micbench/controllers/estimators.py",
+                    "micbench/controllers/task.py", "micbench/linalg.py"]
 
 
 def _mirrored_hashes():

@@ -147,8 +147,8 @@ def test_unsupported_runs_take_the_python_engine_and_say_why():
     with pytest.raises(EngineError, match="engine must be one of"):
         simulate(scn, "mic", engine="fast")
     spatial = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", ["simulation.duration=0.01"])
-    assert simulate(spatial, "mic").extras["engine_note"] == "the compiled engine runs planar scenarios only"
-    with pytest.raises(EngineError, match="engine compiled cannot run spatial_impact: it runs planar scenarios only"):
+    assert simulate(spatial, "mic").extras["engine_note"] == "it runs planar scenarios only"
+    with pytest.raises(EngineError, match="engine compiled cannot run spatial_impact with mic: it runs planar scenarios only"):
         simulate(spatial, "mic", engine="compiled")
 
 
@@ -204,12 +204,12 @@ def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
              str(tmp_path / "b"))
     assert p.returncode == 0, p.stderr
     manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
-    assert (manifest["engine"], manifest["engine_note"]) == ("python", "the compiled engine runs planar scenarios only")
+    assert (manifest["engine"], manifest["engine_note"]) == ("python", "it runs planar scenarios only")
     p = _cli("run", "scenarios/spatial/spatial_impact.yaml", "--engine", "compiled", "--no-plot", "-q", "--out",
              str(tmp_path / "c"))
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "Traceback" not in p.stderr
-    assert "engine compiled cannot run spatial_impact: it runs planar scenarios only" in p.stderr
+    assert "engine compiled cannot run spatial_impact with mic: it runs planar scenarios only" in p.stderr
     assert not (tmp_path / "c").exists()
     p = _cli("run", "scenarios/impact.yaml", "--engine", "fast", "--no-plot", "-q", "--out", str(tmp_path / "d"))
     assert p.returncode == 2 and "engine must be one of auto, compiled, python" in p.stderr

@@ -212,29 +212,10 @@ def _est_impact(r):
          "acceleration just after each new command; end-effectors use their controlled coordinates and the force part of F_c; "
          "the base (when it moves) its pose error from the held pose and the full F_c (Eq. 18)")
 def _residual(r):
+    # each body's residual is in the record (micbench.sim.records.impedance_residuals, the one place it is computed)
     s = r.signals
-    if "imp_res_object" in s:  # a spatial run logs each body's residual in its representation (micbench.spatial_sim)
-        return {f"impedance_residual_rms_{b}": _rms(s[f"imp_res_{b}"]) for b in
-                ["object", *(f"ee{a + 1}" for a in range(r.extras["n_arms"])), *(["base"] if "imp_res_base" in s else [])]}
-    M_d, K_d, K_p = _impedance(r)
-    Fc = np.stack([s["fc_x"], s["fc_y"], s["fc_n"]], axis=1)
-    out = {}
-    e = np.stack([s[f"err_{c}"] for c in ("x", "y", "theta")], axis=1)
-    ed = np.stack([s[f"derr_{c}"] for c in ("x", "y", "theta")], axis=1)
-    edd = np.stack([s[f"dderr_{c}"] for c in ("x", "y", "theta")], axis=1)
-    out["impedance_residual_rms_object"] = _rms(np.linalg.norm(M_d * edd + K_d * ed + K_p * e + Fc, axis=1))
-    if "base_err_x" in s:  # Eq. 18's base block: the full contact wrench (U_fc)
-        e, ed, edd = (np.stack([s[f"base_{pre}{c}"] for c in ("x", "y", "theta")], axis=1) for pre in ("err_", "derr_", "dderr_"))
-        out["impedance_residual_rms_base"] = _rms(np.linalg.norm(M_d * edd + K_d * ed + K_p * e + Fc, axis=1))
-    for a, g in enumerate(r.scenario.grasp_of_arm):
-        cs = ("x", "y", "phi") if g.type == "rigid" else ("x", "y")
-        k = len(cs)
-        e = np.stack([s[f"ee{a + 1}_err_{c}"] for c in cs], axis=1)
-        ed = np.stack([s[f"ee{a + 1}_derr_{c}"] for c in cs], axis=1)
-        edd = np.stack([s[f"ee{a + 1}_dderr_{c}"] for c in cs], axis=1)
-        res = M_d[:k] * edd + K_d[:k] * ed + K_p[:k] * e + Fc[:, :k]
-        out[f"impedance_residual_rms_ee{a + 1}"] = _rms(np.linalg.norm(res, axis=1))
-    return out
+    return {f"impedance_residual_rms_{b}": _rms(s[f"imp_res_{b}"]) for b in
+            ["object", *(f"ee{a + 1}" for a in range(r.extras["n_arms"])), *(["base"] if "imp_res_base" in s else [])]}
 
 
 @_metric("constraint_drift_max", "m (rad for rigid-grasp angles)", "max over samples of the norm of the exact grasps' violation")

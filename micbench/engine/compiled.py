@@ -113,7 +113,7 @@ def unsupported_reason(plant, ctrl):
     classes themselves, with the built-in estimators). Anything else runs on
     the Python engine.
     """
-    if getattr(plant, "engine_spec", None) is None:
+    if plant.geometry.name != "planar":  # (the plant declares no constants to it there: engine_spec() is None)
         return "it runs planar scenarios only"
     declared = getattr(ctrl, "engine_unsupported", None)
     if declared is None:
