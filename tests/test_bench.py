@@ -19,8 +19,8 @@ def test_generated_scenarios_are_valid_and_run(arms):
 
 
 def test_redundant_arms_time_the_plant_and_say_why_the_controller_is_missing():
-    rows = scaling(arms=(2,), joints=(2, 3), samples=5, repeats=1)
-    assert [r["joints per arm"] for r in rows] == [2, 3]
+    rows = scaling(arms=(2,), joints=(2, 4), samples=5, repeats=1)
+    assert [r["joints per arm"] for r in rows] == [2, 4]
     assert rows[0]["note"] == "" and rows[0]["controller (µs)"] > 0
     assert math.isnan(rows[1]["controller (µs)"]) and "not square" in rows[1]["note"]
     assert all(r["plant (µs)"] > 0 for r in rows)

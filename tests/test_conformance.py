@@ -28,7 +28,7 @@ class ThirdPartyHold(Controller):
     uses_estimator = False
 
     def step(self, t, m, state):
-        return -self.gains.K * self.actuated(m.v), state, {"contact_force_estimate": np.zeros(3)}
+        return -self.gains.K * self.actuated(m.v), state, {}  # no contact estimate: the record shows NaN
 
 
 @pytest.mark.parametrize("name", sorted(set(controller_names()) | {EXAMPLE, "tests.test_conformance:ThirdPartyHold"}))
@@ -37,11 +37,27 @@ def test_controller_conforms(name):
     assert not failed, failed
 
 
-@pytest.mark.parametrize("name", ["ic", "oic", "mic"])
-def test_spatial_forms_conform(name):
-    """The built-in controllers' spatial forms pass the same checks on a spatial scenario."""
+@pytest.mark.parametrize("name", sorted(set(controller_names()) | {EXAMPLE, "tests.test_conformance:ThirdPartyHold"}))
+def test_controller_conforms_in_3d(name):
+    """The same classes, unchanged, pass the same checks on a 3-D scenario (one controller API for both spaces)."""
     failed = [c for c in check_controller(name, "scenarios/spatial/spatial_impact.yaml", duration=0.2) if not c.passed]
     assert not failed, failed
+
+
+def test_an_estimate_of_the_other_space_is_caught():
+    """A law that claims a planar (3,) estimate on a 3-D scenario fails the check and its run, naming the shape."""
+    class PlanarEstimate(ThirdPartyHold):
+        """Reports a zero planar estimate whatever the space."""
+
+        def step(self, t, m, state):
+            u, s, _ = super().step(t, m, state)
+            return u, s, {"contact_force_estimate": np.zeros(3)}
+
+    assert all(c.passed for c in check_controller(PlanarEstimate))
+    failed = {c.name: c.detail for c in check_controller(PlanarEstimate, "scenarios/spatial/spatial_impact.yaml", duration=0.05)
+              if not c.passed}
+    assert any("shape (6,)" in name for name in failed)
+    assert any("of shape (3,) (expected (6,)" in detail for detail in failed.values())
 
 
 def test_builtin_controllers_are_registered_through_entry_points():

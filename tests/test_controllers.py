@@ -2,13 +2,17 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from micbench.analysis.metrics import compute_metrics
 from micbench.controllers import controller_names, get_controller, register, unregister
-from micbench.controllers.base import Controller, grasp_matrix, weighted_pseudoinverse
+from micbench.controllers.base import Controller, general_grasp_matrix, grasp_matrix, weighted_pseudoinverse
 from micbench.controllers.estimators import ExactEstimator, FiniteDifferenceEstimator, LowPassEstimator
+from micbench.controllers.task import desired_ee_motion, object_motion, point_motion
 from micbench.errors import RegistrationError
 from micbench.scenario.loading import load_scenario
+from micbench.scenario.space import PLANAR, SPATIAL
 from micbench.sim.loop import simulate
 
 pytestmark = pytest.mark.unit
@@ -80,6 +84,33 @@ def test_grasp_matrix_and_pseudoinverse():
     assert np.allclose(Gr, [[1, 0, 0], [0, 1, 0], [-0.1, 0.2, 1]])
 
 
+@settings(max_examples=60, deadline=None)
+@given(theta=st.floats(-4.0, 4.0), points=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), min_size=1, max_size=4),
+       kinds=st.lists(st.sampled_from(["pivot", "rcc", "rigid"]), min_size=4, max_size=4))
+def test_the_planar_grasp_matrix_is_the_general_one_in_closed_form(theta, points, kinds):
+    """The plane's closed-form G is the 6-D grasp blocks' rows (x, y, n_z) and each grasp's columns (one implementation
+    of Eq. 7; the closed form only saves time)."""
+    kinds = kinds[:len(points)]
+    R = np.array([[np.cos(theta), -np.sin(theta), 0.0], [np.sin(theta), np.cos(theta), 0.0], [0.0, 0.0, 1.0]])
+    general = general_grasp_matrix(R, points, kinds, PLANAR)
+    assert np.allclose(grasp_matrix(theta, points, kinds), general, atol=1e-14)
+    assert general_grasp_matrix(R, [(*p, 0.0) for p in points], kinds, SPATIAL).shape == (6, sum(6 if k == "rigid" else 3 for k in kinds))
+
+
+@settings(max_examples=60, deadline=None)
+@given(motion=st.lists(st.floats(-3.0, 3.0), min_size=9, max_size=9), point=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+def test_the_planar_desired_ee_motion_is_the_rigid_point_motion_of_3d(motion, point):
+    """desired_ee_motion (the plane, vectorised) gives what point_motion (3-D) gives for a body turning about z."""
+    x, xd, xdd = np.array(motion[:3]), np.array(motion[3:6]), np.array(motion[6:])
+    p, v, a = desired_ee_motion(x, xd, xdd, np.array([point]), np.zeros((1, 3)))
+    lift = (lambda u: np.array([u[0], u[1], 0.0, 0.0, 0.0, u[2]]))  # yaw is theta
+    general = point_motion(object_motion(lift(x), lift(xd), lift(xdd)), np.array([*point, 0.0]))
+    np.testing.assert_allclose(p[0, :2], general[0][:2], atol=1e-12)
+    np.testing.assert_allclose(v[0, :2], general[2][:2], atol=1e-12)
+    np.testing.assert_allclose(a[0, :2], general[4][:2], atol=1e-11)
+    np.testing.assert_allclose([v[0, 2], a[0, 2]], [general[3][2], general[5][2]], atol=1e-12)
+
+
 def test_mic_under_exact_estimate_holds_the_object_impedance_in_steady_contact():
     # with the exact contact force, the steady contact force is -K_p e_x of the object (Eq. 8)
     r = simulate(load_scenario("scenarios/impact.yaml", ["estimator.type=exact", "simulation.duration=6"]))
@@ -98,15 +129,28 @@ def test_mic_on_free_flying_base_runs_and_holds_the_base():
     assert "f_base_x" in r.signals
 
 
+def _planar_arm(n_links):
+    link = "{length: 0.4, com: 0.2, mass: 4.0, inertia: 0.3, torque_limit: 100.0}"
+    q0 = [2.0, -1.5, -0.2, 0.3][:n_links]
+    return [f"arms.0.links=[{', '.join([link] * n_links)}]", f"arms.0.q0={q0}", f"arms.0.qd0={[0.0] * n_links}"]
+
+
+def test_a_wrist_with_a_joint_to_spare_holds_its_orientation_relative_to_the_object():
+    """A pivoted 3-link planar arm: its end-effector controls x, y and its angle (as a 3-D arm's wrist does), held at
+    its initial angle relative to the object; J_C is square and MIC runs."""
+    r = simulate(load_scenario("scenarios/impact.yaml", _planar_arm(3) + ["simulation.duration=1.0"]))
+    assert r.status == "ok", r.message
+    s = r.signals
+    relative = s["ee1_phi"] - s["obj_theta"]
+    assert abs(relative[0] - 0.3) < 1e-12  # q0 sums to 0.3 rad; the object starts at theta = 0
+    assert np.max(np.abs(relative - relative[0])) < 0.05  # held near there (the impact disturbs it), not driven to 0
+
+
 def test_a_non_square_task_jacobian_is_a_clear_failure_not_garbage():
-    # a pivot grasp controls 2 coordinates; a 3-joint arm has 3: MIC cannot invert J_C
-    ov = ["arms.0.links=[{length: 0.5, com: 0.25, mass: 5.0, inertia: 0.5, torque_limit: 100.0},"
-          " {length: 0.5, com: 0.25, mass: 5.0, inertia: 0.5, torque_limit: 100.0},"
-          " {length: 0.3, com: 0.15, mass: 2.0, inertia: 0.1, torque_limit: 100.0}]",
-          "arms.0.q0=[2.0, -1.5, -0.5]", "arms.0.qd0=[0.0, 0.0, 0.0]", "simulation.duration=0.1"]
-    r = simulate(load_scenario("scenarios/impact.yaml", ov))
+    # a 4-joint arm's pivoted end-effector controls 3 coordinates: MIC cannot invert J_C
+    r = simulate(load_scenario("scenarios/impact.yaml", _planar_arm(4) + ["simulation.duration=0.1"]))
     assert r.status == "failed"
-    assert "not square" in r.message and "at t = 0.000 s" in r.message
+    assert "not square" in r.message and "at t = 0.000 s" in r.message, r.message
 
 
 def test_divergence_is_a_result():

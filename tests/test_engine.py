@@ -117,13 +117,19 @@ def test_engines_agree_over_the_whole_impact_run():
      "diverged at t = 0.060 s (the exact grasps drifted 0.0606 m, beyond divergence_drift = 0.01 m)"),
     # arm 2 starts stretched out (its RCC grasp need not close): J_C singular at the first sample
     (["arms.1.q0=[1.0, 0.0]"], "diverged at t = 0.000 s: mic: J_C is singular at t = 0.000 s (an arm is at a kinematic singularity)"),
-    # both grasps on one point: G W^-1 G^T of Eq. 12 is singular
-    (["object.grasp_points=[[-0.3, 0.0], [-0.3, 0.0]]"], "diverged at t = 0.000 s: singular matrix (LAPACK dgesv info = 3)"),
+    # both grasps on one point: G has rank 2 (G W^-1 G^T of Eq. 12 would be singular), found before the first command
+    (["object.grasp_points=[[-0.3, 0.0], [-0.3, 0.0]]"],
+     "controller failed at t = 0.000 s: mic: the grasp matrix has rank 2, not 3: these grasps (pivot, rcc) cannot apply every wrench"),
 ])
 @needs_engine
 def test_engines_stop_the_same_way(overrides, message):
     scn = load_scenario(ROOT / "scenarios/impact.yaml", overrides + ["simulation.duration=1.0"])
     python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic", engine="compiled")
+    if message.startswith("controller failed"):  # it cannot act at all: the first sample fails, the Python loop says why
+        assert python.status == "failed" and python.message.startswith(message), python.message
+        assert (compiled.status, compiled.message, compiled.extras["engine"]) == (python.status, python.message, "python")
+        assert compiled.extras["engine_note"] == "the first sample failed; the Python engine reports why"
+        return
     assert (python.status, python.message) == ("diverged", message)
     assert_same_run(python, compiled)
 
@@ -154,10 +160,10 @@ def test_unsupported_runs_take_the_python_engine_and_say_why():
 
 @needs_engine
 def test_a_controller_that_cannot_act_is_reported_by_the_python_engine():
-    # three joints per arm: J_C is not square, the run fails at t = 0 the way the Python loop says
+    # four joints per arm: J_C is 6x8, not square, the run fails at t = 0 the way the Python loop says
     from benchmarks.bench import generated_scenario
 
-    scn = generated_scenario(2, 3, duration=0.1)
+    scn = generated_scenario(2, 4, duration=0.1)
     res = simulate(scn, "mic")
     assert res.status == "failed" and "not square" in res.message
     assert res.extras["engine"] == "python"

@@ -237,17 +237,19 @@ def test_euler_angles_report_the_singularity_of_S(name):
 
 
 class PlanarOnly(Controller):
-    """A plug-in that declares no spatial form."""
+    """A plug-in whose law is written for the plane only, and says so."""
 
     name = "planar_only"
+    spaces = ("planar",)
 
 
 def test_a_planar_only_plugin_is_refused_on_a_spatial_scenario():
     from micbench.controllers import make_controller
     from micbench.errors import ControllerError
 
-    with pytest.raises(ControllerError, match="has no spatial form"):
+    with pytest.raises(ControllerError, match="is written for planar scenarios, not spatial ones"):
         make_controller("test_spatial:PlanarOnly", load_scenario(SPATIAL / "spatial_impact.yaml"))
+    assert isinstance(make_controller("test_spatial:PlanarOnly", load_scenario("scenarios/impact.yaml")), PlanarOnly)
 
 
 def test_the_weld_and_pivot_pair_needs_eq14a():
@@ -351,14 +353,14 @@ def test_the_flexible_box_destabilises_the_object_level_controllers():
 
 def test_spatial_runs_are_deterministic_with_noisy_sensors_and_model_error():
     """Same scenario, same seed: identical numbers, with seeded sensor noise and a model error on the links and the object."""
-    from micbench.plant.model import SpatialRobotModel
+    from micbench.plant.model import RobotModel
 
     sets = ["simulation.duration=0.15", "sensors.pose_noise=[1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3]", "sensors.wrench_noise=0.1",
             "sensors.delay=0.002", "model_error.link_mass=1.2", "model_error.object_inertia=0.8"]
     scn = load_scenario(SPATIAL / "spatial_impact.yaml", sets)
     believed = scn.controller_model_scenario()
     assert believed.link_scale == (1.2, 1.0) and believed.object.inertia == tuple(0.8 * i for i in scn.object.inertia)
-    true_model, model = SpatialRobotModel(scn), SpatialRobotModel(believed)
+    true_model, model = RobotModel(scn), RobotModel(believed)
     q = np.linspace(0.1, 0.9, true_model.n)
     true_model.update(q, 0 * q)
     model.update(q, 0 * q)
@@ -371,7 +373,7 @@ def test_spatial_runs_are_deterministic_with_noisy_sensors_and_model_error():
     assert not np.array_equal(quiet.signals["fc_est_x"], a.signals["fc_est_x"])
 
 
-def test_arms_without_six_joints_get_a_one_line_error(tmp_path):
+def test_arms_without_six_joints_are_a_run_that_could_not_be_done(tmp_path):
     data = _raw("spatial_impact")
     data["arms"] = [data["arms"][0]]
     data["arms"][0]["dh"] = data["arms"][0]["dh"][:5]
@@ -380,8 +382,10 @@ def test_arms_without_six_joints_get_a_one_line_error(tmp_path):
     path = tmp_path / "five_joints.yaml"
     path.write_text(yaml.safe_dump(data))
     out = _micbench("run", str(path), "--out", str(tmp_path / "out"))
-    assert out.returncode == 2 and "J_C is 12x11, not square" in out.stderr and "6-joint arms" in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    # as in the plane (README, exit codes): the run's files say why, exit 4
+    said = " ".join((out.stdout + out.stderr).split())  # (rich wraps the line at the terminal's width)
+    assert out.returncode == 4 and "J_C is 12x11, not square" in said and "6-joint arms" in said, said
+    assert "Traceback" not in said and (tmp_path / "out" / "manifest.json").exists()
 
 
 def test_eq22_with_a_pivot_holds_until_contact_only():

@@ -96,8 +96,7 @@ class ClosedLoop:
         self.nq, self.ns, self.nu, self.nd = len(q), len(s), len(u), len(delay_line)
         self.z0 = np.concatenate([q, v, s, u, delay_line])
         self.period = quiet.simulation.control_period
-        names = (self.plant.coordinate_names() if hasattr(self.plant, "coordinate_names")
-                 else [n.replace("_", " ") for n in list(self.plant.model.names)[1:]])  # one per coordinate, in order
+        names = self.plant.coordinate_names()  # one per coordinate, in order (PlantInterface)
         self.labels = (names + [f"{n} rate" for n in names]
                        + [f"controller state {i}" for i in range(self.ns)] + [f"held command {i}" for i in range(self.nu)]
                        + [f"sensor delay line {i}" for i in range(self.nd)])

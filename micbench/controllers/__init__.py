@@ -4,7 +4,6 @@ Importing this package is cheap; a controller module is imported when its
 name is first looked up (entry-point group ``micbench.controllers``).
 """
 
-import importlib
 import traceback
 
 from micbench.controllers.registry import (
@@ -27,14 +26,13 @@ __all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get
 def make_controller(name, scenario, **kwargs):
     """Build the controller ``name`` (registered, or ``"module:Class"``) for a scenario.
 
-    A class lists the spaces it works in (``spaces``, default ``("planar",)``);
-    on a spatial scenario a planar class's ``spatial_form`` is used instead
-    (the built-in ``ic``, ``oic`` and ``mic`` name theirs).
+    A class lists the spaces its law is written for (``spaces``; the
+    :class:`~micbench.controllers.base.Controller` default is both).
 
     Raises
     ------
     ControllerError
-        When the controller has no form for the scenario's space.
+        When the controller's class does not list the scenario's space.
     ScenarioError
         When the scenario's ``controllers:`` section names a controller that
         is not known (a typo there would silently drop the settings).
@@ -83,18 +81,16 @@ def check_controller_sections(scenario, *, running=(), source=None):
 
 
 def controller_form(cls, scenario):
-    """The class that runs ``cls``'s law on ``scenario``: ``cls`` itself, or its ``<space>_form`` (see :func:`make_controller`)."""
-    space = getattr(scenario, "space", "planar")
-    spaces = getattr(cls, "spaces", ("planar",))
-    if space in spaces:
-        return cls
-    form = getattr(cls, f"{space}_form", None)
-    if form is None:
-        raise ControllerError(f"controller {getattr(cls, 'name', cls.__name__)!r} has no {space} form (its class lists spaces "
-                              f"{spaces}; give it a {space}_form or spaces = ('{space}',))")
-    if isinstance(form, str):  # "module:Class", imported when first needed
+    """The class that runs ``cls``'s law on ``scenario``: ``cls`` itself, when its ``spaces`` list the scenario's space.
 
-        module, _, attr = form.partition(":")
-        form = getattr(importlib.import_module(module), attr)
-    form.name = getattr(cls, "name", form.name)
-    return form
+    Raises
+    ------
+    ControllerError
+        When they do not (a plug-in written for one space).
+    """
+    space = getattr(scenario, "space", "planar")
+    spaces = getattr(cls, "spaces", ("planar", "spatial"))
+    if space not in spaces:
+        raise ControllerError(f"controller {getattr(cls, 'name', cls.__name__)!r} is written for {' and '.join(spaces)} scenarios, "
+                              f"not {space} ones (its class's spaces = {tuple(spaces)!r})")
+    return cls

@@ -1,4 +1,4 @@
-"""The controller interface and the helpers every controller shares.
+"""The controller interface and the helpers every controller shares, in the plane and in 3-D.
 
 A controller sees the plant only through a :class:`Measurement` each sample
 and through its models (:class:`~micbench.plant.RobotModel`,
@@ -9,6 +9,16 @@ and through its models (:class:`~micbench.plant.RobotModel`,
 
 so the closed loop is a map of (plant state, controller state) and can be
 linearised with no special cases.
+
+One :class:`Controller` serves both spaces: the scenario's
+:class:`~micbench.scenario.space.Space` sizes every vector and the
+controllers' :class:`~micbench.controllers.orientation.Orientation` writes
+orientations (the plane's angle; Euler angles or the rotation vector in
+3-D). The task-space helpers (:meth:`Controller.task_jacobian`,
+:meth:`~Controller.task_desired`, :meth:`~Controller.task_error`,
+:meth:`~Controller.task_impedance`, :meth:`~Controller.task_wrench`,
+:meth:`~Controller.task_acceleration_to_command`) are the same calls in
+both, so a law written with them runs in both.
 """
 
 from __future__ import annotations
@@ -16,11 +26,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from micbench.controllers.estimators import make_estimator
+from micbench.controllers.orientation import orientation_of
 from micbench.controllers.task import (
     ExponentialTrajectory,
     QuadraticTrajectory,
@@ -28,14 +39,19 @@ from micbench.controllers.task import (
     desired_ee_motion_table,
     grasp_offsets,
     make_trajectory,
+    object_motion,
+    point_motion,
+    rigid_point_motion,
     trajectory_table,
 )
 from micbench.errors import ControllerError, NumericalError, ScenarioError
 from micbench.linalg import solve, solve_with_abs_det
-from micbench.plant.model import LINEAR_ROWS, TASK_ROWS, ObjectModel, RobotModel, model_spec, wrap_angle
+from micbench.plant.model import ObjectModel, RobotModel, model_spec, wrap_angle
+from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, rpy_matrix, skew
+from micbench.scenario.space import PLANAR
 
-__all__ = ["Measurement", "Controller", "ObjectLevelController", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix", "weighted_pseudoinverse", "parse_gains",
-           "resolve_gains", "free_floating_command"]
+__all__ = ["Measurement", "Controller", "ObjectLevelController", "ObjectLevel", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix",
+           "general_grasp_matrix", "weighted_pseudoinverse", "parse_gains", "resolve_gains", "free_floating_command"]
 
 
 @dataclass(frozen=True)
@@ -47,12 +63,15 @@ class Measurement:
     t : float
     q, v : ndarray, shape (n,)
         Robot coordinates and rates (base pose if it moves, then joints).
-    x, xd : ndarray, shape (3,)
-        Object pose (x_G, y_G, theta) and rate, measured directly.
+    x, xd : ndarray, shape (pose_size,)
+        Object pose and its rate, measured directly: (x_G, y_G, theta) in
+        the plane, (x_G, y_G, z_G, roll, pitch, yaw) and their rates in 3-D.
     grasp_forces : tuple of ndarray
         F_e of each arm: the wrist sensor's reading of the force (and, for a
-        rigid grasp, moment) the end-effector applies to the object.
-    true_contact_force : ndarray, shape (3,)
+        rigid grasp, moment) the end-effector applies to the object, world
+        frame, with as many components as the grasp passes (2 or 3 in the
+        plane, 3 or 6 in 3-D).
+    true_contact_force : ndarray, shape (pose_size,)
         The real contact wrench; only the ``exact`` estimator may read it.
     """
 
@@ -65,14 +84,20 @@ class Measurement:
     true_contact_force: np.ndarray
 
 
-def grasp_matrix(theta, grasp_points, types):
-    """Planar grasp matrix G (Eq. 7), shape (3, sum of k_i).
+def grasp_matrix(orientation, grasp_points, types, space=PLANAR):
+    """Grasp matrix G (Eq. 7), shape (pose_size, sum of k_i): G @ F_e is the end-effectors' wrench about the object's CM.
 
-    Pivot and RCC grasps pass force only: G_i = [[1, 0], [0, 1], [-r_y, r_x]].
-    Rigid grasps also pass a moment: G_i = [[1, 0, 0], [0, 1, 0], [-r_y, r_x, 1]].
-    r_i = R(theta) r_i^0 is the grasp point relative to the object's CM.
+    ``orientation`` is the object's angle theta in the plane, its rotation
+    matrix R in 3-D; r_i = R r_i^0 is grasp point i relative to the CM. In
+    3-D a weld's block is [[1, 0], [skew(r_i), 1]], a force-only grasp's
+    [[1], [skew(r_i)]] (:func:`general_grasp_matrix`). The plane's is that
+    matrix's rows (x, y, n_z) in closed form: a pivot or RCC grasp
+    [[1, 0], [0, 1], [-r_y, r_x]], a rigid one [[1, 0, 0], [0, 1, 0], [-r_y, r_x, 1]]
+    (a test holds the two together).
     """
-    c, s = np.cos(theta), np.sin(theta)
+    if space.rotation_size != 1:
+        return general_grasp_matrix(orientation, grasp_points, types, space)
+    c, s = np.cos(orientation), np.sin(orientation)
     row0, row1, row2 = [], [], []
     for (x0, y0), kind in zip(np.asarray(grasp_points, float).tolist(), types):
         rx, ry = c * x0 - s * y0, s * x0 + c * y0
@@ -87,8 +112,23 @@ def grasp_matrix(theta, grasp_points, types):
     return np.array((row0, row1, row2), float)
 
 
+def general_grasp_matrix(R, grasp_points, types, space):
+    """G (Eq. 7) from the 6-D blocks [[1, 0], [skew(r_i), 1]], restricted to the space's rows and each grasp's columns.
+
+    ``R`` is the object's rotation matrix (3, 3); ``grasp_points`` r_i^0 of
+    the space's size (a planar point is (x, y, 0)).
+    """
+    rows = list(space.task_rows)
+    blocks = []
+    for r0, kind in zip(np.asarray(grasp_points, float), types):
+        r = np.asarray(R, float) @ np.concatenate([r0, np.zeros(3 - len(r0))])
+        full = np.block([[np.eye(3), np.zeros((3, 3))], [skew(r), np.eye(3)]])
+        blocks.append(full[np.ix_(rows, list(space.grasp_rows(kind)))])
+    return np.hstack(blocks)
+
+
 def weighted_pseudoinverse(G, W_diag):
-    """G# = W^-1 G^T (G W^-1 G^T)^-1 (Eq. 12), shape (sum k_i, 3)."""
+    """G# = W^-1 G^T (G W^-1 G^T)^-1 (Eq. 12), shape (sum k_i, pose_size)."""
     GW = G / np.asarray(W_diag, float)  # G W^-1
     # G# = (A^-1 G W^-1)^T with A = G W^-1 G^T symmetric: one solve, no inverse
     return solve(GW @ G.T, GW).T
@@ -128,8 +168,8 @@ def free_floating_command(controller, t, H, C, J, b, j, rhs, wrench):
     H* qdd_m + C* = tau - J*^T F with H* = H_m - H_mb H_b^-1 H_bm,
     C* = C_m - H_mb H_b^-1 C_b and the generalised Jacobian
     J* = J_m - J_b H_b^-1 H_bm (``b``, ``j``: the base's and the joints'
-    coordinates; ``rhs`` = a - Jdot qdot). Used by the planar and the
-    spatial controllers; J* is inverted by ``controller.solve_task``.
+    coordinates; ``rhs`` = a - Jdot qdot). J* is inverted by
+    ``controller.solve_task``.
     """
     Hb_inv_Hbm = solve(H[np.ix_(b, b)], np.column_stack([H[np.ix_(b, j)], C[b], J[:, b].T]))
     nj = len(j)
@@ -143,15 +183,16 @@ def free_floating_command(controller, t, H, C, J, b, j, rhs, wrench):
     return H_star @ qdd_m + C_star + J_star.T @ wrench
 
 
-def resolve_gains(controller, scenario, gains=None, *, source=None, rows=3):
+def resolve_gains(controller, scenario, gains=None, *, source=None):
     """A controller's gains and target impedance diagonals (M_d, K_d, K_p).
 
     ``gains`` None reads the scenario's ``controllers.<name>`` entry (or the
     ``"module:Class"`` key) over the dataclass defaults. Gains deriving from
     :class:`ImpedanceGains` may carry their own impedance, which must have
-    ``rows`` entries (3 planar, 6 spatial); the rest is the scenario's.
+    the pose's size (3 planar, 6 spatial); the rest is the scenario's.
     """
     source = source or scenario.name
+    rows = scenario.geometry.pose_size
     if gains is None:
         # options live under the registered name or the "module:Class" string
         key = f"{type(controller).__module__}:{type(controller).__qualname__}"
@@ -172,7 +213,8 @@ def resolve_gains(controller, scenario, gains=None, *, source=None, rows=3):
 class ImpedanceGains:
     """A controller's own target impedance, if it differs from the scenario's.
 
-    Each entry is a diagonal (x, y, theta); ``None`` takes the scenario's
+    Each entry is a diagonal of the pose's size ((x, y, theta), or (x, y, z)
+    and three orientation rows in 3-D); ``None`` takes the scenario's
     ``impedance`` value. Checked at construction: M_d positive definite,
     K_d and K_p positive semi-definite.
     """
@@ -225,8 +267,17 @@ class ObjectLevelGains(ImpedanceGains):
 _TABLE_MAX_SAMPLES = 200_000
 
 
+@dataclass(frozen=True)
+class TaskBody:
+    """One controlled body's block of x~: ``rows`` (a slice of x~) and, inside it, its orientation rows ``rotation``."""
+
+    name: str
+    rows: slice
+    rotation: slice
+
+
 class Controller:
-    """Base class of micbench controllers.
+    """Base class of micbench controllers, in the plane and in 3-D.
 
     Subclasses set ``name``, ``summary`` and ``Gains`` (a frozen dataclass
     with defaults, checked in ``__post_init__``) and implement :meth:`step`.
@@ -240,6 +291,19 @@ class Controller:
         dataclass defaults.
     robot_model, object_model : optional
         The controller's models; default: built from the scenario (exact).
+
+    Notes
+    -----
+    The controlled coordinates x~ (Eq. 3) are the base's pose when the base
+    is actuated, then each end-effector's controlled coordinates: its
+    position and, for a weld (or an arm with a joint for every pose
+    coordinate: a 3-D arm's wrist), its orientation. Orientation rows hold
+    the :attr:`orientation` representation's coordinates (the angle in the
+    plane); their rates and accelerations in ``J_C qdot`` are omega and
+    alpha. An end-effector's orientation is compared with the object's
+    desired one through its orientation relative to the object at t = 0:
+    in the plane phi_E against theta_des + (phi_E - theta)(0), in 3-D
+    R_E R_rel^T against R_des with R_rel = R(0)^T R_E(0).
     """
 
     name: ClassVar[str] = ""
@@ -247,27 +311,36 @@ class Controller:
     Gains: ClassVar[type] = ImpedanceGains
     #: whether the controller uses the scenario's contact-force estimator
     uses_estimator: ClassVar[bool] = True
+    #: the spaces the controller's law is written for (a plug-in for one space says so here)
+    spaces: ClassVar[tuple] = ("planar", "spatial")
     #: the compiled engine's twin of this law ("ic", "oic", "mic"), declared by the class itself, or None: a subclass,
     #: which may change any law, and a plug-in run on the Python engine (:meth:`engine_spec`)
     engine_kind: ClassVar[str | None] = None
 
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
         self.scenario = scenario
-        self.gains, (self.M_d, self.K_d, self.K_p) = resolve_gains(self, scenario, gains, source=source, rows=3)
-        self.robot = robot_model or RobotModel(scenario)
+        self.space = space = scenario.geometry
+        self.orientation = orientation_of(scenario)
+        self.gains, (self.M_d, self.K_d, self.K_p) = resolve_gains(self, scenario, gains, source=source)
+        self.robot = robot_model or RobotModel(scenario, source=source)
         self.object = object_model or ObjectModel(scenario)
         self.period = scenario.simulation.control_period
-        self.estimator = make_estimator(scenario.estimator, self.period)
+        self.estimator = make_estimator(scenario.estimator, self.period, dim=space.pose_size,
+                                        rotation=self.orientation.name == "rotation_vector")
         self.trajectory = make_trajectory(scenario.trajectory)
         self.grasps = scenario.grasp_of_arm
         self.grasp_types = [g.type for g in self.grasps]
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in self.grasps], float)
         self.F_o = np.asarray(scenario.external_wrench, float)
-        # rows of each end-effector's controlled coordinates: force-only
-        # grasps control the position, rigid grasps position and angle
-        self.ee_rows = [TASK_ROWS if t == "rigid" else LINEAR_ROWS for t in self.grasp_types]
+        # each end-effector's controlled components of its pose: the position, and the orientation for a weld or
+        # where the arm has a joint for every pose coordinate (a 3-D arm's wrist must be told what to do)
+        P, d = space.pose_size, space.dim
+        joints = [len(a) for a in self.robot.layout.arms]
+        self.ee_rows = [list(range(P)) if t == "rigid" or joints[i] >= P else list(range(d)) for i, t in enumerate(self.grasp_types)]
         self.offsets = None
+        self.R_rel = None
         self.base_hold = None
+        self._task_layout()
 
     # ------------------------------------------------------------------
     @property
@@ -278,17 +351,32 @@ class Controller:
     def initial_state(self, measurement):
         """Controller state before the first sample, shape (state_size,).
 
-        Also fixes the task's grasp offsets (RCC rest offset, rigid-grasp
-        angles) and the base pose to hold, from this first measurement.
+        Also fixes the task's grasp offsets (RCC rest offset; each
+        end-effector's orientation relative to the object) and the base pose
+        to hold, from this first measurement.
         """
         m = measurement
-        self.robot.update(m.q, m.v)
-        ee = self.robot.ee_terms()[0]
-        self.offsets = grasp_offsets(self.scenario, ee, m.x)
-        desired = self.scenario.base.desired_pose
-        self.base_hold = np.asarray(desired, float) if desired is not None and self.robot.base_moves else m.q[self.robot.layout.base].copy()
-        self._task_layout()
-        return self.estimator.initial_state(m.x, m.xd) if self.uses_estimator else np.zeros(0)
+        rob = self.robot
+        rob.update(m.q, m.v)
+        if self.space.rotation_size == 1:
+            ee = rob.ee_terms()[0]
+            self.offsets = grasp_offsets(self.scenario, ee, m.x)
+            for a, rows in enumerate(self.ee_rows):  # a pivoted wrist that is controlled: its initial angle relative to the object
+                if len(rows) == 3 and self.grasp_types[a] != "rigid":
+                    self.offsets[a, 2] = ee[a, 2] - m.x[2]
+        else:
+            R_obj = rpy_matrix(m.x[3:])
+            self.R_rel = [R_obj.T @ R for R in rob.ee_rotations()]
+        if rob.base_moves:
+            desired = self.scenario.base.desired_pose
+            if desired is not None:
+                self.base_hold = self._pose_coordinates(np.asarray(desired, float))
+            else:
+                Mb = rob.base_terms()[0]
+                self.base_hold = self._frame_coordinates(Mb.translation, Mb.rotation)
+        if not self.uses_estimator:
+            return np.zeros(0)
+        return self.estimator.initial_state(*self._estimator_sample(m))
 
     def step(self, t, measurement, state):
         """One control sample.
@@ -300,19 +388,24 @@ class Controller:
             torques), before actuator limits.
         state : ndarray, shape (state_size,)
         info : dict
-            At least ``"contact_force_estimate"`` (shape (3,)).
+            At least ``"contact_force_estimate"`` (shape (pose_size,); NaN
+            for a law without one).
         """
         raise NotImplementedError
 
     # -- the compiled engine's view ---------------------------------------
     def engine_unsupported(self):
         """Why the compiled engine has no twin of this controller ("" when it has): see :attr:`engine_kind`."""
+        if self.space.name != "planar":
+            return "it runs planar scenarios only"
         if type(self).__dict__.get("engine_kind") is None:
             return f"it runs the built-in ic, oic and mic only, not {type(self).__module__}:{type(self).__qualname__}"
         if type(self.robot) is not RobotModel or type(self.object) is not ObjectModel:
             return "it runs the built-in robot and object models only"
         if self.uses_estimator and self.estimator.engine_spec() is None:
             return f"it runs the built-in estimators only, not {type(self.estimator).__qualname__}"
+        if self._wrench_rows is not None or self._ufc_mask is not None or self._not_square:
+            return "it runs end-effectors that control what their grasp passes only (not a pivoted wrist with a joint to spare)"
         return ""
 
     def engine_spec(self, x0):
@@ -331,7 +424,7 @@ class Controller:
         if self.uses_estimator:
             estimator = self.estimator.engine_spec()
         object_level = kind != "ic"
-        k = sum(3 if t == "rigid" else 2 for t in self.grasp_types)
+        k = sum(self.space.grasp_size(t) for t in self.grasp_types)
         F_int = getattr(self, "_F_int", None)
         rob = self.robot
         return {
@@ -359,11 +452,32 @@ class Controller:
         return {"x_des": x, "xd_des": xd, "xdd_des": xdd, "xt_des": np.ascontiguousarray(p), "vt_des": np.ascontiguousarray(v),
                 "at_des": np.ascontiguousarray(a)}
 
-    # -- shared pieces --------------------------------------------------
+    # -- the object ---------------------------------------------------------
     def object_errors(self, t, m):
-        """Desired object motion and the errors e = x_des - x, ed (Eq. 8)."""
+        """Desired object motion and the errors e = x_des - x, ed in the pose's coordinates (Eq. 8)."""
         x_des, xd_des, xdd_des = self._desired_object(t)
         return x_des, xd_des, xdd_des, x_des - m.x, xd_des - m.xd
+
+    def object_rotation(self, m):
+        """The measured object's rotation matrix R and angular velocity omega (3-D; Eq. 10)."""
+        return rpy_matrix(m.x[3:]), euler_rate_matrix(m.x[3:]) @ m.xd[3:]
+
+    def _estimator_sample(self, m):
+        """What the estimator differences: the pose and its rate, or (rotation vector) (x_G, R) and (v, omega)."""
+        if self.orientation.name == "rotation_vector":
+            R, omega = self.object_rotation(m)
+            return np.concatenate([m.x[:3], R.ravel()]), np.concatenate([m.xd[:3], omega])
+        return m.x, m.xd
+
+    def _pose_coordinates(self, pose):
+        """A pose of the scenario's coordinates (x, theta or x, roll, pitch, yaw) in x~'s: position, then orientation."""
+        if self.space.rotation_size == 1:
+            return np.array(pose, float)
+        return np.concatenate([pose[:3], self.orientation.coordinates(rpy_matrix(pose[3:]))])
+
+    def _frame_coordinates(self, position, R):
+        """A frame's placement in x~'s coordinates: position, then the orientation's coordinates."""
+        return np.concatenate([np.asarray(position, float)[:self.space.dim], self.orientation.coordinates(R)])
 
     # -- the desired motion at the sample times, tabulated once -----------
     # A cache, not an approximation: the tables hold the numbers that
@@ -401,7 +515,7 @@ class Controller:
         return self.trajectory(t)
 
     def _desired_ee_rows(self, x_des, xd_des, xdd_des):
-        """``desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)``, from the sample table
+        """``desired_ee_motion(x_des, xd_des, xdd_des, grasp_points, offsets)`` (the plane), from the sample table
         when the arguments are the row of the last :meth:`_desired_object` (read-only views then)."""
         tab = getattr(self, "_table", None)
         k = getattr(self, "_table_k", None)
@@ -419,44 +533,74 @@ class Controller:
                 return ee["p"][k], ee["v"][k], ee["a"][k]
         return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
 
-    def contact_estimate(self, m, state, G):
-        """Fc_hat (Eq. 13-14) and the new estimator state."""
-        Fe = np.concatenate(m.grasp_forces)
-        return self.estimator.estimate(
-            state, x=m.x, xd=m.xd, M=self.object.mass_matrix(m.x), F_omega=self.object.nonlinear_terms(m.x, m.xd),
-            F_o=self.F_o, G_Fe=G @ Fe, true_force=m.true_contact_force)
-
     def desired_ee(self, x_des, xd_des, xdd_des):
-        """Desired (p, v, a) of every end-effector, each shape (n_arms, 3)."""
-        return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
+        """Desired (p, v, a) of every end-effector, each shape (n_arms, pose_size), in x~'s coordinates.
 
+        Position, then orientation (the representation's coordinates of the
+        object's desired orientation, with the grasp's offset in the plane);
+        rates and accelerations (v, omega) and (a, alpha): the rigid-grasp
+        kinematics of docs/control-laws.md, "Desired EE motion".
+        """
+        if self.space.rotation_size == 1:
+            return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
+        motion = object_motion(x_des, xd_des, xdd_des)
+        n = len(self.grasp_points)
+        p, v, a = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+        rot = self.orientation.coordinates(motion[1])
+        for i, r0 in enumerate(self.grasp_points):
+            pi, _, vi, wi, ai, ali = point_motion(motion, r0)
+            p[i, :3], p[i, 3:], v[i, :3], v[i, 3:], a[i, :3], a[i, 3:] = pi, rot, vi, wi, ai, ali
+        return p, v, a
+
+    # -- task space -----------------------------------------------------
     def _task_layout(self):
         """Constant index maps of the system-level coordinates x~ (Eq. 3).
 
         Blocks: the base pose (when actuated), then each end-effector's
-        controlled coordinates (x, y; plus phi for a rigid grasp). Sets the
-        block-diagonal impedance diagonals and U_fc's selection of Fc_hat.
+        controlled coordinates (:attr:`ee_rows`). Sets the block-diagonal
+        impedance diagonals, U_fc's selection of Fc_hat (Eq. 18: the full
+        wrench for the base and welds, its force part for force-only
+        grasps), the rows holding orientations, and where each arm's F_e
+        goes.
         """
-        rob = self.robot
+        rob, space = self.robot, self.space
+        P, d = space.pose_size, space.dim
         # free-floating: the base is not controlled; the arms' joints act
         # through the generalised Jacobian (see task_acceleration_to_command)
         self._floating = rob.base_moves and not rob.base_actuated
-        ee_index, coord = [], []
+        base_coord = list(range(P)) if rob.base_actuated else []
+        self._n_base_rows = n_base = len(base_coord)
+        bodies = [TaskBody("the base", slice(0, P), slice(d, P))] if n_base else []
+        ee_index, coord, contact, wrench_rows = [], list(base_coord), [1.0] * n_base, []
         for a, rows in enumerate(self.ee_rows):
-            k = len(rows)
-            ee_index += [3 * a + c for c in range(k)]
-            coord += list(range(k))
-        base_coord = [0, 1, 2] if rob.base_actuated else []
-        coord = np.array(base_coord + coord)
+            start = len(coord)
+            ee_index += [P * a + c for c in rows]
+            coord += rows
+            passed = space.grasp_size(self.grasp_types[a])
+            contact += [1.0 if c < passed else 0.0 for c in rows]
+            wrench_rows += [start - n_base + j for j in range(passed)]
+            bodies.append(TaskBody(f"end-effector {a + 1}", slice(start, len(coord)), slice(start + d, len(coord))))
+        coord = np.array(coord, dtype=int)
         self._ee_index = np.array(ee_index, dtype=int)
-        self._n_base_rows = len(base_coord)
+        self.bodies = tuple(bodies)
         # one impedance block per body (Eq. 18), U_fc puts Fc_hat's matching component in each row
         self._md_t, self._kd_t, self._kp_t = self.M_d[coord], self.K_d[coord], self.K_p[coord]
         self._ufc_index = coord
-        # rows holding an end-effector angle phi (read from a rotation matrix,
-        # so in (-pi, pi]): their errors are wrapped; base and object angles
-        # are joint coordinates and need no wrapping
-        self._angle_rows = np.array([i for i, c in enumerate(coord) if c == 2 and i >= self._n_base_rows], dtype=int)
+        # (None: every row takes its component, as in the plane)
+        self._ufc_mask = None if all(contact) else np.array(contact)
+        # where each component of the stacked F_e goes among the end-effector rows (None: in order, one for one)
+        n_ee = len(coord) - n_base
+        self._wrench_rows = None if wrench_rows == list(range(n_ee)) else np.array(wrench_rows, dtype=int)
+        # rows holding an orientation (read from a rotation matrix): their errors are the representation's (wrapped)
+        self._angle_rows = np.array([i for i, c in enumerate(coord) if c >= d], dtype=int)
+        n_act = rob.n - (P if self._floating else 0)
+        self._not_square = ""  # (raised where J_C is first used: a law that does not use it runs on any arm)
+        if len(coord) != n_act:
+            what = f"{rob.n_arms} arm{'s' if rob.n_arms != 1 else ''}" + (" and the base" if rob.base_actuated else "")
+            self._not_square = (
+                f"{self.name}: J_C is {len(coord)}x{n_act}, not square: the grasps control {len(coord)} coordinates ({what}) "
+                f"but the robot has {n_act} actuated coordinates"
+                + ("; 3-D task-space control needs 6-joint arms" if space.rotation_size == 3 else ""))
 
     def task_jacobian(self, t, q):
         """Controlled coordinates x~, J_C and Jdot_C qdot (Eq. 3-4). Requires ``robot.update``.
@@ -464,7 +608,9 @@ class Controller:
         Returns
         -------
         x : ndarray, shape (n,)
+            Each body's position and orientation coordinates (see the class notes).
         J : ndarray, shape (n, n)
+            Rows (v, omega) of each controlled body (world frame).
         Jdv : ndarray, shape (n,)
 
         Raises
@@ -472,21 +618,20 @@ class Controller:
         ControllerError
             If J_C is not square (see :meth:`solve_task` for singular).
         """
+        if self._not_square:
+            raise ControllerError(self._not_square)
         rob = self.robot
         poses, J_all, bias_all = rob.ee_terms()
+        if self.space.rotation_size != 1:  # each end-effector's orientation relative to the object at t = 0
+            for a, R in enumerate(rob.ee_rotations()):
+                poses[a, 3:] = self.orientation.coordinates(R @ self.R_rel[a].T)
         idx = self._ee_index
         x, J, Jdv = poses.ravel().take(idx), J_all.take(idx, 0), bias_all.take(idx)
         if self._n_base_rows:
-            Jb = np.zeros((3, rob.n))
-            Jb[np.arange(3), rob.layout.base] = 1.0
-            x = np.concatenate([q[rob.layout.base], x])
+            Mb, Jb, bb = rob.base_terms()
+            x = np.concatenate([self._frame_coordinates(Mb.translation, Mb.rotation), x])
             J = np.vstack([Jb, J])
-            Jdv = np.concatenate([np.zeros(3), Jdv])
-        n_act = J.shape[1] - (3 if self._floating else 0)
-        if J.shape[0] != n_act:
-            raise ControllerError(
-                f"{self.name}: J_C is {J.shape[0]}x{n_act}, not square: the grasps control {J.shape[0]} "
-                f"coordinates but the robot has {n_act} actuated coordinates")
+            Jdv = np.concatenate([bb, Jdv])
         return x, J, Jdv
 
     def solve_task(self, t, J, rhs):
@@ -503,28 +648,87 @@ class Controller:
         return x
 
     def task_error(self, x_des_t, x_t):
-        """e~ = x~_des - x~, with end-effector angle rows wrapped to (-pi, pi]."""
+        """e~ = x~_des - x~, each orientation block the representation's error (the plane, Euler angles: wrapped to [-pi, pi);
+        the rotation vector: log(R_des R^T))."""
         e = x_des_t - x_t
-        if len(self._angle_rows):
-            e[self._angle_rows] = wrap_angle(e[self._angle_rows])
+        rows = self._angle_rows
+        if len(rows):
+            orientation = self.orientation
+            if orientation.name == "rotation_vector":
+                for body in self.bodies:
+                    r = body.rotation
+                    e[r] = orientation.error(x_des_t[r], x_t[r])
+            else:
+                e[rows] = wrap_angle(e[rows])
         return e
+
+    def task_impedance(self, t, x_des_t, v_des_t, a_des_t, x_t, v_t, F_t, bodies=None):
+        """The accelerations (a, alpha) of x~'s rows that give each body the target impedance (Eq. 8, 18).
+
+        M_d (e~'' ) + K_d e~' + K_p e~ + F~ = 0 in the representation's
+        coordinates, i.e. a = a~_des + M_d^-1 (K_d ed~ + K_p e~ + F~) in the
+        plane and with the rotation vector (rates are omega); with Euler
+        angles the orientation rows act on the angles' rates and the result
+        is turned into alpha (Eq. 10). ``F_t`` is the wrench term in those
+        coordinates (:meth:`task_generalised`); ``bodies`` limits the Euler
+        conversion (and its singularity check) to these :attr:`bodies`
+        (default: all).
+
+        Raises
+        ------
+        NumericalError
+            Euler angles: where S(delta) of a body (or of its desired
+            orientation) is singular.
+        """
+        e = self.task_error(x_des_t, x_t)
+        md, kd, kp = self._md_t, self._kd_t, self._kp_t
+        a = a_des_t + (kd * (v_des_t - v_t) + kp * e + F_t) / md
+        orientation = self.orientation
+        if orientation.uses_rates:
+            for body in self.bodies if bodies is None else bodies:
+                r = body.rotation
+                delta, delta_d = x_t[r], x_des_t[r]
+                orientation.check(delta, body.name, self.name, t)
+                orientation.check(delta_d, f"{body.name}'s desired orientation", self.name, t)
+                rate, rate_d = orientation.rates(delta, v_t[r]), orientation.rates(delta_d, v_des_t[r])
+                acc_d = orientation.coordinate_acceleration(delta_d, rate_d, a_des_t[r])
+                acc = acc_d + (kd[r] * (rate_d - rate) + kp[r] * e[r] + F_t[r]) / md[r]
+                a[r] = orientation.angular_acceleration(delta, rate, acc)
+        return a
+
+    def task_generalised(self, F_t, x_t):
+        """A wrench in x~'s rows (``task_wrench``) in the representation's coordinates: (f, S^T n) per body for Euler
+        angles (S of the body's own angles), unchanged otherwise."""
+        if not self.orientation.uses_rates:
+            return F_t
+        F = np.array(F_t, float)
+        for body in self.bodies:
+            r = body.rotation
+            F[r] = self.orientation.rate_matrix(x_t[r]).T @ F_t[r]
+        return F
 
     def task_desired(self, x_des, xd_des, xdd_des):
         """x~_des, its rate and acceleration (base: hold its initial pose), each shape (n,)."""
-        p, v, a = self._desired_ee_rows(x_des, xd_des, xdd_des)
+        if self.space.rotation_size == 1:
+            p, v, a = self._desired_ee_rows(x_des, xd_des, xdd_des)
+        else:
+            p, v, a = self.desired_ee(x_des, xd_des, xdd_des)
         idx = self._ee_index
         p, v, a = p.ravel().take(idx), v.ravel().take(idx), a.ravel().take(idx)
         if self._n_base_rows:
-            z = np.zeros(3)
+            z = np.zeros(self._n_base_rows)
             return np.concatenate([self.base_hold, p]), np.concatenate([z, v]), np.concatenate([z, a])
         return p, v, a
 
     def task_desired_table(self, x_des, xd_des, xdd_des):
-        """:meth:`task_desired` at many samples at once: inputs shape (N, 3), outputs shape (N, n) each.
+        """:meth:`task_desired` at many samples at once: inputs shape (N, pose_size), outputs shape (N, n) each.
 
         Row k holds the numbers :meth:`task_desired` gives for row k of the
-        inputs (the same table :meth:`_desired_ee_rows` reads).
+        inputs (in the plane, the same table :meth:`_desired_ee_rows` reads).
         """
+        if self.space.rotation_size != 1:
+            rows = [self.task_desired(x, xd, xdd) for x, xd, xdd in zip(x_des, xd_des, xdd_des)]
+            return tuple(np.array([r[i] for r in rows]) for i in range(3))
         p, v, a = desired_ee_motion_table(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
         N, idx = len(x_des), self._ee_index
         p, v, a = (arr.reshape(N, -1)[:, idx] for arr in (p, v, a))
@@ -536,15 +740,47 @@ class Controller:
     def task_wrench(self, per_arm):
         """Stack per-arm wrenches into the rows of x~ (zeros in the base rows).
 
-        ``per_arm[i]`` has the size of arm i's controlled coordinates (2 for
-        force-only grasps, 3 for rigid grasps), as F_e and F_e,req do.
+        ``per_arm`` is a list of each arm's wrench, with the components its
+        grasp passes (the force, and for a weld the moment, as F_e and
+        F_e,req have them), or one stacked vector of all of them. A 3-D
+        force-only grasp's end-effector also controls its orientation: those
+        rows get zero.
         """
         stacked = np.concatenate(per_arm)
+        if self._wrench_rows is not None:
+            out = np.zeros(len(self._ufc_index) - self._n_base_rows)
+            out[self._wrench_rows] = stacked
+            stacked = out
         if self._n_base_rows:
             return np.concatenate([np.zeros(self._n_base_rows), stacked])
         return stacked
 
-    def task_acceleration_to_command(self, t, J, Jdv, a_task, wrench_task, m):
+    def task_contact(self, F):
+        """U_fc F (Eq. 18): a wrench of the object (or its generalised form) put into every row of x~ whose component the
+        body's grasp passes (all rows of the base and of welds)."""
+        out = F.take(self._ufc_index)
+        if self._ufc_mask is not None:
+            out = out * self._ufc_mask
+        return out
+
+    def grasp_point_accelerations(self, m, acc):
+        """(a, alpha) of every grasp point when the object accelerates with ``acc`` = (a_G, alpha), at its measured
+        rotation and rate: a_i = a_G + alpha x r_i + omega x (omega x r_i), each shape (n_arms, pose_size)."""
+        n, P, d = len(self.grasp_points), self.space.pose_size, self.space.dim
+        out = np.empty((n, P))
+        if self.space.rotation_size == 1:
+            _, _, a_pts = rigid_point_motion(m.x[2], m.xd[2], acc[2], self.grasp_points)
+            out[:, :2] = acc[:2] + a_pts
+            out[:, 2] = acc[2]
+            return out
+        R, omega = self.object_rotation(m)
+        for i, r0 in enumerate(self.grasp_points):
+            r = R @ r0
+            out[i, :d] = acc[:d] + cross(acc[d:], r) + cross(omega, cross(omega, r))
+            out[i, d:] = acc[d:]
+        return out
+
+    def task_acceleration_to_command(self, t, J, Jdv, a_task, wrench_task, m=None):
         """The command that gives x~ the acceleration ``a_task`` while the end-effectors apply ``wrench_task``.
 
         Fixed or actuated base (Eq. 5b): Q = J_C^T (Ht a~ + Ct + wrench), and
@@ -563,18 +799,56 @@ class Controller:
         if not self._floating:
             Q = rob.H @ self.solve_task(t, J, a_task - Jdv) + rob.C + J.T @ wrench_task
             return self.actuated(Q)
-        return free_floating_command(self, t, rob.H, rob.C, J, rob.layout.base, rob.layout.robot[3:], a_task - Jdv, wrench_task)
+        nb = len(rob.layout.base)
+        return free_floating_command(self, t, rob.H, rob.C, J, np.arange(nb), np.arange(nb, rob.n), a_task - Jdv, wrench_task)
 
     def actuated(self, Q):
-        """Select the commanded coordinates from a full robot generalised force."""
-        L = self.robot.layout
-        if self.robot.base_actuated:
+        """The command from a full robot generalised force: the joints' torques, after an actuated base's wrench.
+
+        An actuated base is commanded by a wrench at its frame: Q_b = J_bb^T
+        (f, n), J_bb the base frame's Jacobian in the base's coordinates (the
+        identity in the plane, whose base coordinates are the frame's pose).
+        """
+        rob = self.robot
+        nb = len(rob.layout.base)
+        if not rob.base_actuated:
+            return Q[nb:]
+        if self.space.rotation_size == 1:
             return Q
-        return Q[len(L.base):]
+        Jbb = rob.base_terms()[1][:, :nb]
+        return np.concatenate([np.linalg.solve(Jbb.T, Q[:nb]), Q[nb:]])
+
+
+class ObjectLevel(NamedTuple):
+    """What the object level (Eq. 9-15) gives the system level.
+
+    Attributes
+    ----------
+    desired : tuple of ndarray
+        (x_des, xd_des, xdd_des), each shape (pose_size,).
+    acceleration : ndarray, shape (pose_size,)
+        The object's commanded (a_G, alpha).
+    contact_force_estimate : ndarray, shape (pose_size,)
+        Fc_hat, the contact wrench about the CM (world frame).
+    contact_term : ndarray, shape (pose_size,)
+        Fc_hat in the representation's coordinates, the term U_fc stacks
+        into the system level (Eq. 18): Fc_hat itself, or (f, S^T n) with
+        Euler angles.
+    F_e_req : ndarray, shape (sum k_i,)
+    state : ndarray
+        The estimator's new state.
+    """
+
+    desired: tuple
+    acceleration: np.ndarray
+    contact_force_estimate: np.ndarray
+    contact_term: np.ndarray
+    F_e_req: np.ndarray
+    state: np.ndarray
 
 
 class ObjectLevelController(Controller):
-    """A controller with the object level shared by OIC and MIC (Eq. 11-15).
+    """A controller with the object level shared by OIC and MIC (Eq. 9-15).
 
     ``Gains`` must derive from :class:`ObjectLevelGains`; their W and F_int
     are checked against the grasps at construction.
@@ -584,45 +858,103 @@ class ObjectLevelController(Controller):
 
     def __init__(self, scenario, **kwargs):
         super().__init__(scenario, **kwargs)
-        k = sum(3 if t == "rigid" else 2 for t in self.grasp_types)
+        k = sum(self.space.grasp_size(t) for t in self.grasp_types)
         source = kwargs.get("source") or scenario.name
         for name in ("W", "F_int"):
             value = getattr(self.gains, name)
             if value is not None and (np.ndim(value) != 1 or len(value) != k):
                 got = f"{len(value)}" if np.ndim(value) == 1 else f"the single number {value!r}"
-                raise ScenarioError(f"must be a list of {k} numbers (one per end-effector force component), got {got}",
+                raise ScenarioError(f"must be a list of {k} numbers (one per end-effector force or moment component), got {got}",
                                     source=source, field=f"controllers.{self.name}.{name}")
         self._W = np.asarray(self.gains.W, float) if self.gains.W is not None else np.ones(k)
         F_int = self.gains.F_int
         # a zero internal force adds nothing (Eq. 15): skip its projection
         self._F_int = np.asarray(F_int, float) if F_int is not None and any(F_int) else None
 
+    def grasp_matrix(self, m):
+        """G (Eq. 7) at the measured object pose, shape (pose_size, sum k_i)."""
+        if self.space.rotation_size == 1:
+            return grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
+        return grasp_matrix(rpy_matrix(m.x[3:]), self.grasp_points, self.grasp_types, self.space)
+
+    def initial_state(self, m):
+        """As :meth:`Controller.initial_state`, after checking that the grasps can move the object in every direction.
+
+        Raises
+        ------
+        ControllerError
+            When the grasp matrix's rank is below the pose's size (e.g. two
+            pivots in 3-D: no moment about the line through them).
+        """
+        G = self.grasp_matrix(m)
+        rank = int(np.linalg.matrix_rank(G))
+        if rank < self.space.pose_size:
+            raise ControllerError(f"{self.name}: the grasp matrix has rank {rank}, not {self.space.pose_size}: these grasps "
+                                  f"({', '.join(self.grasp_types)}) cannot apply every wrench to the object (force-only grasps "
+                                  "all on one point, or in 3-D on one line, cannot turn it about it); weld a grasp or move one "
+                                  "off that point or line")
+        return super().initial_state(m)
+
     def object_level(self, t, m, state):
-        """The object's commanded acceleration and the required end-effector forces.
+        """The object's commanded acceleration and the required end-effector forces (Eq. 9-15).
 
         a_cmd = xdd_des + M_d^-1 (K_d ed + K_p e + Fc_hat), and (Eq. 11, 15)
         F_e,req = G# [M a_cmd + F_omega - (Fc_hat + F_o)] + (1 - G# G) F_int,
         which is Eq. 11's G# {M M_d^-1 (M_d xdd_des + K_d ed + K_p e + Fc_hat)
         + F_omega - (Fc_hat + F_o)} written with a_cmd.
 
+        The impedance acts on the pose's coordinates: (x_G, theta) in the
+        plane; with Euler angles on (x_G, delta), Eq. 7 written in them
+        (M_delta = T^T M T and generalised forces T^T F, T = diag(1, S)) and
+        the estimate the generalised force; with the rotation vector on
+        (x_G, log(R_des R^T)) and the estimate the wrench (the rotation's
+        finite difference taken on SO(3)).
+
         Returns
         -------
-        desired : tuple of ndarray
-            (x_des, xd_des, xdd_des), each shape (3,).
-        a_cmd : ndarray, shape (3,)
-        Fc_hat : ndarray, shape (3,)
-        F_e_req : ndarray, shape (sum k_i,)
-        state : ndarray
-            The estimator's new state.
+        ObjectLevel
         """
-        x_des, xd_des, xdd_des, e, ed = self.object_errors(t, m)
-        G = grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
-        Fc_hat, state = self.contact_estimate(m, state, G)
-        a_cmd = xdd_des + (self.K_d * ed + self.K_p * e + Fc_hat) / self.M_d
-        M = self.object.mass_matrix(m.x)
-        F_w = self.object.nonlinear_terms(m.x, m.xd)
+        x, xd = m.x, m.xd
+        G = self.grasp_matrix(m)
+        G_Fe = G @ np.concatenate(m.grasp_forces)
+        M = self.object.mass_matrix(x)
+        F_w = self.object.nonlinear_terms(x, xd)
+        orientation = self.orientation
+        if orientation.name == "rotation_vector":
+            x_des, xd_des, xdd_des = self.trajectory(t)
+            xs, xds = self._estimator_sample(m)
+            Fc_hat, state = self.estimator.estimate(state, x=xs, xd=xds, M=M, F_omega=F_w, F_o=self.F_o, G_Fe=G_Fe,
+                                                    true_force=np.asarray(m.true_contact_force, float))
+            Fc_gen = Fc_hat
+            R, omega = xs[3:].reshape(3, 3), xds[3:]
+            des = object_motion(x_des, xd_des, xdd_des)
+            e = np.concatenate([des[0] - x[:3], orientation.matrix_error(des[1], R)])
+            ed = np.concatenate([des[2] - xd[:3], des[3] - omega])
+            acc = np.concatenate([des[4], des[5]]) + (self.K_d * ed + self.K_p * e + Fc_hat) / self.M_d
+        elif orientation.uses_rates:  # Euler angles: Eq. 7 in (x_G, delta)
+            x_des, xd_des, xdd_des = self.trajectory(t)
+            delta, rate = x[3:], xd[3:]
+            orientation.check(delta, "the object", self.name, t)
+            S = orientation.rate_matrix(delta)
+            Sdot_rate = euler_rate_matrix_dot(delta, rate) @ rate
+            T = np.eye(6)
+            T[3:, 3:] = S
+            M_gen = T.T @ M @ T
+            F_w_gen = T.T @ (F_w + M @ np.concatenate([np.zeros(3), Sdot_rate]))
+            Fc_gen, state = self.estimator.estimate(state, x=x, xd=xd, M=M_gen, F_omega=F_w_gen, F_o=T.T @ self.F_o,
+                                                    G_Fe=T.T @ G_Fe, true_force=T.T @ np.asarray(m.true_contact_force, float))
+            e, ed = x_des - x, xd_des - xd
+            a_gen = xdd_des + (self.K_d * ed + self.K_p * e + Fc_gen) / self.M_d
+            acc = np.concatenate([a_gen[:3], S @ a_gen[3:] + Sdot_rate])
+            Fc_hat = np.concatenate([Fc_gen[:3], np.linalg.solve(S.T, Fc_gen[3:])])
+        else:  # the plane: theta' = omega, S = 1
+            x_des, xd_des, xdd_des, e, ed = self.object_errors(t, m)
+            Fc_hat, state = self.estimator.estimate(state, x=x, xd=xd, M=M, F_omega=F_w, F_o=self.F_o, G_Fe=G_Fe,
+                                                    true_force=m.true_contact_force)
+            Fc_gen = Fc_hat
+            acc = xdd_des + (self.K_d * ed + self.K_p * e + Fc_hat) / self.M_d
         G_pinv = weighted_pseudoinverse(G, self._W)
-        F_e_req = G_pinv @ (M @ a_cmd + F_w - (Fc_hat + self.F_o))
+        F_e_req = G_pinv @ (M @ acc + F_w - (Fc_hat + self.F_o))  # Eq. 11 (Eq. 9 solved, minimum norm)
         if self._F_int is not None:  # Eq. 15
             F_e_req = F_e_req + self._F_int - G_pinv @ (G @ self._F_int)
-        return (x_des, xd_des, xdd_des), a_cmd, Fc_hat, F_e_req, state
+        return ObjectLevel((x_des, xd_des, xdd_des), acc, Fc_hat, Fc_gen, F_e_req, state)

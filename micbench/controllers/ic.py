@@ -29,6 +29,9 @@ class ImpedanceController(Controller):
     and no contact estimate: the object's inertia acts as a disturbance, so
     ``contact_force_estimate`` is reported as NaN.
 
+    In 3-D the same law runs in the representation's coordinates (with
+    Euler angles the moment enters as S^T n of the end-effector's angles).
+
     For a rigid grasp, translation only and n equal arms, summing the
     end-effector laws gives (n M_d + m) edd + n K_d ed + n K_p e = m xdd_des - F_c:
     under a constant desired acceleration a the steady error is m a / (n K_p),
@@ -40,18 +43,13 @@ class ImpedanceController(Controller):
     summary = "Standard impedance control at each end-effector (Hogan), no object model"
     Gains = ImpedanceGains
     uses_estimator = False
-    #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)
-    spatial_form = "micbench.controllers.spatial:SpatialIC"
 
     def step(self, t, m, state):
         x_des, xd_des, xdd_des = self._desired_object(t)  # self.trajectory(t), tabulated at the sample times
-        rob = self.robot
-        rob.update(m.q, m.v)
+        self.robot.update(m.q, m.v)
         x_t, J, Jdv = self.task_jacobian(t, m.q)
         xt_des, vt_des, at_des = self.task_desired(x_des, xd_des, xdd_des)
         F_ext = self.task_wrench([-np.asarray(f, float) for f in m.grasp_forces])
-        e_t = self.task_error(xt_des, x_t)
-        ed_t = vt_des - J @ m.v
-        a_t = at_des + (self._kd_t * ed_t + self._kp_t * e_t + F_ext) / self._md_t
+        a_t = self.task_impedance(t, xt_des, vt_des, at_des, x_t, J @ m.v, self.task_generalised(F_ext, x_t))
         u = self.task_acceleration_to_command(t, J, Jdv, a_t, -F_ext, m)
-        return u, state, {"contact_force_estimate": np.full(3, np.nan)}
+        return u, state, {"contact_force_estimate": np.full(self.space.pose_size, np.nan)}

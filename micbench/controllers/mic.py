@@ -43,28 +43,29 @@ class MultipleImpedanceController(ObjectLevelController):
     The contact estimate Fc_hat comes from the scenario's estimator
     (Eq. 13-14 by default). Eq. 19 uses the rate of e~ (the paper prints
     e-dot; it means the system-level error rate).
+
+    In 3-D the same law runs in the representation's coordinates
+    (:mod:`micbench.controllers.orientation`): with Euler angles the
+    impedance acts on each body's angles and their rates and U_fc stacks
+    the generalised contact force (f, S^T n); a pivoted end-effector's
+    orientation rows hold its orientation relative to the object with no
+    contact term.
     """
 
     name = "mic"
     engine_kind = "mic"  # the compiled engine runs this class (not its subclasses) itself
     summary = "Multiple Impedance Control: one impedance at object, end-effectors and base (Eqs. 8-19)"
     Gains = MICGains
-    #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)
-    spatial_form = "micbench.controllers.spatial:SpatialMIC"
 
     def step(self, t, m, state):
-        # Object level, Eq. 11-15
-        (x_des, xd_des, xdd_des), _, Fc_hat, F_e_req, state = self.object_level(t, m, state)
+        # Object level, Eq. 9-15
+        ol = self.object_level(t, m, state)
 
-        # System level, Eq. 18-19
-        rob = self.robot
-        rob.update(m.q, m.v)
+        # System level, Eq. 18-19: every controlled body gets the target impedance with U_fc Fc_hat
+        self.robot.update(m.q, m.v)
         x_t, J, Jdv = self.task_jacobian(t, m.q)
-        xt_des, vt_des, at_des = self.task_desired(x_des, xd_des, xdd_des)
-        md, kd, kp = self._md_t, self._kd_t, self._kp_t
-        e_t = self.task_error(xt_des, x_t)
-        ed_t = vt_des - J @ m.v
-        a_t = at_des + (kd * ed_t + kp * e_t + Fc_hat.take(self._ufc_index)) / md
+        xt_des, vt_des, at_des = self.task_desired(*ol.desired)
+        a_t = self.task_impedance(t, xt_des, vt_des, at_des, x_t, J @ m.v, self.task_contact(ol.contact_term))
         # Eq. 16: F_e,req in the end-effector rows, nothing in the base rows
-        u = self.task_acceleration_to_command(t, J, Jdv, a_t, self.task_wrench([F_e_req]), m)
-        return u, state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}
+        u = self.task_acceleration_to_command(t, J, Jdv, a_t, self.task_wrench([ol.F_e_req]), m)
+        return u, ol.state, {"contact_force_estimate": ol.contact_force_estimate, "F_e_req": ol.F_e_req}

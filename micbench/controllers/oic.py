@@ -8,7 +8,6 @@ import numpy as np
 
 from micbench.controllers.base import ObjectLevelController, ObjectLevelGains
 from micbench.controllers.registry import register
-from micbench.controllers.task import rigid_point_motion
 
 __all__ = ["OICGains", "ObjectImpedanceController"]
 
@@ -47,24 +46,20 @@ class ObjectImpedanceController(ObjectLevelController):
     engine_kind = "oic"  # the compiled engine runs this class (not its subclasses) itself
     summary = "Object Impedance Control (Schneider & Cannon): impedance at the object only"
     Gains = OICGains
-    #: the form used on spatial scenarios (:mod:`micbench.controllers.spatial`)
-    spatial_form = "micbench.controllers.spatial:SpatialOIC"
 
     def step(self, t, m, state):
-        _, a_cmd, Fc_hat, F_e_req, state = self.object_level(t, m, state)
+        ol = self.object_level(t, m, state)
 
-        rob = self.robot
-        rob.update(m.q, m.v)
+        self.robot.update(m.q, m.v)
         x_t, J, Jdv = self.task_jacobian(t, m.q)
         # end-effector accelerations implied by the commanded object motion (rigid-grasp kinematics)
-        _, _, a_pts = rigid_point_motion(m.x[2], m.xd[2], a_cmd[2], self.grasp_points)
-        a_ee = np.empty((len(a_pts), 3))
-        a_ee[:, :2] = a_cmd[:2] + a_pts
-        a_ee[:, 2] = a_cmd[2]
-        a_t = a_ee.ravel()[self._ee_index]
-        if self._n_base_rows:  # hold the base with the target impedance
-            base_e = self.base_hold - x_t[:3]
-            base_ed = -(J[:3] @ m.v)
-            a_t = np.concatenate([(self.K_d * base_ed + self.K_p * base_e) / self.M_d, a_t])
-        u = self.task_acceleration_to_command(t, J, Jdv, a_t, self.task_wrench([F_e_req]), m)
-        return u, state, {"contact_force_estimate": Fc_hat, "F_e_req": F_e_req}
+        a_t = self.grasp_point_accelerations(m, ol.acceleration).ravel().take(self._ee_index)
+        nb = self._n_base_rows
+        if nb:  # hold the base with the target impedance, no force term
+            x_des = x_t.copy()
+            x_des[:nb] = self.base_hold
+            zero = np.zeros(len(x_t))
+            a_base = self.task_impedance(t, x_des, zero, zero, x_t, J @ m.v, zero, bodies=self.bodies[:1])
+            a_t = np.concatenate([a_base[:nb], a_t])
+        u = self.task_acceleration_to_command(t, J, Jdv, a_t, self.task_wrench([ol.F_e_req]), m)
+        return u, ol.state, {"contact_force_estimate": ol.contact_force_estimate, "F_e_req": ol.F_e_req}

@@ -17,7 +17,6 @@ import sys
 from importlib import metadata
 
 from micbench.controllers.base import Controller
-from micbench.controllers.spatial import SpatialController
 from micbench.errors import PluginError, RegistrationError, one_line, shown
 from micbench.interrupts import plugin_raised
 
@@ -150,7 +149,7 @@ def _import_attribute(module, attr, name):
 
 def _check_controller_class(obj, name):
     """Refuse, before anything calls it, an object that is not a subclass of :class:`~micbench.controllers.base.Controller`."""
-    if not (isinstance(obj, type) and issubclass(obj, (Controller, SpatialController))):
+    if not (isinstance(obj, type) and issubclass(obj, Controller)):
         what = type(obj).__name__ if not isinstance(obj, type) else f"class {obj.__module__}.{obj.__qualname__}"
         raise RegistrationError(f"controller {shown(name)} is not a Controller subclass (it is a {what}); a controller "
                                 "derives from micbench.controllers.base.Controller")

@@ -1,22 +1,30 @@
 """The task: the object's desired motion and what it implies for each body.
 
-Shared by every controller and by the metrics, so that "desired" means the
+Shared by every controller and by the records, so that "desired" means the
 same thing everywhere (docs/control-laws.md, "Desired EE motion"):
 
-    p_Ei,des = x_G,des + R(theta_des) r_i^0 + d_i
+    p_Ei,des = x_G,des + R_des r_i^0 + d_i
     v_Ei,des = v_G,des + omega_des x r_i
     a_Ei,des = a_G,des + alpha_des x r_i + omega_des x (omega_des x r_i)
 
-with d_i a fixed offset (an RCC's rest offset d0; zero for pivot and rigid
-grasps) and, for rigid grasps, phi_Ei,des = theta_des + phi_i (the initial
-relative angle).
+with d_i a fixed offset (an RCC's rest offset d0, planar; zero for pivot
+and rigid grasps) and the end-effector's orientation the object's desired
+one composed with its initial relative orientation (in the plane
+phi_Ei,des = theta_des + phi_i).
+
+:func:`point_motion` is the general (3-D) form; :func:`rigid_point_motion`
+and :func:`desired_ee_motion` are the plane's in closed form, vectorised over
+the arms (a test holds the two together).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ExponentialTrajectory", "QuadraticTrajectory", "make_trajectory", "rigid_point_motion", "grasp_offsets", "desired_ee_motion"]
+from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, rpy_matrix
+
+__all__ = ["ExponentialTrajectory", "QuadraticTrajectory", "make_trajectory", "rigid_point_motion", "grasp_offsets", "desired_ee_motion",
+           "object_motion", "point_motion"]
 
 
 class ExponentialTrajectory:
@@ -75,7 +83,7 @@ def trajectory_table(traj, t):
     if hasattr(traj, "table"):
         return traj.table(t)
     rows = [traj(tk) for tk in t]
-    return tuple(np.array([np.asarray(r[i], float) for r in rows]).reshape(len(t), 3) for i in range(3))
+    return tuple(np.array([np.asarray(r[i], float) for r in rows]).reshape(len(t), -1) for i in range(3))
 
 
 def make_trajectory(spec):
@@ -85,6 +93,32 @@ def make_trajectory(spec):
     if spec.type == "quadratic":
         return QuadraticTrajectory(spec.start, spec.velocity, spec.acceleration)
     raise ValueError(f"unknown trajectory type {spec.type!r}")  # the loader rejects it first
+
+
+def object_motion(x, xd, xdd):
+    """A 3-D pose, its rate and acceleration (Euler angles, the scenario's coordinates) as a rigid body's motion.
+
+    Returns
+    -------
+    (p, R, v, omega, a, alpha)
+        Position, rotation matrix R(delta), linear velocity, angular
+        velocity omega = S(delta) delta' (Eq. 10), linear acceleration and
+        alpha = S delta'' + S' delta' (world frame).
+    """
+    delta, rate = x[3:], xd[3:]
+    S = euler_rate_matrix(delta)
+    omega = S @ rate
+    alpha = S @ xdd[3:] + euler_rate_matrix_dot(delta, rate) @ rate
+    return x[:3], rpy_matrix(delta), xd[:3], omega, xdd[:3], alpha
+
+
+def point_motion(motion, r0):
+    """The motion of a point fixed in a rigid body at r0 (body frame): (p + r, R, v + omega x r, omega,
+    a + alpha x r + omega x (omega x r), alpha), r = R r0; ``motion`` as :func:`object_motion` gives it."""
+    p, R, v, w, a, al = motion
+    r = R @ r0
+    wr = cross(w, r)
+    return p + r, R, v + wr, w, a + cross(al, r) + cross(w, wr), al
 
 
 def grasp_offsets(scenario, ee_poses, object_pose):

@@ -15,6 +15,7 @@
 // Pinocchio library, so it does not depend on the ABI of the installed `pin` wheel.
 
 #if __has_include(<pinocchio/multibody.hpp>)  // Pinocchio 4's layout
+#include <algorithm>
 #include <pinocchio/multibody.hpp>
 #else                                         // Pinocchio 3's
 #include <pinocchio/multibody/model.hpp>
@@ -717,6 +718,7 @@ struct Controller {
       }
       for (int b = 0; b < n_base_rows; ++b) {
         double base_e = base_hold(b) - x_t(b);
+        if (std::find(angle_rows.begin(), angle_rows.end(), b) != angle_rows.end()) base_e = wrap_angle(base_e);  // as task_error
         double base_ed = -(J.row(b) * v)(0);
         a_t(b) = (K_d(b) * base_ed + K_p(b) * base_e) / M_d(b);
       }

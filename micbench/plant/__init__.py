@@ -8,11 +8,10 @@ controllers build their own models of the robot and the object there too);
 arms, exact grasps).
 """
 
-from micbench.plant.model import Layout, ObjectModel, RobotModel, SpatialObjectModel, SpatialRobotModel, build_model
+from micbench.plant.model import Layout, ObjectModel, RobotModel, build_model
 from micbench.plant.plant import Plant, PlantEvaluation, PlantInterface
 
-__all__ = ["Plant", "PlantEvaluation", "PlantInterface", "Layout", "build_model", "RobotModel", "ObjectModel", "SpatialRobotModel",
-           "SpatialObjectModel", "make_plant"]
+__all__ = ["Plant", "PlantEvaluation", "PlantInterface", "Layout", "build_model", "RobotModel", "ObjectModel", "make_plant"]
 
 
 def make_plant(scenario, *, source=None):

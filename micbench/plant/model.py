@@ -36,7 +36,7 @@ import pinocchio as pin
 
 from micbench.errors import ScenarioError
 from micbench.plant.building import DHLink, add_dh_arm, add_urdf_arm, new_model
-from micbench.rotations import euler_rates
+from micbench.rotations import cross, euler_rate_matrix, euler_rates, rpy_matrix, rpy_of
 
 __all__ = [
     "TASK_ROWS",
@@ -46,8 +46,6 @@ __all__ = [
     "build_model",
     "RobotModel",
     "ObjectModel",
-    "SpatialRobotModel",
-    "SpatialObjectModel",
     "rotation",
     "wrap_angle",
     "gyroscopic_moment",
@@ -353,31 +351,39 @@ _wrap = wrap_angle
 
 
 class RobotModel:
-    """What a controller may know of the robot: its dynamics and kinematics.
+    """What a controller may know of the robot: its dynamics and kinematics, in the plane or in 3-D.
 
-    Built from a scenario (possibly a perturbed copy, for model error). Only
-    the robot (base and arms) is modelled; the object is :class:`ObjectModel`.
+    Built from a scenario (possibly the controllers' believed copy, for model
+    error). Only the robot (base and arms) is modelled; the object is
+    :class:`ObjectModel`.
 
     Parameters
     ----------
     scenario : Scenario
+    source : str, optional
+        Named in errors (a URDF arm's file).
 
     Notes
     -----
     Call :meth:`update` once per sample, then read the properties. ``H``,
     ``C`` and Jacobians are over the robot's own coordinates
-    (``layout.robot`` order: base pose, then each arm's joints).
+    (``layout.robot`` order: base pose if it moves, then each arm's joints).
+    Jacobian rows are the space's task rows of Pinocchio's
+    LOCAL_WORLD_ALIGNED frame Jacobian: (v_x, v_y, omega_z) in the plane,
+    (v, omega) in 3-D, world frame.
     """
 
-    def __init__(self, scenario):
-        self.model, self.layout, self.frames = build_model(scenario, include_object=False)
+    def __init__(self, scenario, *, source=None):
+        self.model, self.layout, self.frames = build_model(scenario, include_object=False, source=source)
         self.data = self.model.createData()
-        self.n = self.layout.nq
+        self.space = scenario.geometry
+        self.rows = np.array(self.space.task_rows)
+        self.n = self.model.nv
         self.n_arms = len(self.layout.arms)
         self.base_moves = scenario.base.mode != "fixed"
         self.base_actuated = scenario.base.mode == "free_flying"
         # does this Pinocchio fill the whole mass matrix, or its upper triangle only?
-        q = np.linspace(0.3, 1.1, self.n)
+        q = np.linspace(0.3, 1.1, self.model.nq)
         pin.crba(self.model, self.data, q)
         M = self.data.M
         self._full_mass_matrix = bool(np.allclose(M, M.T) and np.any(np.tril(M, -1)))
@@ -386,7 +392,6 @@ class RobotModel:
         """Compute H, C, Jacobians and Jdot v at the robot state ``(q, v)``, each shape (n,)."""
         pin.computeAllTerms(self.model, self.data, q, v)
         pin.updateFramePlacements(self.model, self.data)
-        self._v = v
 
     @property
     def H(self):
@@ -401,128 +406,107 @@ class RobotModel:
         """Nonlinear velocity terms C(q, qdot), shape (n,) (Eq. 2)."""
         return self.data.nle.copy()
 
+    def frame_terms(self, fid):
+        """A frame's placement (``pin.SE3``), Jacobian (pose_size, n) and Jdot qdot (pose_size,), the space's rows."""
+        model, data, rows = self.model, self.data, self.rows
+        return (data.oMf[fid], pin.getFrameJacobian(model, data, fid, _LWA).take(rows, 0),
+                pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector.take(rows))
+
     def ee_terms(self):
         """Every end-effector's pose, Jacobian and Jdot qdot at once.
 
         Returns
         -------
-        poses : ndarray, shape (n_arms, 3)
-        J : ndarray, shape (n_arms * 3, n)
-            Rows (x, y, phi) of each arm in turn.
-        bias : ndarray, shape (n_arms * 3,)
+        poses : ndarray, shape (n_arms, pose_size)
+            Position, then orientation: the angle phi in the plane, the
+            (roll, pitch, yaw) of the end-effector frame in 3-D (its
+            rotation matrix: :meth:`ee_rotations`).
+        J : ndarray, shape (n_arms * pose_size, n)
+            The rows of each arm in turn.
+        bias : ndarray, shape (n_arms * pose_size,)
         """
-        model, data = self.model, self.data
-        na = self.n_arms
-        poses = np.empty((na, 3))
-        J = np.empty((3 * na, self.n))
-        bias = np.empty(3 * na)
+        model, data, rows = self.model, self.data, self.rows
+        na, k = self.n_arms, len(rows)
+        poses = np.empty((na, k))
+        J = np.empty((k * na, self.n))
+        bias = np.empty(k * na)
         oMf = data.oMf
+        planar = k == 3
         for a, fid in enumerate(self.frames["ee"]):
             M = oMf[fid]
-            t, R = M.translation.tolist(), M.rotation.tolist()
-            poses[a] = (t[0], t[1], np.arctan2(R[1][0], R[0][0]))
+            if planar:
+                t, R = M.translation.tolist(), M.rotation.tolist()
+                poses[a] = (t[0], t[1], np.arctan2(R[1][0], R[0][0]))
+            else:
+                poses[a, :3] = M.translation
+                poses[a, 3:] = rpy_of(M.rotation)
             # (``take`` is fancy indexing without its overhead)
-            J[3 * a:3 * a + 3] = pin.getFrameJacobian(model, data, fid, _LWA).take(TASK_ROWS, 0)
-            bias[3 * a:3 * a + 3] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector.take(TASK_ROWS)
+            J[k * a:k * a + k] = pin.getFrameJacobian(model, data, fid, _LWA).take(rows, 0)
+            bias[k * a:k * a + k] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector.take(rows)
         return poses, J, bias
 
-
-class ObjectModel:
-    """What a controller may know of the object: Eq. 7's M and F_omega, and the grasp.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    """
-
-    def __init__(self, scenario):
-        obj = scenario.object
-        self.mass = obj.mass
-        self.inertia = obj.inertia
-        self.grasp_points = np.array(obj.grasp_points, dtype=float)
-        self.M = np.diag([obj.mass, obj.mass, obj.inertia])
-        self.rotor_momentum = np.asarray(obj.rotor_momentum, float)
-
-    def mass_matrix(self, x):
-        """M of Eq. 7, shape (3, 3)."""
-        return self.M
-
-    def nonlinear_terms(self, x, xdot):
-        """F_omega of Eq. 7, shape (3,): the rotor's gyroscopic moment in the planar row.
-
-        Planar rigid body: no velocity terms in (x_G, y_G); the rotation row
-        gets (omega x R h)_z, which is zero for omega along z (see
-        :func:`gyroscopic_moment`).
-        """
-        F = np.zeros(3)
-        if self.rotor_momentum.any():
-            F[2] = gyroscopic_moment(x[2], xdot[2], self.rotor_momentum)[2]
-        return F
-
-
-class SpatialRobotModel:
-    """What a controller may know of a spatial robot: its dynamics and kinematics (base and arms, no object).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Possibly the controllers' believed copy (``link_scale``).
-
-    Notes
-    -----
-    Call :meth:`update` once per sample, then read the properties. ``H``,
-    ``C`` and Jacobians are over the robot's coordinates (``layout.robot``
-    order: the base's (x, y, z, yaw, pitch, roll) if it moves, then each
-    arm's joints). Jacobians are LOCAL_WORLD_ALIGNED: rows (v, omega) of a
-    frame, world frame.
-    """
-
-    def __init__(self, scenario, *, source=None):
-        self.model, self.layout, self.frames = build_model(scenario, include_object=False, source=source)
-        self.data = self.model.createData()
-        self.n = self.model.nv
-        self.n_arms = len(self.layout.arms)
-        self.base_moves = scenario.base.mode != "fixed"
-        self.base_actuated = scenario.base.mode == "free_flying"
-
-    def update(self, q, v):
-        """Compute H, C, Jacobians and Jdot v at the robot state ``(q, v)``, each shape (n,)."""
-        pin.computeAllTerms(self.model, self.data, q, v)
-        pin.updateFramePlacements(self.model, self.data)
-
-    @property
-    def H(self):
-        """Mass matrix H(q), shape (n, n) (Eq. 2)."""
-        return symmetric_mass_matrix(self.data.M)
-
-    @property
-    def C(self):
-        """Nonlinear velocity terms C(q, qdot), shape (n,) (Eq. 2)."""
-        return self.data.nle.copy()
-
-    def frame_terms(self, fid):
-        """A frame's placement, Jacobian (6, n) and classical acceleration bias Jdot qdot (6,)."""
-        return (self.data.oMf[fid], pin.getFrameJacobian(self.model, self.data, fid, _LWA),
-                pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).vector.copy())
-
-    def ee_terms(self):
-        """Every end-effector's placement, Jacobian and bias: lists of ``pin.SE3``, (6, n) and (6,) arrays."""
-        return [self.frame_terms(fid) for fid in self.frames["ee"]]
+    def ee_rotations(self):
+        """Every end-effector frame's rotation matrix (world frame), a list of (3, 3) arrays."""
+        oMf = self.data.oMf
+        return [oMf[fid].rotation.copy() for fid in self.frames["ee"]]
 
     def base_terms(self):
-        """The base frame's placement, Jacobian and bias (moving bases)."""
+        """The base frame's placement, Jacobian and Jdot qdot (:meth:`frame_terms`; a moving base)."""
         return self.frame_terms(self.frames["base"])
 
 
-class SpatialObjectModel:
-    """What a controller may know of a spatial object: mass, principal inertia and grasp points."""
+class ObjectModel:
+    """What a controller may know of the object: Eq. 7's M and F_omega, and the grasp points.
+
+    Wrenches are about the CM, world frame, in the space's rows (f_x, f_y,
+    n_z in the plane; (f, n) in 3-D); poses and rates are the scenario's
+    (x_G, theta) or (x_G, roll, pitch, yaw).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
 
     def __init__(self, scenario):
         obj = scenario.object
+        self.space = scenario.geometry
         self.mass = obj.mass
-        self.inertia = np.diag(np.asarray(obj.inertia, float))  # body frame
-        self.grasp_points = np.array(obj.grasp_points, float)
+        self.grasp_points = np.array(obj.grasp_points, dtype=float)
+        if self.space.rotation_size == 1:
+            self.inertia = obj.inertia
+            self.M = np.diag([obj.mass, obj.mass, obj.inertia])
+            self.rotor_momentum = np.asarray(obj.rotor_momentum, float)
+        else:
+            self.inertia = np.diag(np.asarray(obj.inertia, float))  # principal moments, body frame
+            self.rotor_momentum = np.zeros(3)
 
     def world_inertia(self, R):
-        """I_w = R I_body R^T, shape (3, 3)."""
+        """I_w = R I_body R^T, shape (3, 3) (3-D)."""
         return R @ self.inertia @ R.T
+
+    def mass_matrix(self, x):
+        """M of Eq. 7 at pose ``x``: diag(m, m, I) in the plane, diag(m 1, R I R^T) in 3-D, shape (pose_size, pose_size)."""
+        if self.space.rotation_size == 1:
+            return self.M
+        M = np.zeros((6, 6))
+        M[:3, :3] = self.mass * np.eye(3)
+        M[3:, 3:] = self.world_inertia(rpy_matrix(x[3:]))
+        return M
+
+    def nonlinear_terms(self, x, xdot):
+        """F_omega of Eq. 7, shape (pose_size,).
+
+        Plane: no velocity terms in (x_G, y_G); the rotation row gets the
+        rotor's (omega x R h)_z, zero for omega along z (see
+        :func:`gyroscopic_moment`). 3-D: (0, omega x I_w omega), omega =
+        S(delta) delta' (Eq. 10).
+        """
+        if self.space.rotation_size == 1:
+            F = np.zeros(3)
+            if self.rotor_momentum.any():
+                F[2] = gyroscopic_moment(x[2], xdot[2], self.rotor_momentum)[2]
+            return F
+        R = rpy_matrix(x[3:])
+        omega = euler_rate_matrix(x[3:]) @ xdot[3:]
+        I_w = self.world_inertia(R)
+        return np.concatenate([np.zeros(3), cross(omega, I_w @ omega)])

@@ -42,9 +42,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, make_trajectory, trajectory_table
+from micbench.controllers.orientation import orientation_of
+from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, make_trajectory, object_motion, point_motion, trajectory_table
 from micbench.plant.model import _LWA, TASK_ROWS, wrap_angle
-from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, euler_rates, log3, rpy_matrix, rpy_of
+from micbench.rotations import euler_rate_matrix, euler_rate_matrix_dot, log3, rpy_matrix, rpy_of
 
 __all__ = ["PlanarRecord", "SpatialRecord", "make_record", "impedance_residuals", "command_names"]
 
@@ -238,7 +239,7 @@ class SpatialRecord:
         self._res_terms = np.full((n, n_bodies, 4, 6), np.nan)
         imp = scenario.impedance
         self.M_d, self.K_d, self.K_p = (np.asarray(a, float) for a in (imp.M_d, imp.K_d, imp.K_p))
-        self.representation = imp.orientation
+        self.orientation = orientation_of(scenario)
         self.traj = make_trajectory(scenario.trajectory)
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in plant.grasps], float)
         model, data = plant.model, plant.data
@@ -264,12 +265,7 @@ class SpatialRecord:
         """A body's (e, ed, edd) in the representation's coordinates (``meas``, ``des``: (p, R, v, omega, a, alpha))."""
         p, R, v, w, a, al = meas
         pd, Rd, vd, wd, ad, ald = des
-        if self.representation == "rotation_vector":
-            e_rot, ed_rot, edd_rot = log3(Rd @ R.T), wd - w, ald - al
-        else:
-            delta, rate, acc = _euler_coordinates(R, w, al)
-            delta_d, rate_d, acc_d = _euler_coordinates(Rd, wd, ald)
-            e_rot, ed_rot, edd_rot = wrap_angle(delta_d - delta), rate_d - rate, acc_d - acc
+        e_rot, ed_rot, edd_rot = self.orientation.body_errors(R, w, al, Rd, wd, ald)
         return np.concatenate([pd - p, e_rot]), np.concatenate([vd - v, ed_rot]), np.concatenate([ad - a, edd_rot])
 
     def sample(self, k, t, q, v, step):
@@ -279,33 +275,28 @@ class SpatialRecord:
         qdd = after.qdd
         x, xd, xdd = plant.object_pose(q, v, qdd)
         x_des, xd_des, xdd_des = self.traj(t)
-        # the desired motion of the object as a rigid body (Eq. 10: omega = S delta')
-        S_des = euler_rate_matrix(x_des[3:])
-        w_des = S_des @ xd_des[3:]
-        al_des = S_des @ xdd_des[3:] + euler_rate_matrix_dot(x_des[3:], xd_des[3:]) @ xd_des[3:]
-        R_des = rpy_matrix(x_des[3:])
+        des_obj = object_motion(x_des, xd_des, xdd_des)  # the desired motion of the object as a rigid body (Eq. 10)
+        R_des = des_obj[1]
         # the object as the sensors see it (a flexible one: the composite CM, the measured segment's orientation)
         S_x, Sd_x = euler_rate_matrix(x[3:]), euler_rate_matrix_dot(x[3:], xd[3:])
         obj = (x[:3], rpy_matrix(x[3:]), xd[:3], S_x @ xd[3:], xdd[:3], S_x @ xdd[3:] + Sd_x @ xd[3:])
         Fc = sensed.contact_force
-        Fc_gen = Fc if self.representation == "rotation_vector" else np.concatenate([Fc[:3], S_x.T @ Fc[3:]])
-        des_obj = (x_des[:3], R_des, xd_des[:3], w_des, xdd_des[:3], al_des)
+        euler = self.orientation.uses_rates
+        Fc_gen = np.concatenate([Fc[:3], S_x.T @ Fc[3:]]) if euler else Fc
         terms = self._res_terms[k]
-        if self.representation == "euler":  # the object's own coordinates, as its controllers use them
+        if euler:  # the object's own coordinates, as its controllers use them
             terms[0, :3] = x_des - x, xd_des - xd, xdd_des - xdd
         else:
             terms[0, :3] = self._errors(obj, des_obj)
         terms[0, 3] = Fc_gen
         row = [t, *x, *(x_des - x), *(xd_des - xd), *(xdd_des - xdd), float(np.linalg.norm(log3(R_des @ obj[1].T))),
-               *Fc, *np.resize(np.asarray(info.get("contact_force_estimate", np.full(6, np.nan)), float), 6),
+               *Fc, *info["contact_force_estimate"],
                sensed.constraint_error, *u, *u_cmd]
         ee_pose, ee_err = [], []
         zero3 = np.zeros(3)
         for a, fid in enumerate(plant.frames["ee"]):
             p, R, ve, we, ae, ale = self._frame_motion(fid, v, qdd)
-            r = R_des @ self.grasp_points[a]
-            wr = cross(w_des, r)
-            des = (x_des[:3] + r, R_des, xd_des[:3] + wr, w_des, xdd_des[:3] + cross(al_des, r) + cross(w_des, wr), al_des)
+            des = point_motion(des_obj, self.grasp_points[a])
             R_eff = R @ self.R_rel[a].T
             ee_pose += [*p, *rpy_of(R)]
             ee_err += [*(des[0] - p), float(np.linalg.norm(log3(R_des @ R_eff.T)))]
@@ -329,15 +320,6 @@ class SpatialRecord:
             rec[:, self._res] = np.column_stack([impedance_residuals(self.M_d, self.K_d, self.K_p, *terms[:, b].transpose(1, 0, 2))
                                                  for b in range(terms.shape[1])])
         return {c: rec[:, i].copy() for i, c in enumerate(self.columns)}
-
-
-def _euler_coordinates(R, w, alpha):
-    """(delta, delta', delta'') of a rotation moving with omega, alpha (NaN where S is singular)."""
-    delta = rpy_of(R)
-    if abs(np.cos(delta[1])) < 1e-9:
-        return delta, np.full(3, np.nan), np.full(3, np.nan)
-    rate = euler_rates(delta, w)
-    return delta, rate, euler_rates(delta, alpha - euler_rate_matrix_dot(delta, rate) @ rate)
 
 
 def make_record(scenario, plant, n):

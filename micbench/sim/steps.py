@@ -19,7 +19,7 @@ from micbench.controllers import make_controller
 from micbench.controllers.base import Measurement
 from micbench.errors import ControllerError, NumericalError, PluginError, one_line
 from micbench.interrupts import plugin_raised
-from micbench.plant.model import ObjectModel, RobotModel, SpatialObjectModel, SpatialRobotModel
+from micbench.plant.model import ObjectModel, RobotModel
 
 __all__ = ["sense", "control_sample", "guarded_sample", "integrate_sample", "divergence", "ControlSample", "build_controller",
            "controller_for_run"]
@@ -67,10 +67,8 @@ def build_controller(scenario, controller, *, source=None):
     believed = scenario.controller_model_scenario()
     if believed is scenario:
         models = {}
-    elif getattr(scenario, "space", "planar") == "spatial":
-        models = {"robot_model": SpatialRobotModel(believed, source=source), "object_model": SpatialObjectModel(believed)}
     else:
-        models = {"robot_model": RobotModel(believed), "object_model": ObjectModel(believed)}
+        models = {"robot_model": RobotModel(believed, source=source), "object_model": ObjectModel(believed)}
     return make_controller(controller, scenario, source=source, **models)
 
 
@@ -112,9 +110,28 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
     if not np.isfinite(u_cmd).all():
         name = getattr(ctrl, "name", type(ctrl).__name__)
         raise NumericalError(f"{name} returned a non-finite command (a singular matrix in its model?)")
+    info = _checked_info(ctrl, info, plant.geometry.pose_size)
     u = plant.clip(u_cmd)
     after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
     return ControlSample(sensed, after, meas, x_obj, xd_obj, u_cmd, u, np.asarray(state), info)
+
+
+def _checked_info(ctrl, info, size):
+    """The controller's ``info`` with a ``contact_force_estimate`` of the pose's size: a law without an estimate may
+    leave it out or give NaN of any size (one written for both spaces need not size it)."""
+    if not isinstance(info, dict):
+        raise ControllerError(f"{getattr(ctrl, 'name', type(ctrl).__name__)} returned info of type {type(info).__name__} (expected a dict)")
+    estimate = info.get("contact_force_estimate")
+    if estimate is not None:
+        estimate = np.asarray(estimate, float)
+        if estimate.shape == (size,):
+            return info
+        if estimate.size and np.isnan(estimate).all():
+            estimate = None
+        else:
+            raise ControllerError(f"{getattr(ctrl, 'name', type(ctrl).__name__)} returned a contact_force_estimate of shape "
+                                  f"{estimate.shape} (expected ({size},), or NaN where it has none)")
+    return {**info, "contact_force_estimate": np.full(size, np.nan)}
 
 
 def guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held):

@@ -67,7 +67,7 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     checks = _gains_checks(cls)
     scenario = load_scenario(scenario_path, [f"simulation.duration={duration}"])
     try:
-        cls = controller_form(cls, scenario)  # the spatial form on a spatial scenario
+        cls = controller_form(cls, scenario)  # (refused where the class does not list the scenario's space)
         ctrl = cls(scenario)
         checks.append(Check("builds on the scenario", True, scenario.name))
     except Exception as exc:  # a plug-in's own failure is a finding, not a crash
@@ -100,8 +100,10 @@ def check_controller(controller, scenario_path=DEFAULT_CHECK_SCENARIO, *, durati
     checks.append(Check("step is pure in (t, measurement, state)", pure,
                         "" if pure else "the same inputs gave different outputs: hidden memory outside the state"))
     wrench = (len(x),)  # (3,) planar, (6,) spatial
-    checks.append(Check(f"info has contact_force_estimate of shape {wrench}",
-                        isinstance(info1, dict) and np.shape(info1.get("contact_force_estimate")) == wrench))
+    estimate = info1.get("contact_force_estimate") if isinstance(info1, dict) else None
+    none = estimate is None or (np.size(estimate) > 0 and bool(np.isnan(np.asarray(estimate, float)).all()))
+    checks.append(Check(f"info is a dict whose contact_force_estimate has shape {wrench} (or is NaN or absent: none)",
+                        isinstance(info1, dict) and (none or np.shape(estimate) == wrench)))
 
     # closed loop: runs without error, deterministic
     a = simulate(scenario, controller_obj=cls(scenario))
