@@ -111,6 +111,23 @@ def test_the_planar_desired_ee_motion_is_the_rigid_point_motion_of_3d(motion, po
     np.testing.assert_allclose([v[0, 2], a[0, 2]], [general[3][2], general[5][2]], atol=1e-12)
 
 
+@pytest.mark.parametrize("path", ["scenarios/free_flyer_impact.yaml", "scenarios/spatial/spatial_impact.yaml"])
+def test_the_base_rows_are_the_base_frame_and_the_plane_has_them_in_closed_form(path):
+    """An actuated base's rows of x~, J_C and Jdot_C qdot are its frame's (Pinocchio's), in the plane in closed form."""
+    from micbench.sim.steps import build_controller
+
+    ctrl = build_controller(load_scenario(path), "mic")
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q, v = rng.uniform(-0.5, 0.5, ctrl.robot.n), rng.uniform(-1, 1, ctrl.robot.n)
+        ctrl.robot.update(q, v)
+        x, J, bias = ctrl.base_terms(q)
+        M, J_frame, bias_frame = ctrl.robot.base_terms()
+        np.testing.assert_allclose(x, ctrl._frame_coordinates(M.translation, M.rotation), atol=1e-12)
+        np.testing.assert_allclose(J, J_frame, atol=1e-12)
+        np.testing.assert_allclose(bias, bias_frame, atol=1e-12)
+
+
 def test_mic_under_exact_estimate_holds_the_object_impedance_in_steady_contact():
     # with the exact contact force, the steady contact force is -K_p e_x of the object (Eq. 8)
     r = simulate(load_scenario("scenarios/impact.yaml", ["estimator.type=exact", "simulation.duration=6"]))

@@ -320,6 +320,8 @@ class Controller:
     def __init__(self, scenario, *, gains=None, robot_model=None, object_model=None, source=None):
         self.scenario = scenario
         self.space = space = scenario.geometry
+        #: the plane (one orientation coordinate), where the closed forms apply
+        self.planar = space.rotation_size == 1
         self.orientation = orientation_of(scenario)
         self.gains, (self.M_d, self.K_d, self.K_p) = resolve_gains(self, scenario, gains, source=source)
         self.robot = robot_model or RobotModel(scenario, source=source)
@@ -358,7 +360,7 @@ class Controller:
         m = measurement
         rob = self.robot
         rob.update(m.q, m.v)
-        if self.space.rotation_size == 1:
+        if self.planar:
             ee = rob.ee_terms()[0]
             self.offsets = grasp_offsets(self.scenario, ee, m.x)
             for a, rows in enumerate(self.ee_rows):  # a pivoted wrist that is controlled: its initial angle relative to the object
@@ -372,8 +374,7 @@ class Controller:
             if desired is not None:
                 self.base_hold = self._pose_coordinates(np.asarray(desired, float))
             else:
-                Mb = rob.base_terms()[0]
-                self.base_hold = self._frame_coordinates(Mb.translation, Mb.rotation)
+                self.base_hold = self.base_terms(m.q)[0].copy()
         if not self.uses_estimator:
             return np.zeros(0)
         return self.estimator.initial_state(*self._estimator_sample(m))
@@ -471,7 +472,7 @@ class Controller:
 
     def _pose_coordinates(self, pose):
         """A pose of the scenario's coordinates (x, theta or x, roll, pitch, yaw) in x~'s: position, then orientation."""
-        if self.space.rotation_size == 1:
+        if self.planar:
             return np.array(pose, float)
         return np.concatenate([pose[:3], self.orientation.coordinates(rpy_matrix(pose[3:]))])
 
@@ -541,7 +542,7 @@ class Controller:
         rates and accelerations (v, omega) and (a, alpha): the rigid-grasp
         kinematics of docs/control-laws.md, "Desired EE motion".
         """
-        if self.space.rotation_size == 1:
+        if self.planar:
             return desired_ee_motion(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
         motion = object_motion(x_des, xd_des, xdd_des)
         n = len(self.grasp_points)
@@ -622,17 +623,33 @@ class Controller:
             raise ControllerError(self._not_square)
         rob = self.robot
         poses, J_all, bias_all = rob.ee_terms()
-        if self.space.rotation_size != 1:  # each end-effector's orientation relative to the object at t = 0
+        if not self.planar:  # each end-effector's orientation relative to the object at t = 0
             for a, R in enumerate(rob.ee_rotations()):
                 poses[a, 3:] = self.orientation.coordinates(R @ self.R_rel[a].T)
         idx = self._ee_index
         x, J, Jdv = poses.ravel().take(idx), J_all.take(idx, 0), bias_all.take(idx)
         if self._n_base_rows:
-            Mb, Jb, bb = rob.base_terms()
-            x = np.concatenate([self._frame_coordinates(Mb.translation, Mb.rotation), x])
+            xb, Jb, bb = self.base_terms(q)
+            x = np.concatenate([xb, x])
             J = np.vstack([Jb, J])
             Jdv = np.concatenate([bb, Jdv])
         return x, J, Jdv
+
+    def base_terms(self, q):
+        """The moving base's pose in x~'s coordinates, its Jacobian rows and Jdot qdot. Requires ``robot.update``.
+
+        In the plane the base's coordinates are its frame's pose (x, y,
+        theta), so these are q's base entries, a selector and zero: the
+        closed form of the base frame's terms (a test holds the two together).
+        """
+        rob = self.robot
+        base = rob.layout.base
+        if self.planar:
+            Jb = np.zeros((3, rob.n))
+            Jb[np.arange(3), base] = 1.0
+            return q[base], Jb, np.zeros(3)
+        Mb, Jb, bb = rob.base_terms()
+        return self._frame_coordinates(Mb.translation, Mb.rotation), Jb, bb
 
     def solve_task(self, t, J, rhs):
         """J_C^-1 rhs, with a clear error where J_C is singular.
@@ -709,7 +726,7 @@ class Controller:
 
     def task_desired(self, x_des, xd_des, xdd_des):
         """x~_des, its rate and acceleration (base: hold its initial pose), each shape (n,)."""
-        if self.space.rotation_size == 1:
+        if self.planar:
             p, v, a = self._desired_ee_rows(x_des, xd_des, xdd_des)
         else:
             p, v, a = self.desired_ee(x_des, xd_des, xdd_des)
@@ -726,7 +743,7 @@ class Controller:
         Row k holds the numbers :meth:`task_desired` gives for row k of the
         inputs (in the plane, the same table :meth:`_desired_ee_rows` reads).
         """
-        if self.space.rotation_size != 1:
+        if not self.planar:
             rows = [self.task_desired(x, xd, xdd) for x, xd, xdd in zip(x_des, xd_des, xdd_des)]
             return tuple(np.array([r[i] for r in rows]) for i in range(3))
         p, v, a = desired_ee_motion_table(x_des, xd_des, xdd_des, self.grasp_points, self.offsets)
@@ -768,7 +785,7 @@ class Controller:
         rotation and rate: a_i = a_G + alpha x r_i + omega x (omega x r_i), each shape (n_arms, pose_size)."""
         n, P, d = len(self.grasp_points), self.space.pose_size, self.space.dim
         out = np.empty((n, P))
-        if self.space.rotation_size == 1:
+        if self.planar:
             _, _, a_pts = rigid_point_motion(m.x[2], m.xd[2], acc[2], self.grasp_points)
             out[:, :2] = acc[:2] + a_pts
             out[:, 2] = acc[2]
@@ -813,7 +830,7 @@ class Controller:
         nb = len(rob.layout.base)
         if not rob.base_actuated:
             return Q[nb:]
-        if self.space.rotation_size == 1:
+        if self.planar:
             return Q
         Jbb = rob.base_terms()[1][:, :nb]
         return np.concatenate([np.linalg.solve(Jbb.T, Q[:nb]), Q[nb:]])
@@ -873,7 +890,7 @@ class ObjectLevelController(Controller):
 
     def grasp_matrix(self, m):
         """G (Eq. 7) at the measured object pose, shape (pose_size, sum k_i)."""
-        if self.space.rotation_size == 1:
+        if self.planar:
             return grasp_matrix(m.x[2], self.grasp_points, self.grasp_types)
         return grasp_matrix(rpy_matrix(m.x[3:]), self.grasp_points, self.grasp_types, self.space)
 

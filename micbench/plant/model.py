@@ -472,7 +472,8 @@ class ObjectModel:
         self.space = scenario.geometry
         self.mass = obj.mass
         self.grasp_points = np.array(obj.grasp_points, dtype=float)
-        if self.space.rotation_size == 1:
+        self._planar = self.space.rotation_size == 1
+        if self._planar:
             self.inertia = obj.inertia
             self.M = np.diag([obj.mass, obj.mass, obj.inertia])
             self.rotor_momentum = np.asarray(obj.rotor_momentum, float)
@@ -486,7 +487,7 @@ class ObjectModel:
 
     def mass_matrix(self, x):
         """M of Eq. 7 at pose ``x``: diag(m, m, I) in the plane, diag(m 1, R I R^T) in 3-D, shape (pose_size, pose_size)."""
-        if self.space.rotation_size == 1:
+        if self._planar:
             return self.M
         M = np.zeros((6, 6))
         M[:3, :3] = self.mass * np.eye(3)
@@ -501,7 +502,7 @@ class ObjectModel:
         :func:`gyroscopic_moment`). 3-D: (0, omega x I_w omega), omega =
         S(delta) delta' (Eq. 10).
         """
-        if self.space.rotation_size == 1:
+        if self._planar:
             F = np.zeros(3)
             if self.rotor_momentum.any():
                 F[2] = gyroscopic_moment(x[2], xdot[2], self.rotor_momentum)[2]

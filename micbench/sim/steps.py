@@ -122,6 +122,8 @@ def _checked_info(ctrl, info, size):
     if not isinstance(info, dict):
         raise ControllerError(f"{getattr(ctrl, 'name', type(ctrl).__name__)} returned info of type {type(info).__name__} (expected a dict)")
     estimate = info.get("contact_force_estimate")
+    if type(estimate) is np.ndarray and estimate.shape == (size,):  # (the built-in laws': checked at no cost)
+        return info
     if estimate is not None:
         estimate = np.asarray(estimate, float)
         if estimate.shape == (size,):
