@@ -23,8 +23,8 @@ __all__ = [
 ]
 
 _LAZY = {
-    "load_scenario": "micbench.scenario.schema",
-    "Scenario": "micbench.scenario.schema",
+    "load_scenario": "micbench.scenario",
+    "Scenario": "micbench.scenario",
     "simulate": "micbench.sim.loop",
     "SimulationResult": "micbench.sim.loop",
     "compute_metrics": "micbench.analysis.metrics",

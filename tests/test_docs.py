@@ -36,3 +36,12 @@ def test_readme_two_mass_study_table_is_the_generated_one():
     table = two_mass_study().to_markdown(index=False)
     readme = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()
     assert table in readme, "regenerate with: micbench stability --model two-mass --study"
+
+
+def test_every_name_the_package_exports_resolves():
+    """``import micbench; micbench.X`` works for every X of ``__all__`` (the lazy table points at real modules)."""
+    import micbench
+
+    missing = [name for name in micbench.__all__ if getattr(micbench, name, None) is None]
+    assert not missing
+    assert micbench.load_scenario is micbench.scenario.load_scenario and micbench.simulate is micbench.sim.simulate
