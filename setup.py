@@ -72,7 +72,9 @@ if include is not None:
         define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
                        ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
                        ("NDEBUG", None), ("MICBENCH_MIRRORED_SOURCES", f'"{_mirrored_hashes()}"')],
-        extra_compile_args=["-O2", "-w"],
+        # -g0: Python's own CFLAGS ask for debug info (-g), which doubles the compile's time and memory for a module
+        # nobody steps through; the joint collection in _engine.cpp (nine joint types) halves what is left
+        extra_compile_args=["-O2", "-g0", "-w"],
         cxx_std=17,
     ))
     ext_modules[0].optional = True  # no compiler: install without it (the Python engine runs everything)

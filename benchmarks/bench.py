@@ -189,6 +189,39 @@ def engine_profile(scenario_path="scenarios/impact.yaml", controller="mic"):
     return timing
 
 
+def plugin_real_time_factors(scenario_path="scenarios/impact.yaml", *, repeats=3):
+    """Real-time factors of controllers whose law runs in Python: the example plug-in and MIC's own law as a plug-in
+    (a subclass of ``mic`` that changes nothing), on the Python engine and on the compiled plant, one core, back to back.
+
+    Returns rows ``(label, python engine RTF, compiled plant RTF, control law reported)``.
+    """
+    from micbench.controllers.mic import MultipleImpedanceController
+    from micbench.scenario.loading import load_scenario
+    from micbench.sim.loop import simulate
+    from micbench.sim.steps import build_controller
+
+    class MICInPython(MultipleImpedanceController):  # (a subclass: the engine does not mirror it, so its law runs in Python)
+        pass
+
+    scn = load_scenario(scenario_path)
+    makers = [("examples/jt_pd_example.py (JacobianTransposePD)",
+               lambda: build_controller(scn, "examples.jt_pd_example:JacobianTransposePD")),
+              ("MIC's law written in Python (a subclass of mic)", lambda: MICInPython(scn))]
+    rows = []
+    with one_core():
+        for label, make in makers:
+            rtf, law = {}, ""
+            for eng in ("python", "compiled"):
+                walls = []
+                for _ in range(repeats):
+                    res = simulate(scn, controller_obj=make(), engine=eng)
+                    walls.append(res.wall_time)
+                rtf[eng] = res.simulated_time / statistics.median(walls)
+                law = res.extras["control_law"] if eng == "compiled" else law
+            rows.append((label, rtf["python"], rtf["compiled"], law))
+    return rows
+
+
 def compare_wall_time(jobs=2):
     """Wall time (s) of ``micbench compare ic oic mic`` over every scenario, with ``jobs`` workers."""
     from micbench.studies.compare import compare, scenario_files
@@ -357,6 +390,16 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
         parts.append(("the loop's own bookkeeping", rest))
         for label, sec in parts:
             w(f"| {label} | {1e3 * sec:.1f} | {1e6 * sec / n:.1f} | {100 * sec / prof['wall']:.0f} % |\n")
+
+    if fastloop.available():
+        progress("plug-ins on the compiled plant ...")
+        w("\n## Plug-ins on the compiled plant (impact.yaml, one core)\n\n"
+          "A controller the engine does not mirror runs on the compiled plant and integrator, its `step` called in "
+          "Python once per control sample (`control_law: python` in the manifest). Median of 3 `simulate` runs each.\n\n"
+          "| controller | Python engine | compiled plant | speed-up | target 10x (the example) |\n|---|---|---|---|---|\n")
+        for i, (label, f_py, f_c, _) in enumerate(plugin_real_time_factors(repeats=2 if quick else 3)):
+            target = ("met" if f_c >= 10 else "missed") if i == 0 else "-"
+            w(f"| {label} | {f_py:.2f}x | {f_c:.2f}x | {f_c / f_py:.1f}x | {target} |\n")
 
     progress("step cost per controller (Python engine) ...")
     impact = load_scenario("scenarios/impact.yaml")

@@ -144,12 +144,12 @@ def test_unsupported_runs_take_the_python_engine_and_say_why():
 
     scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=0.05"])
     auto = simulate(scn, controller_obj=TunedMIC(scn))
-    assert auto.extras["engine"] == "python"
-    assert "it runs the built-in ic, oic and mic only, not " in auto.extras["engine_note"]
-    assert auto.extras["engine_note"].endswith("TunedMIC")
-    with pytest.raises(EngineError, match="engine compiled cannot run impact with mic: it runs the built-in ic, oic and mic only"):
-        simulate(scn, controller_obj=TunedMIC(scn), engine="compiled")
-    assert simulate(scn, controller_obj=build_controller(scn, "mic")).extras["engine"] == "compiled"
+    assert (auto.extras["engine"], auto.extras["control_law"]) == ("compiled", "python")  # the compiled plant, its law in Python
+    assert auto.extras["engine_note"].startswith("the control law ran in Python, called once per control sample (it runs the "
+                                                 "built-in ic, oic and mic only, not ")
+    assert auto.extras["engine_note"].endswith("TunedMIC)")
+    full = simulate(scn, controller_obj=build_controller(scn, "mic"))
+    assert (full.extras["engine"], full.extras["control_law"], full.extras["engine_note"]) == ("compiled", "compiled", "")
     with pytest.raises(EngineError, match="engine must be one of"):
         simulate(scn, "mic", engine="fast")
     spatial = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", ["simulation.duration=0.01"])
@@ -158,15 +158,84 @@ def test_unsupported_runs_take_the_python_engine_and_say_why():
         simulate(spatial, "mic", engine="compiled")
 
 
+class _Faulty:
+    """A plug-in that fails at a chosen time, one way or another (the Python loop's reasons, from the compiled plant too)."""
+
+    @staticmethod
+    def make(scn, how, at=0.3):
+        from micbench.controllers.mic import MultipleImpedanceController
+
+        class Faulty(MultipleImpedanceController):
+            def step(self, t, measurement, state):
+                u, state, info = super().step(t, measurement, state)
+                if t >= at and how == "nan":
+                    u = u * np.nan
+                if t >= at and how == "raise":
+                    raise RuntimeError("a bug in the plug-in")
+                if t >= at and how == "shape":
+                    u = u[:-1]
+                return u, state, info
+
+        return Faulty(scn)
+
+
+PYTHON_LAW_CASES = [("scenarios/impact.yaml", "examples.jt_pd_example:JacobianTransposePD"), ("scenarios/impact.yaml", "tuned_mic"),
+                    ("scenarios/sensor_noise.yaml", "tuned_mic"), ("scenarios/flexible_object.yaml", "tuned_oic"),
+                    ("scenarios/free_floating.yaml", "tuned_mic"), ("scenarios/free_flyer_impact.yaml", "tuned_ic")]
+
+
+def _python_law_controller(scn, name):
+    """A controller the engine does not mirror: the example plug-in, or a subclass of a built-in that changes nothing."""
+    from micbench.sim.steps import build_controller
+
+    if not name.startswith("tuned_"):
+        return build_controller(scn, name)
+    base = type(build_controller(scn, name.removeprefix("tuned_")))
+    return type(f"Tuned{base.__name__}", (base,), {})(scn)
+
+
 @needs_engine
-def test_a_controller_that_cannot_act_is_reported_by_the_python_engine():
-    # four joints per arm: J_C is 6x8, not square, the run fails at t = 0 the way the Python loop says
+@pytest.mark.parametrize("path, controller", PYTHON_LAW_CASES, ids=[f"{Path(p).stem}-{c.split(':')[-1]}" for p, c in PYTHON_LAW_CASES])
+def test_a_python_law_on_the_compiled_plant_agrees_with_the_python_engine(path, controller):
+    # the compiled plant and integrator, the law called in Python once per sample: the Python loop's run, signal by signal
+    scn = load_scenario(ROOT / path, ["simulation.duration=2.0"])
+    python = simulate(scn, controller_obj=_python_law_controller(scn, controller), engine="python")
+    compiled = simulate(scn, controller_obj=_python_law_controller(scn, controller), engine="compiled")
+    assert compiled.extras["control_law"] == "python" and python.extras["control_law"] == "python"
+    assert_same_run(python, compiled)
+    lp, lc = python.extras["loop_state"], compiled.extras["loop_state"]  # the state a linearisation starts from
+    assert lp["t"] == lc["t"]
+    np.testing.assert_allclose(lc["controller_state"], lp["controller_state"], rtol=1e-8, atol=1e-8)
+    if controller.startswith("tuned_"):  # a subclass that changes nothing is the built-in law: the fully compiled run agrees
+        assert_same_run(python, simulate(scn, controller.removeprefix("tuned_"), engine="compiled"))
+
+
+@needs_engine
+@pytest.mark.parametrize("how, status, message", [
+    ("nan", "diverged", "diverged at t = 0.300 s: mic returned a non-finite command (a singular matrix in its model?)"),
+    ("raise", "failed", "controller failed at t = 0.300 s: it raised RuntimeError: a bug in the plug-in"),
+    ("shape", "failed", "controller failed at t = 0.300 s: mic returned a command of shape (3,) (expected (4,))"),
+])
+def test_a_python_law_stops_the_compiled_plant_as_it_stops_the_python_loop(how, status, message):
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=1.0"])
+    python = simulate(scn, controller_obj=_Faulty.make(scn, how), engine="python")
+    compiled = simulate(scn, controller_obj=_Faulty.make(scn, how), engine="compiled")
+    assert (python.status, python.message) == (status, message), python.message
+    assert_same_run(python, compiled)
+    assert ("traceback" in compiled.extras) == ("traceback" in python.extras)
+
+
+@needs_engine
+def test_a_controller_that_cannot_act_fails_as_on_the_python_engine():
+    # four joints per arm: J_C is 6x8, not square; the engine does not mirror that layout, so MIC's law runs in Python
+    # on the compiled plant, and the run fails at t = 0 the way the Python loop says
     from benchmarks.bench import generated_scenario
 
     scn = generated_scenario(2, 4, duration=0.1)
-    res = simulate(scn, "mic")
+    res, python = simulate(scn, "mic"), simulate(scn, "mic", engine="python")
     assert res.status == "failed" and "not square" in res.message
-    assert res.extras["engine"] == "python"
+    assert (res.status, res.message) == (python.status, python.message)
+    assert (res.extras["engine"], res.extras["control_law"]) == ("compiled", "python")
 
 
 @needs_engine
@@ -205,12 +274,18 @@ def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
     p = _cli("run", "scenarios/impact.yaml", "--set", "simulation.duration=0.5", "--no-plot", "-q", "--out", str(tmp_path / "a"))
     assert p.returncode == 0, p.stderr
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
-    assert (manifest["engine"], manifest["engine_note"]) == ("compiled", "")
+    assert (manifest["engine"], manifest["control_law"], manifest["engine_note"]) == ("compiled", "compiled", "")
+    p = _cli("run", "scenarios/impact.yaml", "--set", "simulation.duration=0.5", "--no-plot", "-q", "--out", str(tmp_path / "p"),
+             "-c", "examples.jt_pd_example:JacobianTransposePD")
+    assert p.returncode == 0, p.stderr
+    manifest = json.loads((tmp_path / "p" / "manifest.json").read_text())
+    assert (manifest["engine"], manifest["control_law"]) == ("compiled", "python")
+    assert manifest["engine_note"].startswith("the control law ran in Python, called once per control sample (it runs the built-in")
     p = _cli("run", "scenarios/spatial/spatial_impact.yaml", "--set", "simulation.duration=0.01", "--no-plot", "-q", "--out",
              str(tmp_path / "b"))
     assert p.returncode == 0, p.stderr
     manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
-    assert (manifest["engine"], manifest["engine_note"]) == ("python", "it runs planar scenarios only")
+    assert (manifest["engine"], manifest["control_law"], manifest["engine_note"]) == ("python", "python", "it runs planar scenarios only")
     p = _cli("run", "scenarios/spatial/spatial_impact.yaml", "--engine", "compiled", "--no-plot", "-q", "--out",
              str(tmp_path / "c"))
     assert p.returncode == 2

@@ -35,6 +35,7 @@
 #include <pybind11/numpy.h>
 
 #include <array>
+#include <memory>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -55,6 +56,50 @@ using Vec3 = Eigen::Vector3d;
 typedef Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> RowMatrixXd;
 
 namespace {
+
+// The joints micbench's model builder makes (plant/model.py, plant/building.py): a planar body's PX, PY, RZ; a
+// spatial body's Translation and SphericalZYX (or a free flyer); the arms' revolute joints about an axis of their
+// frame or any axis (URDF). Pinocchio's algorithms are templates over the variant of joint types a model may hold;
+// with these nine instead of its default 25 (helical, mimic, composite, ellipsoid...), every algorithm is
+// instantiated for nine types: the compile takes a fraction of the time and each joint visit dispatches over fewer.
+template<typename Scalar_, int Options_>
+struct JointCollectionTpl {
+  typedef Scalar_ Scalar;
+  static constexpr int Options = Options_;
+  typedef pinocchio::JointModelRevoluteTpl<Scalar, Options, 0> JointModelRX;
+  typedef pinocchio::JointModelRevoluteTpl<Scalar, Options, 1> JointModelRY;
+  typedef pinocchio::JointModelRevoluteTpl<Scalar, Options, 2> JointModelRZ;
+  typedef pinocchio::JointModelRevoluteUnalignedTpl<Scalar, Options> JointModelRevoluteUnaligned;
+  typedef pinocchio::JointModelPrismaticTpl<Scalar, Options, 0> JointModelPX;
+  typedef pinocchio::JointModelPrismaticTpl<Scalar, Options, 1> JointModelPY;
+  typedef pinocchio::JointModelTranslationTpl<Scalar, Options> JointModelTranslation;
+  typedef pinocchio::JointModelSphericalZYXTpl<Scalar, Options> JointModelSphericalZYX;
+  typedef pinocchio::JointModelFreeFlyerTpl<Scalar, Options> JointModelFreeFlyer;
+#if PINOCCHIO_MAJOR_VERSION >= 4  // (Pinocchio 4's model asks every collection for its mimic joint; micbench makes none)
+  typedef pinocchio::JointModelMimicTpl<Scalar, Options, ::JointCollectionTpl> JointModelMimic;
+  typedef pinocchio::JointDataMimicTpl<Scalar, Options, ::JointCollectionTpl> JointDataMimic;
+#define MICBENCH_MIMIC , boost::recursive_wrapper<JointModelMimic>
+#define MICBENCH_MIMIC_DATA , boost::recursive_wrapper<JointDataMimic>
+#else
+#define MICBENCH_MIMIC
+#define MICBENCH_MIMIC_DATA
+#endif
+  typedef boost::variant<JointModelRX, JointModelRY, JointModelRZ, JointModelRevoluteUnaligned, JointModelPX, JointModelPY,
+                         JointModelTranslation, JointModelSphericalZYX, JointModelFreeFlyer MICBENCH_MIMIC> JointModelVariant;
+  typedef pinocchio::JointDataRevoluteTpl<Scalar, Options, 0> JointDataRX;
+  typedef pinocchio::JointDataRevoluteTpl<Scalar, Options, 1> JointDataRY;
+  typedef pinocchio::JointDataRevoluteTpl<Scalar, Options, 2> JointDataRZ;
+  typedef pinocchio::JointDataRevoluteUnalignedTpl<Scalar, Options> JointDataRevoluteUnaligned;
+  typedef pinocchio::JointDataPrismaticTpl<Scalar, Options, 0> JointDataPX;
+  typedef pinocchio::JointDataPrismaticTpl<Scalar, Options, 1> JointDataPY;
+  typedef pinocchio::JointDataTranslationTpl<Scalar, Options> JointDataTranslation;
+  typedef pinocchio::JointDataSphericalZYXTpl<Scalar, Options> JointDataSphericalZYX;
+  typedef pinocchio::JointDataFreeFlyerTpl<Scalar, Options> JointDataFreeFlyer;
+  typedef boost::variant<JointDataRX, JointDataRY, JointDataRZ, JointDataRevoluteUnaligned, JointDataPX, JointDataPY,
+                         JointDataTranslation, JointDataSphericalZYX, JointDataFreeFlyer MICBENCH_MIMIC_DATA> JointDataVariant;
+};
+using Model = pinocchio::ModelTpl<double, 0, JointCollectionTpl>;
+using Data = pinocchio::DataTpl<double, 0, JointCollectionTpl>;
 
 const pinocchio::ReferenceFrame LWA = pinocchio::LOCAL_WORLD_ALIGNED;
 const int TASK_ROWS[3] = {0, 1, 5};
@@ -91,8 +136,8 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 struct NumericalFailure : std::runtime_error { using std::runtime_error::runtime_error; };
 
 // the model, rebuilt from the Python model's joints, bodies and frames (same order, same ids)
-pinocchio::Model build_model(const py::dict & spec) {
-  pinocchio::Model model;
+Model build_model(const py::dict & spec) {
+  Model model;
   auto joints = spec["joints"].cast<py::list>();
   for (auto item : joints) {
     auto j = item.cast<py::dict>();
@@ -129,7 +174,7 @@ pinocchio::Model build_model(const py::dict & spec) {
 // frame placements, the velocities and bias accelerations behind getFrameClassicalAcceleration), from the
 // algorithms that compute just these; computeAllTerms also fills the centroidal quantities, the CoM and its
 // Jacobian, the energies and dJ, which nothing here reads (and which took half the plant's time)
-void dynamics_terms(const pinocchio::Model & model, pinocchio::Data & data, const VectorXd & q, const VectorXd & v,
+void dynamics_terms(const Model & model, Data & data, const VectorXd & q, const VectorXd & v,
                     const VectorXd & zero) {
   pinocchio::nonLinearEffects(model, data, q, v);
   pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
@@ -181,7 +226,7 @@ struct Terms {
 double frame_angle(const Eigen::Matrix3d & R) { return std::atan2(R(1, 0), R(0, 0)); }
 
 // the mass matrix from the upper triangle crba fills (plant/model.py's symmetric_mass_matrix)
-MatrixXd symmetric_mass_matrix(const pinocchio::Data & data) {
+MatrixXd symmetric_mass_matrix(const Data & data) {
   MatrixXd H = data.M;
   H.triangularView<Eigen::StrictlyLower>() = H.transpose();
   return H;
@@ -189,7 +234,7 @@ MatrixXd symmetric_mass_matrix(const pinocchio::Data & data) {
 
 // a frame's planar task terms (RobotModel.ee_terms, and the simulator's log): its pose (x, y, phi), the
 // TASK_ROWS of its LOCAL_WORLD_ALIGNED Jacobian (J6: 6 x nv scratch) and of its classical acceleration
-void planar_frame_terms(const pinocchio::Model & model, pinocchio::Data & data, int fid, MatrixXd & J6, Vec3 & pose,
+void planar_frame_terms(const Model & model, Data & data, int fid, MatrixXd & J6, Vec3 & pose,
                         MatrixXd & J, Vec3 & bias) {
   const auto & M = data.oMf[fid];
   pose = Vec3(M.translation()(0), M.translation()(1), frame_angle(M.rotation()));
@@ -204,8 +249,8 @@ void planar_frame_terms(const pinocchio::Model & model, pinocchio::Data & data, 
 }
 
 struct Plant {
-  pinocchio::Model model;
-  pinocchio::Data data;
+  Model model;
+  Data data;
   int nq, nu, n_lambda, n_contacts;
   double bg_d, bg_p;
   std::vector<GraspTerm> grasps;
@@ -477,8 +522,8 @@ struct Plant {
 // --- the controllers' robot model (RobotModel of model.py) ---------------------------------
 
 struct RobotModel {
-  pinocchio::Model model;
-  pinocchio::Data data;
+  Model model;
+  Data data;
   int n;
   std::vector<int> ee_frames;
   MatrixXd J6, J3;
@@ -787,9 +832,37 @@ struct Sensors {
 
 // --- the loop (micbench/sim.py simulate) -----------------------------------------------------
 
+// The controller's part of one sample when the law is Python's (a plug-in, a subclass of a built-in): ``law(k, t, q,
+// v, x, xd, grasp_forces, contact_force)`` with what the controller reads (the sensors' corruption and delay applied
+// here) returns (status, message, u_cmd, contact_force_estimate); a status other than "ok" ("diverged", "failed")
+// stops the run with that message, as the Python loop's guarded_sample does (micbench/sim/loop.py builds ``law``)
+struct PythonLaw {
+  py::object law;
+  std::string status, message;
+  // false: the run stops here (status, message)
+  bool step(int k, double t, const Measurement & m, VectorXd & u_cmd, Vec3 & Fc_hat) {
+    py::gil_scoped_acquire acquire;
+    py::list forces;
+    for (const auto & f : m.grasp_forces) forces.append(py::cast(f));
+    py::tuple r = law(k, t, m.q, m.v, m.x, m.xd, forces, m.true_contact_force);
+    status = r[0].cast<std::string>();
+    if (status != "ok") {
+      message = r[1].cast<std::string>();
+      return false;
+    }
+    u_cmd = r[2].cast<VectorXd>();
+    Fc_hat = r[3].cast<Vec3>();
+    return true;
+  }
+};
+
 py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::dict & loop, py::object progress) {
   Plant plant(plant_spec);
-  Controller ctrl(ctrl_spec);
+  const bool python_law = get<std::string>(ctrl_spec, "kind") == "python";
+  std::unique_ptr<Controller> builtin;
+  PythonLaw law;
+  if (python_law) law.law = ctrl_spec["law"];
+  else builtin = std::make_unique<Controller>(ctrl_spec);
   const int N = get<int>(loop, "samples");
   const double rate = get<double>(loop, "control_rate");
   const double h = get<double>(loop, "step");
@@ -807,8 +880,8 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   Sensors sensors(loop["sensors"].cast<py::dict>());
   int k_started = 0;
   const int n = N + 1, nq = plant.nq, nu = plant.nu;
-  const int n_arms = static_cast<int>(ctrl.robot.ee_frames.size());
   const std::vector<int> plant_ee = get<std::vector<int>>(plant_spec, "ee_frames");
+  const int n_arms = static_cast<int>(plant_ee.size());
   const int nr = static_cast<int>(plant.robot.size());
 
   RowMatrixXd rec_q(n, nq), rec_v(n, nq), rec_qdd(n, nq), rec_u(n, nu), rec_ucmd(n, nu), rec_fc(n, 3), rec_est(n, 3),
@@ -843,16 +916,24 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
       VectorXd u_cmd;
       time_plant += seconds_since(tick);
       tick = std::chrono::steady_clock::now();
-      try {
-        u_cmd = ctrl.step(t, m.q, m.v, m.x, m.xd, m.grasp_forces, m.true_contact_force, state,
-                          tab_x.row(k).transpose(), tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(),
-                          tab_pt.row(k).transpose(), tab_vt.row(k).transpose(), tab_at.row(k).transpose(), Fc_hat);
-        if (!u_cmd.allFinite())
-          throw NumericalFailure(ctrl.name + " returned a non-finite command (a singular matrix in its model?)");
-      } catch (const NumericalFailure & exc) {
-        status = "diverged";
-        message = "diverged at t = " + fmt3(t) + " s: " + exc.what();
-        break;
+      if (python_law) {
+        if (!law.step(k, t, m, u_cmd, Fc_hat)) {
+          status = law.status;
+          message = law.message;
+          break;
+        }
+      } else {
+        try {
+          u_cmd = builtin->step(t, m.q, m.v, m.x, m.xd, m.grasp_forces, m.true_contact_force, state,
+                                tab_x.row(k).transpose(), tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(),
+                                tab_pt.row(k).transpose(), tab_vt.row(k).transpose(), tab_at.row(k).transpose(), Fc_hat);
+          if (!u_cmd.allFinite())
+            throw NumericalFailure(builtin->name + " returned a non-finite command (a singular matrix in its model?)");
+        } catch (const NumericalFailure & exc) {
+          status = "diverged";
+          message = "diverged at t = " + fmt3(t) + " s: " + exc.what();
+          break;
+        }
       }
       time_controller += seconds_since(tick);
       tick = std::chrono::steady_clock::now();

@@ -32,10 +32,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from micbench.engine.fingerprint import code_fingerprint
 from micbench.interrupts import held
 
-__all__ = ["available", "unavailable_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
+__all__ = ["available", "unavailable_reason", "plant_unsupported_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
 
 #: the values of ``simulate(..., engine=)`` and ``micbench run --engine``
 ENGINES = ("auto", "compiled", "python")
@@ -104,34 +106,58 @@ def unavailable_reason():
     return ""
 
 
-def unsupported_reason(plant, ctrl):
-    """Why the compiled engine cannot run this plant with this controller ("" when it can).
+def plant_unsupported_reason(plant):
+    """Why the compiled engine cannot run this plant, with any controller ("" when it can).
 
-    The engine runs what declares its constants to it: a plant with an
-    ``engine_spec()`` (the planar plant) and a controller whose
-    ``engine_spec(x0)`` is not None (the built-in ``ic``, ``oic`` and ``mic``
-    classes themselves, with the built-in estimators). Anything else runs on
-    the Python engine.
+    The engine runs a plant that declares its constants to it through
+    ``engine_spec()``: the planar plant. A controller it does not mirror runs
+    on it in Python (:func:`unsupported_reason`).
     """
     if plant.geometry.name != "planar":  # (the plant declares no constants to it there: engine_spec() is None)
         return "it runs planar scenarios only"
+    return ""
+
+
+def unsupported_reason(plant, ctrl):
+    """Why the compiled engine cannot run this controller's law in C++ ("" when it can).
+
+    The engine mirrors the controllers that declare their constants to it: a
+    controller whose ``engine_spec(x0)`` is not None (the built-in ``ic``,
+    ``oic`` and ``mic`` classes themselves, with the built-in estimators).
+    Any other controller, on a plant the engine runs
+    (:func:`plant_unsupported_reason`), runs on the compiled plant and
+    integrator with its law called in Python once per control sample.
+    """
+    reason = plant_unsupported_reason(plant)
+    if reason:
+        return reason
     declared = getattr(ctrl, "engine_unsupported", None)
     if declared is None:
         return f"it runs the built-in ic, oic and mic only, not {type(ctrl).__module__}:{type(ctrl).__qualname__}"
     return declared()
 
 
-def run(plant, ctrl, loop, progress=None):
+def run(plant, ctrl, loop, progress=None, *, law=None):
     """Run the sampled loop on the compiled engine: the plant's and the controller's constants, the loop's ``loop``.
 
     ``loop`` is what the loop (:func:`micbench.sim.loop.simulate`) hands the
     engine: the sample count, rate, step, integrator and divergence limits,
     the initial state, the controller's initial state, the sensors' noise
-    table and the first measurement's object pose ``x0``. Returns the
+    table and the first measurement's object pose ``x0``. ``law`` None runs
+    the controller's law in C++ (it must be one the engine mirrors:
+    :func:`unsupported_reason` ""); otherwise ``law(k, t, q, v, x, xd,
+    grasp_forces, contact_force)`` is called once per control sample with
+    what the controller reads and returns ``(status, message, u_cmd,
+    contact_force_estimate)`` (the loop's ``python_law``). Returns the
     records as arrays (the loop turns them into its columns) and the
     engine's own ``timing``.
     """
     loop = dict(loop)
     x0 = loop.pop("x0")
-    loop.update(ctrl.engine_tables(loop["samples"] + 1, loop["control_rate"]))
-    return _engine().run(plant.engine_spec(), ctrl.engine_spec(x0), loop, progress)
+    if law is None:
+        loop.update(ctrl.engine_tables(loop["samples"] + 1, loop["control_rate"]))
+        ctrl_spec = ctrl.engine_spec(x0)
+    else:  # (the desired motion is the Python law's own business)
+        loop.update({key: np.zeros((0, 0)) for key in ("x_des", "xd_des", "xdd_des", "xt_des", "vt_des", "at_des")})
+        ctrl_spec = {"kind": "python", "law": law}
+    return _engine().run(plant.engine_spec(), ctrl_spec, loop, progress)

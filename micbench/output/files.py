@@ -186,8 +186,10 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
         "simulated_time": result.simulated_time,
         "wall_time": result.wall_time,
         "real_time_factor": result.real_time_factor,
-        # which loop ran it (micbench.fastloop), and why not the compiled one when it did not
+        # which loop ran it (micbench.engine.compiled), whether the control law ran in C++ ("compiled") or in Python,
+        # and why not all of it compiled when it was not
         "engine": result.extras.get("engine", "python"),
+        "control_law": result.extras.get("control_law", "python"),
         "engine_note": result.extras.get("engine_note", ""),
         # floating-point warnings numpy raised during the run (each once): a hint where a run that stopped went wrong
         "warnings": list(result.extras.get("warnings", [])),

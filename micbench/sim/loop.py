@@ -29,13 +29,14 @@ import warnings
 
 import numpy as np
 
+from micbench.controllers.base import Measurement
 from micbench.engine import compiled as compiled_engine
 from micbench.errors import ControllerError, EngineError, NumericalError, one_line
 from micbench.plant.plant import Plant
 from micbench.sim.records import make_record
 from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
-from micbench.sim.steps import controller_for_run, divergence, guarded_sample, integrate_sample, sense
+from micbench.sim.steps import control_law, controller_for_run, divergence, guarded, guarded_sample, integrate_sample, sense
 
 __all__ = ["simulate"]
 
@@ -54,10 +55,13 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         Called as ``progress(k, n_samples)`` every 100 samples.
     engine : {"auto", "compiled", "python"}
         Which loop runs it. ``"compiled"`` is the C++ loop of
-        :mod:`micbench.engine.compiled` (planar scenarios, the built-in
-        controllers and estimators); ``"python"`` the loop below,
-        which runs everything; ``"auto"`` the compiled one where it can.
-        The result's ``extras["engine"]`` says which ran.
+        :mod:`micbench.engine.compiled` (planar scenarios): the plant, the
+        integrator and, for the built-in controllers and estimators, the
+        law in C++; any other controller's ``step`` is called from it once
+        per control sample. ``"python"`` is the loop below, which runs
+        everything; ``"auto"`` the compiled one where it can. The result's
+        ``extras["engine"]`` says which loop ran, ``extras["control_law"]``
+        whether the law ran in C++ ("compiled") or in Python.
 
     Returns
     -------
@@ -107,21 +111,26 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     record = make_record(scenario, plant, n)
     compiled, engine_note = None, ""
     if engine != "python":
-        engine_note = compiled_engine.unavailable_reason() or compiled_engine.unsupported_reason(plant, ctrl)
+        engine_note = compiled_engine.unavailable_reason() or compiled_engine.plant_unsupported_reason(plant)
         if engine_note and engine == "compiled":
             raise EngineError(f"engine compiled cannot run {scenario.name} with {name}: {engine_note}; use engine auto or python")
         if not engine_note:
-            compiled = _run_compiled(plant, ctrl, sensors, scenario, progress)
+            law_note = compiled_engine.unsupported_reason(plant, ctrl)
+            compiled = _run_compiled(plant, ctrl, sensors, scenario, progress, python_law=bool(law_note))
             if compiled is None:  # the controller cannot act on the plant: the Python loop reports it
                 engine_note = "the first sample failed; the Python engine reports why"
+            elif law_note:
+                engine_note = f"the control law ran in Python, called once per control sample ({law_note})"
     if compiled is not None:
         m = record.from_engine(compiled, plant)
         wall_time = time.perf_counter() - compiled["start"]  # from the compiled engine's set-up to the finished record
         timing = {**compiled["timing"], "outside_loop": wall_time - compiled["timing"]["loop"]}  # the loop's parts, and around it
+        state = compiled["controller_state"]
         return _result(scenario, plant, name, compiled["status"], compiled["message"], record.finish(m), wall_time, m - 1,
-                       np.array(compiled["final_q"]), np.array(compiled["final_v"]), np.array(compiled["controller_state"]),
+                       np.array(compiled["final_q"]), np.array(compiled["final_v"]), None if state is None else np.array(state),
                        np.array(compiled["sensor_state"]) if "sensor_state" in compiled else None, np.array(compiled["u_held"]),
-                       record, engine="compiled", engine_note="", engine_timing=timing)
+                       record, engine="compiled", control_law=compiled["control_law"], engine_note=engine_note,
+                       engine_timing=timing, **({"traceback": compiled["traceback"]} if compiled.get("traceback") else {}))
 
     q, v = plant.initial_state()
     u_held = np.zeros(plant.nu)  # before t = 0 nothing is commanded
@@ -159,7 +168,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     return _result(scenario, plant, name, status, message, signals, wall_time, k_done, q, v,
                    None if state_in is None else np.array(state_in),
                    sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None, u_held, record,
-                   engine="python", engine_note=engine_note,
+                   engine="python", control_law="python", engine_note=engine_note,
                    **({"traceback": failure_trace} if failure_trace else {}))
 
 
@@ -177,15 +186,19 @@ def _result(scenario, plant, name, status, message, signals, wall_time, k_done, 
                                     "limits": plant.command_limit.copy(), "n_arms": record.n_arms, **engine})
 
 
-def _run_compiled(plant, ctrl, sensors, scenario, progress=None):
+def _run_compiled(plant, ctrl, sensors, scenario, progress=None, *, python_law=False):
     """Run the loop on the compiled engine (:func:`micbench.engine.compiled.run`).
 
-    Returns ``None`` when the first sample's controller cannot act on the
-    plant (J_C not square, ...): the Python engine then reports that failure
-    the way it always does. Otherwise a dict with the records as arrays (see
-    :func:`simulate`, which turns them into its columns), the loop's own
-    ``timing`` and ``start`` (``time.perf_counter()`` at the start of the
-    set-up here: the run's wall time counts from it).
+    ``python_law``: the compiled plant and integrator with the controller's
+    own ``step`` called once per control sample (:func:`_python_law`);
+    otherwise the law the engine mirrors in C++. Returns ``None`` when the
+    first sample's built-in controller cannot act on the plant (J_C not
+    square, ...): the Python engine then reports that failure the way it
+    always does (a Python law reports its own, as the Python loop would).
+    Otherwise a dict with the records as arrays (see :func:`simulate`, which
+    turns them into its columns), the loop's own ``timing``, ``start``
+    (``time.perf_counter()`` at the start of the set-up here: the run's wall
+    time counts from it) and ``control_law``.
     """
     start = time.perf_counter()
     sim = scenario.simulation
@@ -200,16 +213,42 @@ def _run_compiled(plant, ctrl, sensors, scenario, progress=None):
                    "normals": np.zeros((0, 0))}
     if not sensors.ideal:  # every draw of the run up front, in SensorModel.read's order
         sensor_spec["normals"] = sensors.noise_table(n, 6 + sum(len(f) for f in meas.grasp_forces))
+    loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
+            "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
+            "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
+            "q0": q0, "v0": v0, "sensors": sensor_spec, "x0": x0}
+    if python_law:
+        law = _PythonLaw(ctrl, plant)
+        out = compiled_engine.run(plant, ctrl, {**loop, "controller_state0": np.zeros(0)}, progress, law=law)
+        out.update(start=start, control_law="python", controller_state=law.state_in, traceback=law.traceback)
+        return out
     try:
         state0 = np.asarray(ctrl.initial_state(meas), float)
         ctrl.robot.update(meas.q, meas.v)
         ctrl.task_jacobian(0.0, meas.q)
     except (ControllerError, NumericalError, ValueError, np.linalg.LinAlgError):
         return None
-    loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
-            "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
-            "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
-            "q0": q0, "v0": v0, "controller_state0": state0, "sensors": sensor_spec, "x0": x0}
-    out = compiled_engine.run(plant, ctrl, loop, progress)
-    out["start"] = start
+    out = compiled_engine.run(plant, ctrl, {**loop, "controller_state0": state0}, progress)
+    out.update(start=start, control_law="compiled")
     return out
+
+
+class _PythonLaw:
+    """A controller's ``step`` as the compiled plant calls it once per control sample (``law`` of
+    :func:`micbench.engine.compiled.run`): the Python loop's :func:`control_law` and failure mapping
+    (:func:`guarded`), on what the controller reads; the controller's state is kept here."""
+
+    def __init__(self, ctrl, plant):
+        self.ctrl, self.nu, self.pose_size = ctrl, plant.nu, plant.geometry.pose_size
+        self.state = self.state_in = None  # (the state at the start of the last sample begun, as the Python loop's)
+        self.traceback = ""
+
+    def __call__(self, k, t, q, v, x, xd, grasp_forces, contact_force):
+        meas = Measurement(t, q, v, x, xd, tuple(grasp_forces), contact_force)
+        self.state_in = self.state
+        out, status, message, self.traceback = guarded(self.ctrl, t, control_law, self.ctrl, t, meas, self.state, self.nu,
+                                                       self.pose_size)
+        if out is None:
+            return status, message, None, None
+        u_cmd, self.state, info = out
+        return "ok", "", u_cmd, info["contact_force_estimate"]

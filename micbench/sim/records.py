@@ -104,7 +104,8 @@ class PlanarRecord:
         columns += [f"contact{w + 1}_{kk + 1}_{c}" for w, wall in enumerate(plant.walls)
                     for kk in range(len(wall.contact_points)) for c in ("x", "y")]
         self.columns = columns
-        self.rows = np.full((n, len(columns)), np.nan)
+        self._n = n
+        self.rows = None  # (allocated at the first sample: the compiled engine's records arrive whole, see from_engine)
         self._res = slice(len(self.logged), len(self.logged) + 1 + n_arms + int(self.base_moves))
         self._logged_index = np.r_[0:len(self.logged), self._res.stop:len(columns)]
         self.offsets = None
@@ -123,6 +124,8 @@ class PlanarRecord:
         qdd = after.qdd
         oMf = data.oMf
         ee_p, ee_v, ee_a = self._ee_p, self._ee_v, self._ee_a
+        if k == 0:
+            self.rows = np.full((self._n, len(self.columns)), np.nan)
         frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
         for a, fid in enumerate(plant.frames["ee"]):
             M = oMf[fid]
@@ -146,11 +149,12 @@ class PlanarRecord:
 
     def finish(self, m):
         """The first ``m`` rows as signals: desired - measured in the error columns, then each body's residual."""
-        rec = self.rows[:m]
-        if m:
-            self._log_desired(rec)
-            self._residuals(rec)
-        return {c: rec[:, i].copy() for i, c in enumerate(self.columns)}
+        if not m:
+            return {c: np.zeros(0) for c in self.columns}
+        rec = np.asfortranarray(self.rows[:m])  # (column-major: each signal below is one contiguous column of it)
+        self._log_desired(rec)
+        self._residuals(rec)
+        return {c: rec[:, i] for i, c in enumerate(self.columns)}
 
     def _log_desired(self, rec):
         n, n_arms, col = len(rec), self.n_arms, self.columns.index
@@ -200,15 +204,12 @@ class PlanarRecord:
         if self.base_moves:
             b = plant.layout.base
             blocks += [q[:, b], self.base_hold - q[:, b], -v[:, b], -qdd[:, b]]
-        blocks.append(out["contact_points"])
+        # the columns' order: what the loop logs, the residuals (filled at finish), the contact points
+        blocks += [np.full((m, self._res.stop - self._res.start), np.nan), out["contact_points"]]
+        self.rows = np.hstack(blocks) if m else np.zeros((0, len(self.columns)))
+        assert self.rows.shape[1] == len(self.columns)
         if m:
-            logged = np.hstack(blocks)
-            assert logged.shape[1] == len(self._logged_index)
-            self.rows = np.full((m, len(self.columns)), np.nan)
-            self.rows[:, self._logged_index] = logged
             self.offsets = grasp_offsets(self.scenario, ee_p[0].reshape(self.n_arms, 3), obj[0, :3])
-        else:
-            self.rows = np.full((0, len(self.columns)), np.nan)
         return m
 
 

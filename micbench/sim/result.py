@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import pandas as pd
-
 __all__ = ["SimulationResult"]
 
 
@@ -47,4 +45,6 @@ class SimulationResult:
 
     def to_pandas(self):
         """The time series as a :class:`pandas.DataFrame`, one row per control sample."""
+        import pandas as pd  # noqa: PLC0415 (pandas costs 0.2 s to import; a run needs it only here)
+
         return pd.DataFrame(self.signals)

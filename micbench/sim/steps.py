@@ -21,7 +21,7 @@ from micbench.errors import ControllerError, NumericalError, PluginError, one_li
 from micbench.interrupts import plugin_raised
 from micbench.plant.model import ObjectModel, RobotModel
 
-__all__ = ["sense", "control_sample", "guarded_sample", "integrate_sample", "divergence", "ControlSample", "build_controller",
+__all__ = ["sense", "control_sample", "control_law", "guarded", "guarded_sample", "integrate_sample", "divergence", "ControlSample", "build_controller",
            "controller_for_run"]
 
 
@@ -100,20 +100,31 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
         controller raises it).
     """
     prepared, sensed, x_obj, xd_obj, meas = sense(plant, sensors, t, q, v, u_held)
-    if state is None:
-        state = ctrl.initial_state(meas)
-    u_cmd, state, info = ctrl.step(t, meas, state)
-    u_cmd = np.asarray(u_cmd, float)
-    if u_cmd.shape != (plant.nu,):
-        name = getattr(ctrl, "name", type(ctrl).__name__)
-        raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} (expected ({plant.nu},))")
-    if not np.isfinite(u_cmd).all():
-        name = getattr(ctrl, "name", type(ctrl).__name__)
-        raise NumericalError(f"{name} returned a non-finite command (a singular matrix in its model?)")
-    info = _checked_info(ctrl, info, plant.geometry.pose_size)
+    u_cmd, state, info = control_law(ctrl, t, meas, state, plant.nu, plant.geometry.pose_size)
     u = plant.clip(u_cmd)
     after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
     return ControlSample(sensed, after, meas, x_obj, xd_obj, u_cmd, u, np.asarray(state), info)
+
+
+def control_law(ctrl, t, measurement, state, nu, pose_size):
+    """The controller's part of a sample: ``(u_cmd, state, info)`` from its ``step``, checked.
+
+    ``state`` None asks the controller for its initial state first. The
+    command must be finite and of shape ``(nu,)``; ``info`` is checked by
+    :func:`_checked_info`. The Python loop and the compiled plant (for a law
+    the compiled engine does not mirror) both call this.
+    """
+    if state is None:
+        state = ctrl.initial_state(measurement)
+    u_cmd, state, info = ctrl.step(t, measurement, state)
+    u_cmd = np.asarray(u_cmd, float)
+    if u_cmd.shape != (nu,):
+        name = getattr(ctrl, "name", type(ctrl).__name__)
+        raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} (expected ({nu},))")
+    if not np.isfinite(u_cmd).all():
+        name = getattr(ctrl, "name", type(ctrl).__name__)
+        raise NumericalError(f"{name} returned a non-finite command (a singular matrix in its model?)")
+    return u_cmd, state, _checked_info(ctrl, info, pose_size)
 
 
 def _checked_info(ctrl, info, size):
@@ -140,8 +151,14 @@ def guarded_sample(plant, ctrl, sensors, t, q, v, state, u_held):
     """:func:`control_sample`, or the run's stop: ``(sample, "ok", "", "")``, ``(None, "diverged", message, "")``
     for a numerical failure (a singular J_C, a non-finite command), ``(None, "failed", message, traceback)`` for a
     controller that cannot act on the plant or a plug-in whose code raised (its traceback, else "")."""
+    return guarded(ctrl, t, control_sample, plant, ctrl, sensors, t, q, v, state, u_held)
+
+
+def guarded(ctrl, t, call, *args):
+    """``(call(*args), "ok", "", "")``, or the run's stop at sample ``t`` when the controller's part of it raised
+    (see :func:`guarded_sample`): one mapping of failures to statuses for every loop."""
     try:
-        return control_sample(plant, ctrl, sensors, t, q, v, state, u_held), "ok", "", ""
+        return call(*args), "ok", "", ""
     except (NumericalError, np.linalg.LinAlgError) as exc:  # a numerical failure: the run diverged here
         return None, "diverged", f"diverged at t = {t:.3f} s: {exc}", ""
     except (ControllerError, ValueError) as exc:
