@@ -47,7 +47,8 @@ MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/sim/steps.py", "micbench/s
 
 
 def _mirrored_hashes():
-    """``path=fingerprint;...`` of MIRRORED_SOURCES: their syntax trees without docstrings (micbench/engine/fingerprint.py)."""
+    """``path=fingerprint:bytes;...`` of MIRRORED_SOURCES: the digests of their syntax trees without docstrings and of their
+    bytes (micbench/engine/fingerprint.py)."""
     import importlib.util
 
     here = os.path.dirname(os.path.abspath(__file__))
@@ -57,7 +58,8 @@ def _mirrored_hashes():
     parts = []
     for rel in MIRRORED_SOURCES:
         with open(os.path.join(here, rel), "rb") as f:
-            parts.append(f"{rel}={fingerprint.code_fingerprint(f.read())}")
+            source = f.read()
+            parts.append(f"{rel}={fingerprint.code_fingerprint(source)}:{fingerprint.bytes_digest(source)}")
     return ";".join(parts)
 
 

@@ -9,16 +9,25 @@ determinant for free. Used on the hot path only.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
 
 __all__ = ["solve", "solve_with_abs_det"]
 
-_dgesv = lapack.dgesv
+_dgesv = None
+
+
+def _load_dgesv():
+    """SciPy's dgesv, imported at the first solve: scipy.linalg costs 0.16 s to import, and a run on the compiled
+    engine never solves here (the command line's first run is the faster for it)."""
+    global _dgesv
+    from scipy.linalg import lapack  # noqa: PLC0415 (start-up: see above)
+
+    _dgesv = lapack.dgesv
+    return _dgesv
 
 
 def solve(A, b):
     """x with A x = b (b may be a matrix). Raises numpy.linalg.LinAlgError if A is singular."""
-    _, _, x, info = _dgesv(A, b)
+    _, _, x, info = (_dgesv or _load_dgesv())(A, b)
     if info != 0:
         raise np.linalg.LinAlgError(f"singular matrix (LAPACK dgesv info = {info})")
     return x
@@ -26,7 +35,7 @@ def solve(A, b):
 
 def solve_with_abs_det(A, b):
     """``(x, |det A|)`` from one LU factorisation. Singular A gives 0 and x = NaN."""
-    lu, _, x, info = _dgesv(A, b)
+    lu, _, x, info = (_dgesv or _load_dgesv())(A, b)
     if info > 0:
         return np.full(np.shape(b), np.nan), 0.0
     if info < 0:

@@ -18,7 +18,7 @@ import pytest
 
 from micbench.analysis.metrics import compute_metrics
 from micbench.engine import compiled as fastloop
-from micbench.engine.fingerprint import code_fingerprint
+from micbench.engine.fingerprint import bytes_digest, code_fingerprint
 from micbench.errors import EngineError
 from micbench.plant.plant import Plant
 from micbench.scenario.loading import load_scenario
@@ -43,6 +43,12 @@ def test_an_engine_built_from_other_sources_is_refused():
     edited = f"{same};micbench/controllers/mic.py={'0' * 16};micbench/gone.py=0123456789abcdef"
     assert fastloop.stale_sources(edited) == ["micbench/controllers/mic.py", "micbench/gone.py"]
     assert fastloop.stale_sources("") == []
+    # the bytes' digest recognises an unchanged file without parsing it; a stale one falls back to the syntax tree
+    source = (ROOT / "micbench/sim/loop.py").read_bytes()
+    fp, raw = code_fingerprint(source), bytes_digest(source)
+    assert fastloop.stale_sources(f"micbench/sim/loop.py={fp}:{raw}") == []
+    assert fastloop.stale_sources(f"micbench/sim/loop.py={fp}:{'0' * 16}") == []  # (reworded since: the code is the same)
+    assert fastloop.stale_sources(f"micbench/sim/loop.py={'0' * 16}:{'0' * 16}") == ["micbench/sim/loop.py"]
     if fastloop._engine() is not None:  # this install's own record is complete and current
         recorded = fastloop._engine().mirrored_sources
         assert "micbench/controllers/mic.py=" in recorded and "micbench/plant/model.py=" in recorded

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from micbench.engine.fingerprint import code_fingerprint
+from micbench.engine.fingerprint import bytes_digest, code_fingerprint
 from micbench.interrupts import held
 
 __all__ = ["available", "unavailable_reason", "plant_unsupported_reason", "unsupported_reason", "stale_sources", "run", "ENGINES"]
@@ -63,7 +63,7 @@ _stale = None
 
 
 def stale_sources(recorded):
-    """The files of ``recorded`` ("path=fingerprint;...", as the build saw them) whose code differs now, in order.
+    """The files of ``recorded`` ("path=fingerprint[:bytes];...", as the build saw them) whose code differs now, in order.
 
     The compiled engine mirrors these Python files (setup.py's
     ``MIRRORED_SOURCES``); a change to the code of one since the build (an
@@ -76,12 +76,16 @@ def stale_sources(recorded):
     root = Path(__file__).resolve().parents[2]  # (the folder that holds micbench/)
     changed = []
     for item in filter(None, recorded.split(";")):
-        rel, _, digest = item.partition("=")
+        rel, _, digests = item.partition("=")
+        digest, _, raw = digests.partition(":")  # (the bytes' digest: an unchanged file is not parsed)
         try:
-            now = code_fingerprint((root / rel).read_bytes())
+            source = (root / rel).read_bytes()
         except OSError:
-            now = None
-        if now != digest:
+            changed.append(rel)
+            continue
+        if raw and bytes_digest(source) == raw:
+            continue
+        if code_fingerprint(source) != digest:
             changed.append(rel)
     return changed
 

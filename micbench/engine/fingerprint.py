@@ -13,7 +13,7 @@ from __future__ import annotations
 import ast
 import hashlib
 
-__all__ = ["code_fingerprint"]
+__all__ = ["code_fingerprint", "bytes_digest"]
 
 
 def _strip_docstrings(tree):
@@ -39,3 +39,9 @@ def code_fingerprint(source: bytes | str) -> str:
     except SyntaxError:
         return hashlib.sha256(source).hexdigest()[:16]
     return hashlib.sha256(ast.dump(tree, annotate_fields=True, include_attributes=False).encode()).hexdigest()[:16]
+
+
+def bytes_digest(source: bytes) -> str:
+    """The first 16 hex digits of the SHA-256 of ``source``'s bytes: recorded beside :func:`code_fingerprint` so that
+    an unchanged file is recognised without parsing it (13 parses took about 0.1 s of every command's start)."""
+    return hashlib.sha256(source).hexdigest()[:16]

@@ -6,7 +6,41 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["plot_result", "plot_stability_map"]
+__all__ = ["plot_result", "plot_stability_map", "decimate"]
+
+#: pixel columns a panel of :func:`plot_result` is drawn at (more than its width at the saved 110 dpi: about 520)
+PANEL_COLUMNS = 700
+
+
+def decimate(t, y, columns=PANEL_COLUMNS):
+    """``(t, y)`` reduced to the points that draw the same line at ``columns`` pixel columns, every extreme kept.
+
+    The samples are cut into ``columns`` runs of consecutive samples (one
+    per pixel column, ``t`` being uniform); each run keeps its minimum and
+    its maximum, in the order they occur, and the first and last samples
+    are kept. A line through the kept points reaches every extreme of every
+    column, so the picture is the one of all the samples; at most
+    ``2 * columns + 2`` points remain. A signal with a non-finite value (a
+    gap in the line) or short enough already is returned whole.
+
+    Parameters
+    ----------
+    t, y : ndarray, shape (n,)
+    columns : int
+
+    Returns
+    -------
+    t, y : ndarray, shape (m,)
+    """
+    n = len(y)
+    if n <= 2 * columns + 2 or not np.isfinite(y).all():
+        return t, y
+    per = -(-n // columns)  # samples per column (the last column may hold fewer)
+    padded = np.concatenate([y, np.full(per * columns - n, y[-1])]).reshape(columns, per)  # (repeats the last sample)
+    start = np.arange(columns) * per
+    keep = np.concatenate([[0, n - 1], start + padded.argmin(axis=1), start + padded.argmax(axis=1)])
+    keep = np.unique(np.minimum(keep, n - 1))  # (sorted: the order in time)
+    return t[keep], y[keep]
 
 
 def plot_result(result):
@@ -14,7 +48,9 @@ def plot_result(result):
 
     Panels: (a) object tracking errors, (b) velocity errors, (c) arm 1 joint
     torques, (d) arm 2 joint torques, (e) real contact force, (f) real minus
-    estimated contact force.
+    estimated contact force. Each line is drawn from :func:`decimate`'s
+    points (every extreme of every pixel column), which draws the same
+    picture as all the samples in a fraction of the time.
 
     Returns
     -------
@@ -24,36 +60,43 @@ def plot_result(result):
 
     s = result.signals
     t = s["t"]
-    fig = Figure(figsize=(11, 10), layout="constrained")
+
+    def line(ax, y, label):
+        ax.plot(*decimate(t, y), label=label)
+
+    # fixed margins, not the constrained layout: the panels and their labels are always the same, and the layout's
+    # passes over every tick label took half the figure's time
+    fig = Figure(figsize=(11, 10))
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.05, top=0.94, wspace=0.18, hspace=0.22)
     axes = fig.subplots(3, 2, sharex=True)
     spatial = "err_z" in s
     lin = ("x", "y", "z") if spatial else ("x", "y")
     ax = axes[0, 0]
     for c in lin:
-        ax.plot(t, s[f"err_{c}"], label=f"$e_{c}$ (m)")
+        line(ax, s[f"err_{c}"], f"$e_{c}$ (m)")
     # spatial: the angle of R_des R^T (>= 0), a representation-free orientation error
-    ax.plot(t, s["err_theta"], label=r"$|e_R|$ (rad)" if spatial else r"$e_\theta$ (rad)")
-    ax.set_title("(a) object tracking errors")
+    line(ax, s["err_theta"], r"$|e_R|$ (rad)" if spatial else r"$e_\theta$ (rad)")
+    ax.set_title("(a) object tracking errors", y=1.0)  # (y given: a fixed place; the automatic one measures every tick label)
     ax = axes[0, 1]
     for c in lin:
-        ax.plot(t, s[f"derr_{c}"], label=rf"$\dot e_{c}$ (m/s)")
+        line(ax, s[f"derr_{c}"], rf"$\dot e_{c}$ (m/s)")
     for c in (("roll", "pitch", "yaw") if spatial else ("theta",)):
-        ax.plot(t, s[f"derr_{c}"], label=rf"$\dot e_{{\{c}}}$ (rad/s)" if c == "theta" else rf"$\dot e_{{{c}}}$ (rad/s)")
-    ax.set_title("(b) velocity errors")
+        line(ax, s[f"derr_{c}"], rf"$\dot e_{{\{c}}}$ (rad/s)" if c == "theta" else rf"$\dot e_{{{c}}}$ (rad/s)")
+    ax.set_title("(b) velocity errors", y=1.0)
     names = result.extras["tau_names"]
     for a, ax in zip((1, 2), (axes[1, 0], axes[1, 1])):
         for nm in names:
             if nm.startswith(f"tau_{a}_"):
-                ax.plot(t, s[nm], label=rf"$\tau_{{{nm.split('_')[2]}}}$ (N m)")
-        ax.set_title(f"({'c' if a == 1 else 'd'}) arm {a} joint torques")
+                line(ax, s[nm], rf"$\tau_{{{nm.split('_')[2]}}}$ (N m)")
+        ax.set_title(f"({'c' if a == 1 else 'd'}) arm {a} joint torques", y=1.0)
     ax = axes[2, 0]
     for c in lin:
-        ax.plot(t, s[f"fc_{c}"], label=f"$f_{{c{c}}}$ (N)")
-    ax.set_title("(e) contact force (real)")
+        line(ax, s[f"fc_{c}"], f"$f_{{c{c}}}$ (N)")
+    ax.set_title("(e) contact force (real)", y=1.0)
     ax = axes[2, 1]
     for c in lin:
-        ax.plot(t, s[f"fc_{c}"] - s[f"fc_est_{c}"], label=rf"$f_{{c{c}}} - \hat f_{{c{c}}}$ (N)")
-    ax.set_title("(f) real minus estimated contact force")
+        line(ax, s[f"fc_{c}"] - s[f"fc_est_{c}"], rf"$f_{{c{c}}} - \hat f_{{c{c}}}$ (N)")
+    ax.set_title("(f) real minus estimated contact force", y=1.0)
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
         if ax.lines:

@@ -26,7 +26,6 @@ from micbench import __version__
 from micbench.analysis.metrics import compute_metrics
 from micbench.engine import compiled as fastloop
 from micbench.errors import OutputError
-from micbench.output.figures import plot_result
 from micbench.output.folders import run_folder
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "write_run_files", "format_value", "format_rows", "default_out_dir",
@@ -169,6 +168,8 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
     put("timeseries.csv", (",".join(columns) + "\n").encode() + format_rows([result.signals[c] for c in columns]))
 
     if plot:
+        from micbench.output.figures import plot_result  # noqa: PLC0415 (matplotlib costs 0.3 s to import: only for a figure)
+
         fig = plot_result(result)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
