@@ -241,12 +241,14 @@ def plugin_real_time_factors(scenario_path="scenarios/impact.yaml", *, repeats=3
     return rows
 
 
-def compare_wall_time(jobs=2):
-    """Wall time (s) of ``micbench compare ic oic mic`` over every scenario, with ``jobs`` workers."""
+def compare_wall_time(jobs=2, *, spatial=False):
+    """Wall time (s) of ``micbench compare ic oic mic`` over every planar scenario (and the 3-D ones of
+    ``scenarios/spatial`` with ``spatial``), with ``jobs`` workers."""
     from micbench.studies.compare import compare, scenario_files
 
+    paths = scenario_files() + (scenario_files("scenarios/spatial") if spatial else [])
     start = time.perf_counter()
-    compare(["ic", "oic", "mic"], scenario_files(), jobs=jobs)
+    compare(["ic", "oic", "mic"], paths, jobs=jobs)
     return time.perf_counter() - start
 
 
@@ -482,8 +484,12 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     if not quick:
         progress("the whole comparison ...")
         wall = compare_wall_time(jobs=jobs)
-        w(f"\n## `micbench compare ic oic mic` over all {len(scenario_files())} scenarios, {jobs} workers\n\n"
-          f"{wall:.1f} s wall (target {TARGET_COMPARE_SECONDS:g} s: {'met' if wall <= TARGET_COMPARE_SECONDS else 'missed'}).\n")
+        both = compare_wall_time(jobs=jobs, spatial=True)
+        n_planar, n_spatial = len(scenario_files()), len(scenario_files("scenarios/spatial"))
+        w(f"\n## `micbench compare ic oic mic`, {jobs} workers\n\n"
+          f"Over the {n_planar} planar scenarios: {wall:.1f} s wall (target {TARGET_COMPARE_SECONDS:g} s: "
+          f"{'met' if wall <= TARGET_COMPARE_SECONDS else 'missed'}). Over the {n_planar} planar and the {n_spatial} 3-D "
+          f"scenarios: {both:.1f} s wall.\n")
 
     progress("scaling with arms and joints ...")
     rows = scaling(arms=(2, 3) if quick else (2, 3, 4), joints=(2, 4) if quick else range(2, 8),
