@@ -86,6 +86,43 @@ def assert_same_run(python, compiled, rel=1e-8):
     assert compiled.simulated_time == python.simulated_time
 
 
+SPATIAL = [Path(p) for p in scenario_files(str(ROOT / "scenarios" / "spatial"))]
+
+
+@needs_engine
+@pytest.mark.parametrize("path", SCENARIOS + SPATIAL, ids=[p.stem for p in SCENARIOS + SPATIAL])
+def test_the_engine_rebuilds_every_model_the_builder_makes(path):
+    # the plant's and the controllers' models, planar and 3-D (free bodies, DH and URDF arms): the engine's own model,
+    # rebuilt joint by joint from model_spec, gives the Python model's M, nonlinear terms and every frame's placement,
+    # Jacobian and acceleration at random states
+    import pinocchio as pin
+
+    from micbench.plant.model import model_spec
+    from micbench.sim.steps import build_controller
+
+    scn = load_scenario(path)
+    rng = np.random.default_rng(7)
+    for model in (Plant(scn).model, build_controller(scn, "mic").robot.model):
+        data = model.createData()
+        for _ in range(3):
+            q = pin.integrate(model, pin.neutral(model), rng.uniform(-0.6, 0.6, model.nv))
+            v = rng.uniform(-1.0, 1.0, model.nv)
+            out = fastloop._engine().model_terms(model_spec(model), q, v)
+            pin.computeAllTerms(model, data, q, v)
+            pin.updateFramePlacements(model, data)
+            M = np.triu(data.M) + np.triu(data.M, 1).T
+            np.testing.assert_allclose(out["M"], M, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(out["nle"], data.nle, rtol=1e-12, atol=1e-12)
+            assert len(out["placements"]) == model.nframes
+            for f in range(model.nframes):
+                np.testing.assert_allclose(out["placements"][f], data.oMf[f].homogeneous, atol=1e-12)
+                np.testing.assert_allclose(out["jacobians"][f], pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED),
+                                           atol=1e-12)
+                np.testing.assert_allclose(out["accelerations"][f],
+                                           pin.getFrameClassicalAcceleration(model, data, f, pin.LOCAL_WORLD_ALIGNED).vector,
+                                           atol=1e-10)
+
+
 @needs_engine
 @pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])

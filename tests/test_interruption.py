@@ -215,3 +215,31 @@ def test_a_report_while_a_comparison_writes_the_same_folder_is_refused(tmp_path)
     _, err = cmp.communicate(timeout=300)
     assert cmp.returncode == 0, err
     assert whole_comparison(results / "compare", "ic_vs_oic_vs_mic")["overrides"] == ["simulation.duration=40"]
+
+
+def _sigint_disposition():
+    return int(signal.getsignal(signal.SIGINT))
+
+
+def test_workers_start_ignoring_ctrl_c_and_the_parent_still_gets_it():
+    # a Ctrl-C reaches the whole process group: a worker still in multiprocessing's bootstrap must not raise it there
+    # (a traceback on the terminal), and the parent must still receive one that arrives while its workers start
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from micbench.studies.compare import _spawning
+
+    before = signal.getsignal(signal.SIGINT)
+    with _spawning():
+        pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_sigint_disposition)
+        future = pool.submit(_sigint_disposition)  # (the worker starts here; its initializer runs before any of our code)
+    try:
+        assert future.result(timeout=60) == int(signal.SIG_IGN)
+    finally:
+        pool.shutdown()
+    assert signal.getsignal(signal.SIGINT) is before
+    with pytest.raises(KeyboardInterrupt):
+        with _spawning():
+            os.kill(os.getpid(), signal.SIGINT)  # held while the workers start, delivered just after
+        time.sleep(0.1)

@@ -150,6 +150,13 @@ Model build_model(const py::dict & spec) {
     if (type == "PX") id = model.addJoint(parent, pinocchio::JointModelPX(), placement, name);
     else if (type == "PY") id = model.addJoint(parent, pinocchio::JointModelPY(), placement, name);
     else if (type == "RZ") id = model.addJoint(parent, pinocchio::JointModelRZ(), placement, name);
+    else if (type == "RX") id = model.addJoint(parent, pinocchio::JointModelRX(), placement, name);
+    else if (type == "RY") id = model.addJoint(parent, pinocchio::JointModelRY(), placement, name);
+    else if (type == "RevoluteUnaligned")
+      id = model.addJoint(parent, pinocchio::JointModelRevoluteUnaligned(get<Vec3>(j, "axis")), placement, name);
+    else if (type == "Translation") id = model.addJoint(parent, pinocchio::JointModelTranslation(), placement, name);
+    else if (type == "SphericalZYX") id = model.addJoint(parent, pinocchio::JointModelSphericalZYX(), placement, name);
+    else if (type == "FreeFlyer") id = model.addJoint(parent, pinocchio::JointModelFreeFlyer(), placement, name);
     else throw std::invalid_argument("micbench engine: unsupported joint type " + type);
     Vec3 lever = get<Vec3>(j, "lever");
     Eigen::Matrix3d I = get<Eigen::Matrix3d>(j, "inertia");
@@ -1055,6 +1062,34 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   return out;
 }
 
+// The engine's own model, rebuilt from ``spec`` (Plant.engine_spec's "model"), evaluated at (q, v) as the loop
+// evaluates it (dynamics_terms): M, the nonlinear terms and every frame's placement, LOCAL_WORLD_ALIGNED Jacobian
+// and classical acceleration. For tests/test_engine.py, which holds it to the Python model it is rebuilt from.
+py::dict model_terms(const py::dict & spec, const VectorXd & q, const VectorXd & v) {
+  Model model = build_model(spec);
+  Data data(model);
+  if (q.size() != model.nq || v.size() != model.nv) throw std::invalid_argument("model_terms: q or v of the wrong size");
+  const VectorXd zero = VectorXd::Zero(model.nv);
+  dynamics_terms(model, data, q, v, zero);
+  py::list placements, jacobians, accelerations;
+  MatrixXd J(6, model.nv);
+  for (std::size_t f = 0; f < model.frames.size(); ++f) {
+    const auto fid = static_cast<pinocchio::FrameIndex>(f);
+    placements.append(Eigen::Matrix4d(data.oMf[fid].toHomogeneousMatrix()));
+    J.setZero();
+    pinocchio::getFrameJacobian(model, data, fid, LWA, J);
+    jacobians.append(MatrixXd(J));
+    accelerations.append(Eigen::Matrix<double, 6, 1>(pinocchio::getFrameClassicalAcceleration(model, data, fid, LWA).toVector()));
+  }
+  py::dict out;
+  out["M"] = symmetric_mass_matrix(data);
+  out["nle"] = VectorXd(data.nle);
+  out["placements"] = placements;
+  out["jacobians"] = jacobians;
+  out["accelerations"] = accelerations;
+  return out;
+}
+
 // A float table as CSV rows, each value as Python's "%.<precision>g" % value gives it (std::to_chars with a
 // precision is specified as printf's %g in the C locale; NaN of either sign is "nan", as Python writes it)
 py::bytes format_rows(py::array_t<double, py::array::c_style | py::array::forcecast> table, int precision) {
@@ -1089,6 +1124,8 @@ PYBIND11_MODULE(_engine, m) {
   m.doc() = "micbench's compiled loop (see micbench/fastloop.py)";
   m.def("run", &run, py::arg("plant"), py::arg("controller"), py::arg("loop"), py::arg("progress") = py::none(),
         "Run the sampled loop; returns the per-sample records as arrays (see micbench.fastloop.simulate_compiled).");
+  m.def("model_terms", &model_terms, py::arg("spec"), py::arg("q"), py::arg("v"),
+        "The engine's model rebuilt from a model spec, at (q, v): M, nle, every frame's placement, Jacobian and acceleration.");
   m.def("format_rows", &format_rows, py::arg("table"), py::arg("precision") = 10,
         "CSV rows of a 2-D float table, byte for byte numpy.savetxt(fmt='%.<precision>g', delimiter=',').");
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;

@@ -284,26 +284,36 @@ def build_model(scenario, *, include_object=True, grasp_rotations=None, source=N
     return model, layout, frames
 
 
+#: the joint types the model builder makes (planar bodies; spatial bodies; the arms' revolute joints), by the names the
+#: compiled engine knows them by: its joint collection holds exactly these (engine/_engine.cpp)
+ENGINE_JOINTS = {"JointModelPX": "PX", "JointModelPY": "PY", "JointModelRZ": "RZ", "JointModelRX": "RX", "JointModelRY": "RY",
+                 "JointModelRevoluteUnaligned": "RevoluteUnaligned", "JointModelTranslation": "Translation",
+                 "JointModelSphericalZYX": "SphericalZYX", "JointModelFreeFlyer": "FreeFlyer"}
+
+
 def model_spec(model):
-    """The joints (with their bodies' inertias) and frames of a planar Pinocchio model, in order, as plain data.
+    """The joints (with their bodies' inertias) and frames of a Pinocchio model, in order, as plain data.
 
     What the compiled engine rebuilds its own Pinocchio model from, joint by
-    joint and frame by frame (``Plant.engine_spec``).
+    joint and frame by frame (``Plant.engine_spec``): any model the builder
+    makes, in either space (``ENGINE_JOINTS``; a revolute joint about any
+    axis carries its ``axis``).
 
     Raises
     ------
     ValueError
-        For a joint other than the plane's (prismatic x, y; revolute z).
+        For a joint the builder does not make.
     """
     joints = []
     for j in range(1, model.njoints):
         shortname = model.joints[j].shortname()
-        kind = {"JointModelPX": "PX", "JointModelPY": "PY", "JointModelRZ": "RZ"}.get(shortname)
+        kind = ENGINE_JOINTS.get(shortname)
         if kind is None:
             raise ValueError(f"the compiled engine has no joint of type {shortname}")
         Y = model.inertias[j]
         joints.append({"type": kind, "parent": int(model.parents[j]), "placement": model.jointPlacements[j].homogeneous,
-                       "name": model.names[j], "mass": float(Y.mass), "lever": np.array(Y.lever), "inertia": np.array(Y.inertia)})
+                       "name": model.names[j], "mass": float(Y.mass), "lever": np.array(Y.lever), "inertia": np.array(Y.inertia),
+                       "axis": np.array(model.joints[j].axis, float) if kind == "RevoluteUnaligned" else np.zeros(3)})
     frames = [{"name": f.name, "parent_joint": int(f.parentJoint), "parent_frame": int(f.parentFrame),
                "placement": f.placement.homogeneous, "type": int(f.type)} for f in list(model.frames)[1:]]
     return {"joints": joints, "frames": frames, "gravity": np.array(model.gravity.vector)}

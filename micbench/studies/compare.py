@@ -41,6 +41,7 @@ overrides and controllers give byte-identical files, whatever ``jobs``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import ctypes
 import hashlib
@@ -74,6 +75,7 @@ from micbench.analysis.stability import ClosedLoop, linearize, stability_report
 from micbench.controllers import controller_names, get_controller, make_controller, register
 from micbench.controllers.registry import ENTRY_POINT_GROUP
 from micbench.errors import RegistrationError, ScenarioError
+from micbench.interrupts import held
 from micbench.output.files import _json_clean, format_value, safe_component
 from micbench.output.folders import file_group
 from micbench.plant import make_plant
@@ -353,8 +355,31 @@ def _init_worker(sys_path, parent_pid=None):
     its parent is gone. No orphan keeps computing.
     """
     sys.path[:] = sys_path
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (it started ignoring it: _spawning)
     _die_with_parent(parent_pid)
+
+
+@contextlib.contextmanager
+def _spawning():
+    """Start the pool's workers (they start as tasks are submitted) ignoring SIGINT from their first instruction.
+
+    A Ctrl-C reaches the whole process group; a worker still in
+    multiprocessing's bootstrap would raise it there, as a traceback on the
+    terminal, before :func:`_init_worker` could ignore it. An ignored signal
+    stays ignored across the spawn's exec (a handler would not), so SIGINT
+    is ignored here while the workers start, and held (blocked) meanwhile,
+    so that a Ctrl-C arriving then is delivered to the parent just after
+    (Linux keeps a blocked signal pending even while it is ignored).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    with held():
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _die_with_parent(parent_pid):
@@ -576,7 +601,8 @@ def _run_pool(order, payload, finish, workers, *, target=None):
     broken = []
     pool = new_pool(workers)
     try:
-        pending = {pool.submit(target, payload(key)): key for key in order}
+        with _spawning():
+            pending = {pool.submit(target, payload(key)): key for key in order}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -595,7 +621,8 @@ def _run_pool(order, payload, finish, workers, *, target=None):
         chunk = broken[i:i + workers]
         pools = [new_pool(1) for _ in chunk]
         try:
-            futures = [p.submit(target, payload(key)) for p, key in zip(pools, chunk)]
+            with _spawning():
+                futures = [p.submit(target, payload(key)) for p, key in zip(pools, chunk)]
             for key, fut in zip(chunk, futures):
                 finish(key, outcome(fut, alone=True))
         except BaseException:
