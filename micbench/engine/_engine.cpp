@@ -878,10 +878,15 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   const double divergence_speed = get<double>(loop, "divergence_speed");
   const double divergence_drift = get<double>(loop, "divergence_drift");
   const double control_period = get<double>(loop, "control_period");
-  RowMatrixXd tab_x = get<RowMatrixXd>(loop, "x_des"), tab_xd = get<RowMatrixXd>(loop, "xd_des"),
-              tab_xdd = get<RowMatrixXd>(loop, "xdd_des");
-  RowMatrixXd tab_pt = get<RowMatrixXd>(loop, "xt_des"), tab_vt = get<RowMatrixXd>(loop, "vt_des"),
-              tab_at = get<RowMatrixXd>(loop, "at_des");
+  RowMatrixXd tab_x, tab_xd, tab_xdd, tab_pt, tab_vt, tab_at;  // the built-in law's desired motion, tabulated in Python
+  if (!python_law) {  // (a Python law computes its own)
+    tab_x = get<RowMatrixXd>(loop, "x_des");
+    tab_xd = get<RowMatrixXd>(loop, "xd_des");
+    tab_xdd = get<RowMatrixXd>(loop, "xdd_des");
+    tab_pt = get<RowMatrixXd>(loop, "xt_des");
+    tab_vt = get<RowMatrixXd>(loop, "vt_des");
+    tab_at = get<RowMatrixXd>(loop, "at_des");
+  }
   VectorXd q = get<VectorXd>(loop, "q0"), v = get<VectorXd>(loop, "v0");
   VectorXd state = get<VectorXd>(loop, "controller_state0");
   Sensors sensors(loop["sensors"].cast<py::dict>());

@@ -32,8 +32,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from micbench.engine.fingerprint import bytes_digest, code_fingerprint
 from micbench.interrupts import held
 
@@ -161,7 +159,6 @@ def run(plant, ctrl, loop, progress=None, *, law=None):
     if law is None:
         loop.update(ctrl.engine_tables(loop["samples"] + 1, loop["control_rate"]))
         ctrl_spec = ctrl.engine_spec(x0)
-    else:  # (the desired motion is the Python law's own business)
-        loop.update({key: np.zeros((0, 0)) for key in ("x_des", "xd_des", "xdd_des", "xt_des", "vt_des", "at_des")})
+    else:  # (no desired-motion tables: the Python law computes its own)
         ctrl_spec = {"kind": "python", "law": law}
     return _engine().run(plant.engine_spec(), ctrl_spec, loop, progress)

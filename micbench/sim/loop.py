@@ -190,7 +190,7 @@ def _run_compiled(plant, ctrl, sensors, scenario, progress=None, *, python_law=F
     """Run the loop on the compiled engine (:func:`micbench.engine.compiled.run`).
 
     ``python_law``: the compiled plant and integrator with the controller's
-    own ``step`` called once per control sample (:func:`_python_law`);
+    own ``step`` called once per control sample (:class:`_PythonLaw`);
     otherwise the law the engine mirrors in C++. Returns ``None`` when the
     first sample's built-in controller cannot act on the plant (J_C not
     square, ...): the Python engine then reports that failure the way it
