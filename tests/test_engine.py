@@ -11,6 +11,7 @@ signal is compared sample by sample.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +82,10 @@ def assert_same_run(python, compiled, rel=1e-8):
         assert a.shape == b.shape, name
         assert np.array_equal(np.isnan(a), np.isnan(b)), name
         scale = 1.0 + np.nanmax(np.abs(a)) if a.size and not np.isnan(a).all() else 1.0
-        worst = np.nanmax(np.abs(a - b)) if a.size and not np.isnan(a).all() else 0.0
+        diff = a - b
+        if re.fullmatch(r"(ee\d+|base)_(roll|pitch|yaw)", name):  # a frame's Euler angles, read off its rotation: roll = +-pi alike
+            diff = (diff + np.pi) % (2 * np.pi) - np.pi
+        worst = np.nanmax(np.abs(diff)) if a.size and not np.isnan(a).all() else 0.0
         assert worst <= rel * scale, f"{name}: the engines differ by {worst:.3g} (scale {scale:.3g})"
     assert compiled.simulated_time == python.simulated_time
 
@@ -132,6 +136,33 @@ def test_engines_agree_on_every_planar_scenario(path, controller):
     scn = load_scenario(path, ["simulation.duration=2.0"])
     assert fastloop.unsupported_reason(Plant(scn), build_controller(scn, controller)) == ""  # every shipped planar scenario
     assert_same_run(simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled"))
+
+
+@needs_engine
+@pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
+@pytest.mark.parametrize("path", SPATIAL, ids=[p.stem for p in SPATIAL])
+def test_engines_agree_on_every_spatial_scenario(path, controller):
+    # the compiled 3-D plant (welds and pivots, walls, bushings, free-flying and free-floating bases, DH and URDF arms):
+    # the Python engine's run, signal by signal, through the impact, and the same stop where there is one
+    scn = load_scenario(path, ["simulation.duration=1.0"])
+    python, compiled = simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled")
+    assert compiled.extras["engine"] == "compiled"
+    assert_same_run(python, compiled)
+    lp, lc = python.extras["loop_state"], compiled.extras["loop_state"]
+    for key in ("q", "v", "u_held"):
+        np.testing.assert_allclose(lc[key], lp[key], rtol=1e-8, atol=1e-9, err_msg=key)
+
+
+@needs_engine
+def test_the_engines_stop_a_3d_run_at_the_plants_coordinate_singularity_alike():
+    # the object pitched towards 90 deg: the plant's ZYX Euler coordinates give out, and both engines stop there with one reason
+    scn = load_scenario(ROOT / "scenarios/spatial/spatial_free_motion.yaml",
+                        ["impedance.orientation=rotation_vector", "trajectory.final=[1.3, 0.0, 0.0, 0.0, 2.5, 0.0]",
+                         "trajectory.time_constant=0.3", "simulation.duration=0.5"])
+    python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic", engine="compiled")
+    assert python.status == "diverged" and "the object's pitch at 89." in python.message
+    assert python.message.endswith("deg, where the plant's ZYX Euler coordinates are singular (|cos(pitch)| < 0.01)")
+    assert_same_run(python, compiled)
 
 
 @needs_engine
@@ -195,10 +226,16 @@ def test_unsupported_runs_take_the_python_engine_and_say_why():
     assert (full.extras["engine"], full.extras["control_law"], full.extras["engine_note"]) == ("compiled", "compiled", "")
     with pytest.raises(EngineError, match="engine must be one of"):
         simulate(scn, "mic", engine="fast")
-    spatial = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", ["simulation.duration=0.01"])
-    assert simulate(spatial, "mic").extras["engine_note"] == "it runs planar scenarios only"
-    with pytest.raises(EngineError, match="engine compiled cannot run spatial_impact with mic: it runs planar scenarios only"):
-        simulate(spatial, "mic", engine="compiled")
+
+
+
+def test_engine_compiled_is_refused_where_the_engine_cannot_be_used(monkeypatch):
+    scn = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", ["simulation.duration=0.01"])
+    monkeypatch.setattr(fastloop, "unavailable_reason", lambda: "the compiled engine is not built (a test)")
+    with pytest.raises(EngineError, match="engine compiled cannot run spatial_impact with mic: the compiled engine is not built"):
+        simulate(scn, "mic", engine="compiled")
+    auto = simulate(scn, "mic")
+    assert (auto.extras["engine"], auto.extras["engine_note"]) == ("python", "the compiled engine is not built (a test)")
 
 
 class _Faulty:
@@ -224,7 +261,9 @@ class _Faulty:
 
 PYTHON_LAW_CASES = [("scenarios/impact.yaml", "examples.jt_pd_example:JacobianTransposePD"), ("scenarios/impact.yaml", "tuned_mic"),
                     ("scenarios/sensor_noise.yaml", "tuned_mic"), ("scenarios/flexible_object.yaml", "tuned_oic"),
-                    ("scenarios/free_floating.yaml", "tuned_mic"), ("scenarios/free_flyer_impact.yaml", "tuned_ic")]
+                    ("scenarios/free_floating.yaml", "tuned_mic"), ("scenarios/free_flyer_impact.yaml", "tuned_ic"),
+                    ("scenarios/spatial/spatial_impact.yaml", "examples.jt_pd_example:JacobianTransposePD"),
+                    ("scenarios/spatial/spatial_urdf_impact.yaml", "tuned_oic")]
 
 
 def _python_law_controller(scn, name):
@@ -313,6 +352,8 @@ def _cli(*args, cwd=ROOT):
 @needs_engine
 def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
     import json
+    import subprocess
+    import sys
 
     p = _cli("run", "scenarios/impact.yaml", "--set", "simulation.duration=0.5", "--no-plot", "-q", "--out", str(tmp_path / "a"))
     assert p.returncode == 0, p.stderr
@@ -328,12 +369,14 @@ def test_run_records_the_engine_and_refuses_one_it_cannot_use(tmp_path):
              str(tmp_path / "b"))
     assert p.returncode == 0, p.stderr
     manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
-    assert (manifest["engine"], manifest["control_law"], manifest["engine_note"]) == ("python", "python", "it runs planar scenarios only")
-    p = _cli("run", "scenarios/spatial/spatial_impact.yaml", "--engine", "compiled", "--no-plot", "-q", "--out",
-             str(tmp_path / "c"))
+    assert (manifest["engine"], manifest["control_law"], manifest["engine_note"]) == ("compiled", "compiled", "")  # 3-D: all in C++ too
+    # where the engine cannot be used (here: made to say it is not built), --engine compiled is refused in one line
+    p = subprocess.run([sys.executable, "-c", "import micbench.engine.compiled as c; c.unavailable_reason = lambda: 'not built (a test)'; "
+                        "from micbench.cli import main; main()", "run", "scenarios/spatial/spatial_impact.yaml", "--engine", "compiled",
+                        "--no-plot", "-q", "--out", str(tmp_path / "c")], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "Traceback" not in p.stderr
-    assert "engine compiled cannot run spatial_impact with mic: it runs planar scenarios only" in p.stderr
+    assert "engine compiled cannot run spatial_impact with mic: not built (a test)" in p.stderr
     assert not (tmp_path / "c").exists()
     p = _cli("run", "scenarios/impact.yaml", "--engine", "fast", "--no-plot", "-q", "--out", str(tmp_path / "d"))
     assert p.returncode == 2 and "engine must be one of auto, compiled, python" in p.stderr
@@ -358,9 +401,15 @@ def test_the_compiled_csv_rows_are_numpys_byte_for_byte():
     [],  # sensor_noise.yaml: pose and rate noise, wrist noise and bias, a 2 ms delay
     ["sensors.delay=0.0"],
     ["sensors.delay=0.005", "sensors.pose_bias=[0.001, -0.002, 0.003]", "estimator.type=exact"],
+    ["spatial", "sensors.delay=0.003", "sensors.pose_noise=[1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3]",
+     "sensors.rate_noise=[1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2]", "sensors.wrench_noise=0.5",
+     "sensors.wrench_bias=[0.1, -0.1, 0.2, 0.01, 0.0, -0.01]", "sensors.pose_bias=[0.001, 0.0, -0.001, 0.0, 0.002, 0.0]"],
 ])
 def test_engines_agree_with_noisy_biased_delayed_sensors(overrides):
-    scn = load_scenario(ROOT / "scenarios/sensor_noise.yaml", overrides + ["simulation.duration=1.5"])
+    if overrides and overrides[0] == "spatial":  # 3-D: six pose rows of noise and bias, six-component wrist sensors
+        scn = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", overrides[1:] + ["simulation.duration=0.6"])
+    else:
+        scn = load_scenario(ROOT / "scenarios/sensor_noise.yaml", overrides + ["simulation.duration=1.5"])
     python, compiled = simulate(scn, "mic", engine="python"), simulate(scn, "mic", engine="compiled")
     assert_same_run(python, compiled)
     ps, cs = python.extras["loop_state"]["sensor_state"], compiled.extras["loop_state"]["sensor_state"]
@@ -388,3 +437,29 @@ def test_engines_agree_on_every_option_of_the_loop(controller, overrides):
     # the paths no shipped scenario takes, each through the impact
     scn = load_scenario(ROOT / "scenarios/impact.yaml", overrides + ["simulation.duration=1.5"])
     assert_same_run(simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled"))
+
+
+@needs_engine
+@pytest.mark.parametrize("path, controller, overrides", [
+    ("spatial_impact", "mic", ["impedance.orientation=rotation_vector"]),  # the rotation vector with a moving base
+    ("spatial_impact", "oic", ["impedance.orientation=rotation_vector", "estimator.formula=velocity_difference"]),
+    ("spatial_impact", "mic", ["estimator.type=low_pass", "estimator.cutoff=20.0"]),
+    ("spatial_impact", "mic", ["impedance.orientation=rotation_vector", "estimator.type=low_pass", "estimator.cutoff=20.0"]),
+    ("spatial_impact", "mic", ["estimator.type=exact"]),
+    ("spatial_impact", "mic", ["estimator.formula=velocity_difference"]),  # Eq. 14a in Euler angles
+    ("spatial_impact", "mic", ["controllers.mic.W=[1, 2, 1, 1, 1, 1, 1, 1, 2, 1, 1, 1]",
+                               "controllers.mic.F_int=[0, 5, 0, 0, 0, 0, 0, -5, 0, 0, 0, 0]"]),  # Eq. 12, 15
+    ("spatial_impact", "oic", ["controllers.oic.W=[1, 2, 1, 1, 1, 1, 1, 1, 2, 1, 1, 1]"]),
+    ("spatial_impact", "ic", ["controllers.ic.M_d=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5]"]),
+    ("spatial_impact", "mic", ["external_wrench=[1.0, -2.0, 0.3, 0.05, 0.0, -0.02]", "gravity=[0.0, 0.0, -0.5]"]),  # F_o, gravity
+    ("spatial_impact", "mic", ["simulation.integrator=rk2"]),
+    ("spatial_free_motion", "mic", ["impedance.orientation=rotation_vector"]),  # the generalised Jacobian, the rotation vector
+    ("spatial_urdf_impact", "mic", ["impedance.orientation=euler"]),  # a pivot's end-effector in Euler angles
+    ("spatial_flexible_object", "ic", ["simulation.integrator=euler", "simulation.step=0.0002"]),
+])
+def test_engines_agree_on_every_3d_option(path, controller, overrides):
+    # the 3-D paths no shipped scenario takes, each through the impact
+    scn = load_scenario(ROOT / f"scenarios/spatial/{path}.yaml", overrides + ["simulation.duration=0.8"])
+    python, compiled = simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled")
+    assert compiled.extras["control_law"] == "compiled"
+    assert_same_run(python, compiled)

@@ -397,16 +397,18 @@ class Controller:
     # -- the compiled engine's view ---------------------------------------
     def engine_unsupported(self):
         """Why the compiled engine has no twin of this controller ("" when it has): see :attr:`engine_kind`."""
-        if self.space.name != "planar":
-            return "it runs planar scenarios only"
         if type(self).__dict__.get("engine_kind") is None:
             return f"it runs the built-in ic, oic and mic only, not {type(self).__module__}:{type(self).__qualname__}"
         if type(self.robot) is not RobotModel or type(self.object) is not ObjectModel:
             return "it runs the built-in robot and object models only"
         if self.uses_estimator and self.estimator.engine_spec() is None:
             return f"it runs the built-in estimators only, not {type(self.estimator).__qualname__}"
-        if self._wrench_rows is not None or self._ufc_mask is not None or self._not_square:
+        if self._not_square:
             return "it runs end-effectors that control what their grasp passes only (not a pivoted wrist with a joint to spare)"
+        if self.planar and (self._wrench_rows is not None or self._ufc_mask is not None):
+            return "it runs end-effectors that control what their grasp passes only (not a pivoted wrist with a joint to spare)"
+        if not self.planar and any(b.rotation.start == b.rotation.stop for b in self.bodies):
+            return "it runs 3-D bodies that control their orientation only"
         return ""
 
     def engine_spec(self, x0):
@@ -421,13 +423,15 @@ class Controller:
         if self.engine_unsupported():
             return None
         kind = type(self).__dict__["engine_kind"]
-        estimator = {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0}
+        estimator = {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0, "dim": 3, "rotation": False}
         if self.uses_estimator:
             estimator = self.estimator.engine_spec()
         object_level = kind != "ic"
         k = sum(self.space.grasp_size(t) for t in self.grasp_types)
         F_int = getattr(self, "_F_int", None)
         rob = self.robot
+        if not self.planar:
+            return self._engine_spec_spatial(kind, estimator, k, F_int)
         return {
             "name": self.name, "kind": kind,
             "robot": {"model": model_spec(rob.model), "ee_frames": [int(f) for f in rob.frames["ee"]]},
@@ -445,10 +449,38 @@ class Controller:
             "base_hold": np.asarray(self.base_hold, float) if self.base_hold is not None and len(self.base_hold) == 3 else np.zeros(3),
         }
 
+    def _engine_spec_spatial(self, kind, estimator, k, F_int):
+        """:meth:`engine_spec` in 3-D: the general forms' constants (the task's bodies, U_fc's mask, where F_e goes, each
+        end-effector's orientation relative to the object at t = 0, the object's inertia in its frame)."""
+        rob = self.robot
+        if kind == "ic":  # (the exact estimator's shape, unused)
+            estimator = {**estimator, "dim": 6, "rotation": False}
+        return {
+            "name": self.name, "kind": kind, "orientation": self.orientation.name,
+            "robot": {"model": model_spec(rob.model), "ee_frames": [int(f) for f in rob.frames["ee"]]},
+            "estimator": estimator, "floating": bool(self._floating), "base_actuated": bool(rob.base_actuated),
+            "n_base_rows": int(self._n_base_rows), "n_base": len(rob.layout.base),
+            "base_frame": int(rob.frames["base"]) if rob.base_moves else -1,
+            "ee_index": [int(i) for i in self._ee_index], "ufc_index": [int(i) for i in self._ufc_index],
+            "angle_rows": [int(i) for i in self._angle_rows], "grasp_rigid": [int(t == "rigid") for t in self.grasp_types],
+            "wrench_rows": [] if self._wrench_rows is None else [int(i) for i in self._wrench_rows],
+            "ufc_mask": np.zeros(0) if self._ufc_mask is None else np.asarray(self._ufc_mask, float),
+            "bodies": [(b.name, b.rows.start, b.rows.stop, b.rotation.start, b.rotation.stop) for b in self.bodies],
+            "M_d": self.M_d, "K_d": self.K_d, "K_p": self.K_p, "F_o": self.F_o,
+            "md_t": self._md_t, "kd_t": self._kd_t, "kp_t": self._kp_t,
+            "W": np.asarray(getattr(self, "_W", np.ones(k)), float), "F_int": np.zeros(k) if F_int is None else np.asarray(F_int, float),
+            "has_F_int": F_int is not None, "mass": float(self.object.mass), "inertia": np.asarray(self.object.inertia, float),
+            "grasp_points": self.grasp_points, "R_rel": [np.asarray(R, float) for R in self.R_rel],
+            "base_hold": np.zeros(0) if self.base_hold is None else np.asarray(self.base_hold, float),
+        }
+
     def engine_tables(self, n, rate):
-        """The desired object motion and x~_des, its rate and acceleration at the first ``n`` sample times, shape (n, .)."""
+        """The desired object motion and (in the plane) x~_des, its rate and acceleration at the first ``n`` sample times,
+        shape (n, .); the 3-D laws compute x~_des from the object's in the engine."""
         t = np.arange(n) / rate  # the simulator's sample times k / rate
         x, xd, xdd = trajectory_table(self.trajectory, t)
+        if not self.planar:
+            return {"x_des": np.ascontiguousarray(x), "xd_des": np.ascontiguousarray(xd), "xdd_des": np.ascontiguousarray(xdd)}
         p, v, a = self.task_desired_table(x, xd, xdd)
         return {"x_des": x, "xd_des": xd, "xdd_des": xdd, "xt_des": np.ascontiguousarray(p), "vt_des": np.ascontiguousarray(v),
                 "at_des": np.ascontiguousarray(a)}

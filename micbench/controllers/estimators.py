@@ -31,7 +31,7 @@ class ContactEstimator:
 
     def engine_spec(self):
         """What the compiled engine needs of this estimator (:mod:`micbench.engine.compiled`), or None where it has no
-        twin of it (a subclass, a plug-in's, a 3-D one)."""
+        twin of it (a subclass, a plug-in's)."""
         return None
 
     state_size = 0
@@ -77,9 +77,10 @@ class FiniteDifferenceEstimator(ContactEstimator):
     """
 
     def engine_spec(self):
-        if type(self) is not FiniteDifferenceEstimator or self.dim != 3:
+        if type(self) not in (FiniteDifferenceEstimator, RotationFiniteDifferenceEstimator):
             return None
-        return {"type": "finite_difference", "formula": self.formula, "m": self.m, "dt": self.dt, "alpha": 0.0}
+        return {"type": "finite_difference", "formula": self.formula, "m": self.m, "dt": self.dt, "alpha": 0.0, "dim": self.dim,
+                "rotation": type(self) is RotationFiniteDifferenceEstimator}
 
     def __init__(self, dt, period, formula="second_difference", dim=3):
         self.dt = float(dt)
@@ -149,7 +150,7 @@ class ExactEstimator(ContactEstimator):
     def engine_spec(self):
         if type(self) is not ExactEstimator:
             return None
-        return {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0}
+        return {"type": "exact", "formula": "second_difference", "m": 1, "dt": 1.0, "alpha": 0.0, "dim": 6, "rotation": False}
 
     def estimate(self, state, *, x, xd, M, F_omega, F_o, G_Fe, true_force):
         return np.array(true_force, float), state

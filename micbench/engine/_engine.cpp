@@ -28,6 +28,16 @@
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/contact-dynamics.hpp>
+#if __has_include(<pinocchio/math.hpp>)  // matrixToRpy
+#include <pinocchio/math.hpp>
+#else
+#include <pinocchio/math/rpy.hpp>
+#endif
+#if __has_include(<pinocchio/spatial.hpp>)  // log3, Jlog3
+#include <pinocchio/spatial.hpp>
+#else
+#include <pinocchio/spatial/explog.hpp>
+#endif
 
 #include <pybind11/pybind11.h>
 #include <pybind11/eigen.h>
@@ -53,6 +63,7 @@ using Eigen::MatrixXd;
 using Eigen::VectorXd;
 using Vec2 = Eigen::Vector2d;
 using Vec3 = Eigen::Vector3d;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
 typedef Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> RowMatrixXd;
 
 namespace {
@@ -215,7 +226,7 @@ struct GraspTerm {
 };
 
 struct WallTerm {
-  Vec2 point, normal;
+  Vec3 point, normal;  // (in the plane z = 0: its terms read the first two)
   double k, b;
   std::vector<int> frames;
 };
@@ -225,9 +236,10 @@ struct Terms {
   MatrixXd Jc;
   VectorXd gamma;
   std::vector<VectorXd> grasp_forces;
-  Vec3 contact;
-  MatrixXd contact_points;  // (n_contacts, 2)
+  VectorXd contact;         // the walls' wrench about the CM (pose size)
+  MatrixXd contact_points;  // (n_contacts, dim)
   double constraint_error;
+  MatrixXd Jbb;             // 3-D free-flying base: its frame's Jacobian in its coordinates (6, 6); empty otherwise
 };
 
 double frame_angle(const Eigen::Matrix3d & R) { return std::atan2(R(1, 0), R(0, 0)); }
@@ -258,20 +270,33 @@ void planar_frame_terms(const Model & model, Data & data, int fid, MatrixXd & J6
 struct Plant {
   Model model;
   Data data;
+  bool spatial;     // 3-D: the general forms of every term (the plane keeps its closed forms, as the Python plant)
+  int dim, pose;    // 2 or 3 position rows; 3 or 6 pose rows
   int nq, nu, n_lambda, n_contacts;
   double bg_d, bg_p;
   std::vector<GraspTerm> grasps;
   std::vector<WallTerm> walls;
   VectorXd tau_external, limit;
-  std::vector<int> actuated, robot, object;  // object: the first segment's pose coordinates (x, y, theta)
+  std::vector<int> actuated, robot, object;  // object: the first segment's pose coordinates
   // a flexible object: each segment's pose coordinates and mass, the bushings, how its pose is measured
-  std::vector<std::array<int, 3>> segments;
+  std::vector<std::vector<int>> segments;
   std::vector<double> segment_mass;
-  struct Bushing { int fa, fb; std::array<int, 3> ia, ib; Vec3 K, B; };
+  struct Bushing { int fa, fb; std::vector<int> ia, ib; Vec3 K, B; Vec3 Kt, Kr, Bt, Br; bool damped; };
   std::vector<Bushing> bushings;
-  int measure_segment = -1;   // measured_pose "segment": that segment's index; -1 otherwise
-  int line_fa = -1, line_fb = -1;  // the grasp line's end frames (the composite angle)
+  int measure_segment = -1;   // planar measured_pose "segment": that segment's index; -1 otherwise
+  int measured_segment = 0;   // 3-D: the segment whose orientation is measured (and whose pose, unless composite)
+  bool composite = false;
+  int line_fa = -1, line_fb = -1;  // the grasp line's end frames (the planar composite angle)
   double line_angle0 = 0.0;
+  // 3-D: F_o on the first segment (J^T F_o), a free-flying base's wrench (J_bb), rows to reduce, Euler coordinates
+  bool has_F_o6 = false, base_wrench = false, reduce_rows = false;
+  Vec6 F_o6 = Vec6::Zero();
+  int load_frame = -1, base_frame = -1;
+  std::vector<int> base_index, joint_index;
+  std::vector<std::pair<std::string, int>> free_pitch;  // (body, its pitch coordinate)
+  double coordinate_margin = 0.0;
+  bool reduced = false;   // the last KKT solve ran on J_c's row space (row_basis: the multipliers' basis)
+  MatrixXd row_basis;
   std::vector<std::array<int, 3>> lambda_rows;  // (grasp, first row, end row)
   MatrixXd J6a, J6b, Jw, dJ;  // scratch, sized once
   VectorXd tau, zero;
@@ -279,6 +304,9 @@ struct Plant {
 
   explicit Plant(const py::dict & spec) : model(build_model(spec["model"].cast<py::dict>())), data(model) {
     nq = model.nv;
+    spatial = get<std::string>(spec, "space") == "spatial";
+    dim = spatial ? 3 : 2;
+    pose = spatial ? 6 : 3;
     actuated = get<std::vector<int>>(spec, "actuated");
     robot = get<std::vector<int>>(spec, "robot");
     object = get<std::vector<int>>(spec, "object");
@@ -293,33 +321,39 @@ struct Plant {
       GraspTerm t;
       std::string kind = get<std::string>(g, "kind");
       t.kind = kind == "pivot" ? 0 : kind == "rigid" ? 1 : kind == "rcc" ? 2 : kind == "rcc_inertial" ? 3 : -1;
-      if (t.kind < 0) throw std::invalid_argument("micbench engine: unsupported grasp " + kind);
+      if (t.kind < 0 || (spatial && t.kind > 1)) throw std::invalid_argument("micbench engine: unsupported grasp " + kind);
       t.fe = get<int>(g, "ee_frame");
       t.fg = get<int>(g, "grasp_frame");
       t.K = get<Vec2>(g, "K");
       t.B = get<Vec2>(g, "B");
       t.rest = get<Vec2>(g, "rest");
       t.rest_angle = get<double>(g, "rest_angle");
-      if (t.kind <= 1) {
-        int k = t.kind == 0 ? 2 : 3;
+      if (t.kind <= 1) {  // the space's linear rows, and a weld's angular ones
+        int k = t.kind == 0 ? dim : pose;
         lambda_rows.push_back({static_cast<int>(grasps.size()), row, row + k});
         row += k;
       }
       grasps.push_back(t);
     }
     n_lambda = row;
-    for (auto item : spec["segments"].cast<py::list>()) {
-      auto idx = item.cast<std::vector<int>>();
-      segments.push_back({idx[0], idx[1], idx[2]});
-    }
+    for (auto item : spec["segments"].cast<py::list>()) segments.push_back(item.cast<std::vector<int>>());
     segment_mass = get<std::vector<double>>(spec, "segment_mass");
     for (auto item : spec["bushings"].cast<py::list>()) {
       auto b = item.cast<py::dict>();
-      auto ia = get<std::vector<int>>(b, "ia"), ib = get<std::vector<int>>(b, "ib");
-      bushings.push_back({get<int>(b, "fa"), get<int>(b, "fb"), {ia[0], ia[1], ia[2]}, {ib[0], ib[1], ib[2]},
-                          get<Vec3>(b, "K"), get<Vec3>(b, "B")});
+      Bushing t{get<int>(b, "fa"), get<int>(b, "fb"), get<std::vector<int>>(b, "ia"), get<std::vector<int>>(b, "ib"),
+                Vec3::Zero(), Vec3::Zero(), Vec3::Zero(), Vec3::Zero(), Vec3::Zero(), Vec3::Zero(), false};
+      const VectorXd K = get<VectorXd>(b, "K"), B = get<VectorXd>(b, "B");
+      if (spatial) {
+        t.Kt = K.head<3>(); t.Kr = K.tail<3>(); t.Bt = B.head<3>(); t.Br = B.tail<3>();
+        t.damped = get<bool>(b, "damped");
+      } else {
+        t.K = K; t.B = B;
+      }
+      bushings.push_back(t);
     }
     measure_segment = get<int>(spec, "measure_segment");
+    measured_segment = get<int>(spec, "measured_segment");
+    composite = get<bool>(spec, "composite");
     line_fa = get<int>(spec, "line_fa");
     line_fb = get<int>(spec, "line_fb");
     line_angle0 = get<double>(spec, "line_angle0");
@@ -327,13 +361,31 @@ struct Plant {
     for (auto item : spec["walls"].cast<py::list>()) {
       auto w = item.cast<py::dict>();
       WallTerm t;
-      t.point = get<Vec2>(w, "point");
-      t.normal = get<Vec2>(w, "normal");
+      const VectorXd point = get<VectorXd>(w, "point"), normal = get<VectorXd>(w, "normal");
+      t.point = Vec3::Zero();
+      t.normal = Vec3::Zero();
+      t.point.head(point.size()) = point;
+      t.normal.head(normal.size()) = normal;
       t.k = get<double>(w, "stiffness");
       t.b = get<double>(w, "damping");
       t.frames = get<std::vector<int>>(w, "frames");
       n_contacts += static_cast<int>(t.frames.size());
       walls.push_back(t);
+    }
+    if (spatial) {
+      has_F_o6 = get<bool>(spec, "has_F_o6");
+      F_o6 = get<Vec6>(spec, "F_o6");
+      load_frame = get<int>(spec, "load_frame");
+      base_wrench = get<bool>(spec, "base_wrench");
+      base_frame = get<int>(spec, "base_frame");
+      base_index = get<std::vector<int>>(spec, "base_index");
+      joint_index = get<std::vector<int>>(spec, "joint_index");
+      reduce_rows = get<bool>(spec, "reduce_rows");
+      for (auto item : spec["free_pitch"].cast<py::list>()) {
+        auto pair = item.cast<py::tuple>();
+        free_pitch.emplace_back(pair[0].cast<std::string>(), pair[1].cast<int>());
+      }
+      coordinate_margin = get<double>(spec, "coordinate_margin");
     }
     J6a = MatrixXd::Zero(6, nq);
     J6b = MatrixXd::Zero(6, nq);
@@ -350,6 +402,7 @@ struct Plant {
 
   // every torque-independent term at (q, v); ``full`` adds the sensors' extras
   void terms(const VectorXd & q, const VectorXd & v, bool full, Terms & out) {
+    if (spatial) return terms_spatial(q, v, full, out);
     const auto tick = std::chrono::steady_clock::now();
     dynamics_terms(model, data, q, v, zero);
     time_kinematics += seconds_since(tick);
@@ -409,20 +462,21 @@ struct Plant {
       }
     }
     if (full) {
-      out.contact.setZero();
+      out.contact = VectorXd::Zero(3);
       out.contact_points.resize(n_contacts, 2);
     }
     int c = 0;
     for (const WallTerm & w : walls) {
+      const Vec2 w_point = w.point.head<2>(), w_normal = w.normal.head<2>();
       for (int fid : w.frames) {
         Vec2 p = data.oMf[fid].translation().head<2>();
         if (full) out.contact_points.row(c) = p.transpose();
-        double depth = (w.point - p).dot(w.normal);
+        double depth = (w_point - p).dot(w_normal);
         if (depth > 0.0) {
           frame_jacobian(fid, Jw);
-          double fn = std::max(w.k * depth - w.b * (Jw.topRows(2) * v).dot(w.normal), 0.0);  // unilateral
+          double fn = std::max(w.k * depth - w.b * (Jw.topRows(2) * v).dot(w_normal), 0.0);  // unilateral
           if (fn > 0.0) {
-            Vec2 f = fn * w.normal;
+            Vec2 f = fn * w_normal;
             out.tau_ext.noalias() += Jw.topRows(2).transpose() * f;
             if (full) {
               Vec2 r = p - composite_cm(q);
@@ -448,6 +502,113 @@ struct Plant {
     out.constraint_error = std::sqrt(err2);
   }
 
+  // Plant._terms in 3-D: the general forms (a weld's angular rows R_g log3(R_g^T R_e), walls as planes, the bushings'
+  // potential gradient with log3 and Jlog3, F_o through its segment's Jacobian, a free-flying base's wrench Jacobian)
+  void terms_spatial(const VectorXd & q, const VectorXd & v, bool full, Terms & out) {
+    const auto tick = std::chrono::steady_clock::now();
+    dynamics_terms(model, data, q, v, zero);
+    time_kinematics += seconds_since(tick);
+    out.tau_ext = tau_external;
+    if (has_F_o6) {  // F_o about the CM, world frame: generalised force J^T F_o
+      frame_jacobian(load_frame, J6a);
+      out.tau_ext.noalias() += J6a.transpose() * F_o6;
+    }
+    out.Jc.resize(n_lambda, nq);
+    out.gamma.resize(n_lambda);
+    if (full) out.grasp_forces.assign(grasps.size(), VectorXd());
+    double err2 = 0.0;
+    int row = 0;
+    for (const GraspTerm & g : grasps) {  // (pivots and welds: the only grasps in 3-D)
+      frame_jacobian(g.fe, J6a);
+      frame_jacobian(g.fg, J6b);
+      const auto & Me = data.oMf[g.fe];
+      const auto & Mg = data.oMf[g.fg];
+      dJ = J6a - J6b;
+      const Vec6 dv = dJ * v;
+      const Vec6 a = (pinocchio::getFrameClassicalAcceleration(model, data, g.fe, LWA)
+                      - pinocchio::getFrameClassicalAcceleration(model, data, g.fg, LWA)).toVector();
+      for (int k = 0; k < 3; ++k) {
+        const double ek = Me.translation()(k) - Mg.translation()(k);
+        out.gamma(row + k) = a(k) + bg_d * dv(k) + bg_p * ek;
+        if (full) err2 += ek * ek;
+      }
+      out.Jc.middleRows(row, 3) = dJ.topRows(3);
+      row += 3;
+      if (g.kind == 1) {  // the angular violation log3(R_g^T R_e), in the world frame
+        const Eigen::Matrix3d Rg = Mg.rotation();
+        const Vec3 angular = Rg * pinocchio::log3(Eigen::Matrix3d(Rg.transpose() * Me.rotation()));
+        for (int r = 0; r < 3; ++r) {
+          out.gamma(row + r) = a(3 + r) + bg_d * dv(3 + r) + bg_p * angular(r);
+          if (full) err2 += angular(r) * angular(r);
+        }
+        out.Jc.middleRows(row, 3) = dJ.bottomRows(3);
+        row += 3;
+      }
+    }
+    if (full) {
+      out.contact = VectorXd::Zero(6);
+      out.contact_points.resize(n_contacts, 3);
+    }
+    int c = 0;
+    bool have_cm = false;
+    Vec3 x_G = Vec3::Zero();
+    for (const WallTerm & w : walls) {
+      for (int fid : w.frames) {
+        const Vec3 p = data.oMf[fid].translation();
+        if (full) out.contact_points.row(c) = p.transpose();
+        const double depth = (w.point - p).dot(w.normal);
+        if (depth > 0.0) {
+          frame_jacobian(fid, Jw);
+          const double fn = std::max(w.k * depth - w.b * (Jw.topRows(3) * v).dot(w.normal), 0.0);  // unilateral
+          if (fn > 0.0) {
+            const Vec3 f = fn * w.normal;
+            out.tau_ext.noalias() += Jw.topRows(3).transpose() * f;
+            if (full) {
+              if (!have_cm) { x_G = composite_cm3(q); have_cm = true; }
+              const Vec3 r = p - x_G;
+              out.contact.head<3>() += f;
+              out.contact.tail<3>() += r.cross(f);
+            }
+          }
+        }
+        ++c;
+      }
+    }
+    for (const Bushing & b : bushings) {  // Plant._bushing_force: the gradient of 0.5 strain^T K strain, and the damper
+      const auto & Ma = data.oMf[b.fa];
+      const auto & Mb = data.oMf[b.fb];
+      const Eigen::Matrix3d Ra = Ma.rotation(), Rb = Mb.rotation(), RaT = Ra.transpose();
+      const Vec3 d = RaT * (Mb.translation() - Ma.translation());
+      const Eigen::Matrix3d R_ab = RaT * Rb;
+      frame_jacobian(b.fa, J6a);
+      frame_jacobian(b.fb, J6b);
+      dJ = J6b - J6a;
+      const Vec3 kd = b.Kt.cwiseProduct(d);
+      const Vec3 phi = pinocchio::log3(R_ab);
+      Eigen::Matrix3d Jlog;
+      pinocchio::Jlog3(R_ab, Jlog);
+      Vec3 m = Rb * (Jlog.transpose() * b.Kr.cwiseProduct(phi));
+      Vec3 f;
+      if (b.damped) {
+        const Vec6 rel = dJ * v;
+        f = Ra * (kd + b.Bt.cwiseProduct(RaT * rel.head<3>()));
+        m = m + Ra * b.Br.cwiseProduct(RaT * rel.tail<3>());
+      } else {
+        f = Ra * kd;
+      }
+      Vec6 wrench;
+      wrench << f, m;
+      out.tau_ext.noalias() -= dJ.transpose() * wrench;
+      out.tau_ext.noalias() -= J6a.bottomRows(3).transpose() * (Ra * kd.cross(d));
+    }
+    if (base_wrench) {  // a free-flying base's command is a wrench (f, n) at its CM: generalised forces J_bb^T (f, n)
+      frame_jacobian(base_frame, J6a);
+      out.Jbb.resize(6, base_index.size());
+      for (std::size_t j = 0; j < base_index.size(); ++j) out.Jbb.col(j) = J6a.col(base_index[j]);
+    }
+    out.constraint_error = std::sqrt(err2);
+  }
+
   // Plant._composite_cm: the object's CM (the first segment's origin for a rigid object)
   Vec2 composite_cm(const VectorXd & q) const {
     if (segments.size() == 1) return Vec2(q(segments[0][0]), q(segments[0][1]));
@@ -460,8 +621,41 @@ struct Plant {
     return sum / total;
   }
 
+  Vec3 composite_cm3(const VectorXd & q) const {
+    auto position = [&](std::size_t k) { return Vec3(q(segments[k][0]), q(segments[k][1]), q(segments[k][2])); };
+    if (segments.size() == 1) return position(0);
+    Vec3 sum = Vec3::Zero();
+    double total = 0.0;
+    for (std::size_t k = 0; k < segments.size(); ++k) {
+      sum += segment_mass[k] * position(k);
+      total += segment_mass[k];
+    }
+    return sum / total;
+  }
+
   // Plant.object_pose: the measured pose, rate and acceleration (after terms() at (q, v); qdd may be null)
-  void object_pose(const VectorXd & q, const VectorXd & v, const VectorXd * qdd, Vec3 & x, Vec3 & xd, Vec3 & xdd) {
+  void object_pose(const VectorXd & q, const VectorXd & v, const VectorXd * qdd, VectorXd & x, VectorXd & xd, VectorXd & xdd) {
+    x.resize(pose);
+    xd.resize(pose);
+    xdd.resize(pose);
+    if (spatial) {  // (x, y, z, yaw, pitch, roll) coordinates -> (x, y, z, roll, pitch, yaw); a composite: the CM
+      static const int order[6] = {0, 1, 2, 5, 4, 3};
+      const auto & seg = segments[measured_segment];
+      const VectorXd * z[3] = {&q, &v, qdd};
+      VectorXd * out[3] = {&x, &xd, &xdd};
+      double total = 0.0;
+      for (double mk : segment_mass) total += mk;
+      for (int i = 0; i < (qdd ? 3 : 2); ++i) {
+        for (int r = 0; r < 6; ++r) (*out[i])(r) = (*z[i])(seg[order[r]]);
+        if (composite) {
+          Vec3 sum = Vec3::Zero();
+          for (std::size_t k = 0; k < segments.size(); ++k)
+            sum += (segment_mass[k] / total) * Vec3((*z[i])(segments[k][0]), (*z[i])(segments[k][1]), (*z[i])(segments[k][2]));
+          out[i]->head<3>() = sum;
+        }
+      }
+      return;
+    }
     if (segments.size() == 1 || measure_segment >= 0) {
       const auto & idx = segments[segments.size() == 1 ? 0 : measure_segment];
       for (int i = 0; i < 3; ++i) {
@@ -502,10 +696,32 @@ struct Plant {
   // generalised accelerations under command u (the exact grasps' multipliers in data.lambda_c)
   VectorXd qdd(const Terms & t, const VectorXd & u) {
     tau = t.tau_ext;
-    for (int i = 0; i < nu; ++i) tau(actuated[i]) += u(i);
+    if (base_wrench) {
+      const int nb = static_cast<int>(base_index.size());
+      const VectorXd base = t.Jbb.transpose() * u.head(nb);
+      for (int i = 0; i < nb; ++i) tau(base_index[i]) += base(i);
+      for (std::size_t j = 0; j < joint_index.size(); ++j) tau(joint_index[j]) += u(nb + static_cast<int>(j));
+    } else {
+      for (int i = 0; i < nu; ++i) tau(actuated[i]) += u(i);
+    }
+    reduced = false;
     if (n_lambda) {
       const auto tick = std::chrono::steady_clock::now();
-      VectorXd out = pinocchio::forwardDynamics(model, data, tau, t.Jc, t.gamma, 0.0);
+      VectorXd out;
+      if (reduce_rows) {  // building.independent_rows: J_c and gamma on J_c's row space when its rows are dependent
+        Eigen::JacobiSVD<MatrixXd> svd(t.Jc, Eigen::ComputeThinU);
+        const VectorXd sv = svd.singularValues();
+        int keep = 0;
+        for (Eigen::Index i = 0; i < sv.size(); ++i) keep += sv(i) > 1e-10 * sv(0);
+        if (keep < sv.size()) {
+          row_basis = svd.matrixU().leftCols(keep);
+          reduced = true;
+          const MatrixXd Jc_r = row_basis.transpose() * t.Jc;
+          const VectorXd gamma_r = row_basis.transpose() * t.gamma;
+          out = pinocchio::forwardDynamics(model, data, tau, Jc_r, gamma_r, 0.0);
+        }
+      }
+      if (!reduced) out = pinocchio::forwardDynamics(model, data, tau, t.Jc, t.gamma, 0.0);
       time_kkt += seconds_since(tick);
       return out;
     }
@@ -514,7 +730,8 @@ struct Plant {
 
   std::vector<VectorXd> solved_grasp_forces(const Terms & t) {
     std::vector<VectorXd> forces = t.grasp_forces;
-    for (const auto & r : lambda_rows) forces[r[0]] = -data.lambda_c.segment(r[1], r[2] - r[1]);
+    const VectorXd lam = reduced ? VectorXd(row_basis * data.lambda_c) : VectorXd(data.lambda_c);
+    for (const auto & r : lambda_rows) forces[r[0]] = -lam.segment(r[1], r[2] - r[1]);
     return forces;
   }
 
@@ -524,6 +741,20 @@ struct Plant {
   }
 
   VectorXd clip(const VectorXd & u) const { return u.cwiseMax(-limit).cwiseMin(limit); }
+
+  // Plant.coordinate_singularity: a free body at its ZYX Euler coordinates' singularity, or ""
+  std::string coordinate_singularity(const VectorXd & q) const {
+    for (const auto & body : free_pitch) {
+      const double pitch = q(body.second);
+      if (std::abs(std::cos(pitch)) < coordinate_margin) {
+        char buf[64];
+        std::snprintf(buf, sizeof buf, "%.2f", pitch * (180.0 / M_PI));
+        return body.first + "'s pitch at " + buf + " deg, where the plant's ZYX Euler coordinates are singular (|cos(pitch)| < " +
+               fmtg(coordinate_margin) + ")";
+      }
+    }
+    return "";
+  }
 };
 
 // --- the controllers' robot model (RobotModel of model.py) ---------------------------------
@@ -780,28 +1011,654 @@ struct Controller {
   }
 };
 
+// --- the built-in controllers in 3-D (controllers/base.py's general forms, orientation.py, estimators.py) ----------
+
+using Mat3 = Eigen::Matrix3d;
+
+// rotations.py: R(delta) = Rz Ry Rx, S(delta) of Eq. 10 (omega = S delta'), its rate, and S^-1 omega in closed form
+Mat3 rpy_matrix(const Vec3 & rpy) {
+  const double cr = std::cos(rpy(0)), sr = std::sin(rpy(0)), cp = std::cos(rpy(1)), sp = std::sin(rpy(1)),
+               cy = std::cos(rpy(2)), sy = std::sin(rpy(2));
+  Mat3 R;
+  R << cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+       sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+       -sp, cp * sr, cp * cr;
+  return R;
+}
+
+Mat3 euler_rate_matrix(const Vec3 & rpy) {
+  const double cp = std::cos(rpy(1)), sp = std::sin(rpy(1)), cy = std::cos(rpy(2)), sy = std::sin(rpy(2));
+  Mat3 S;
+  S << cy * cp, -sy, 0.0, sy * cp, cy, 0.0, -sp, 0.0, 1.0;
+  return S;
+}
+
+Vec3 euler_rates(const Vec3 & rpy, const Vec3 & omega) {
+  const double cy = std::cos(rpy(2)), sy = std::sin(rpy(2));
+  const double roll_rate = (cy * omega(0) + sy * omega(1)) / std::cos(rpy(1));
+  return Vec3(roll_rate, -sy * omega(0) + cy * omega(1), omega(2) + std::sin(rpy(1)) * roll_rate);
+}
+
+Mat3 euler_rate_matrix_dot(const Vec3 & rpy, const Vec3 & rates) {
+  const double cp = std::cos(rpy(1)), sp = std::sin(rpy(1)), cy = std::cos(rpy(2)), sy = std::sin(rpy(2));
+  const double dp = rates(1), dy = rates(2);
+  Mat3 D;
+  D << -sy * cp * dy - cy * sp * dp, -cy * dy, 0.0, cy * cp * dy - sy * sp * dp, -sy * dy, 0.0, -cp * dp, 0.0, 0.0;
+  return D;
+}
+
+Mat3 skew(const Vec3 & r) {
+  Mat3 S;
+  S << 0.0, -r(2), r(1), r(2), 0.0, -r(0), -r(1), r(0), 0.0;
+  return S;
+}
+
+Vec3 wrap_angles(const Vec3 & a) { return Vec3(wrap_angle(a(0)), wrap_angle(a(1)), wrap_angle(a(2))); }
+
+// task.py's object_motion: a pose, its rate and acceleration in Euler angles as a rigid body's (p, R, v, omega, a, alpha)
+struct Motion { Vec3 p; Mat3 R; Vec3 v, w, a, al; };
+
+Motion object_motion(const Vec6 & x, const Vec6 & xd, const Vec6 & xdd) {
+  const Vec3 delta = x.tail<3>(), rate = xd.tail<3>();
+  const Mat3 S = euler_rate_matrix(delta);
+  return {x.head<3>(), rpy_matrix(delta), xd.head<3>(), S * rate, xdd.head<3>(),
+          S * xdd.tail<3>() + euler_rate_matrix_dot(delta, rate) * rate};
+}
+
+// task.py's point_motion: a point fixed in the body at r0
+Motion point_motion(const Motion & m, const Vec3 & r0) {
+  const Vec3 r = m.R * r0;
+  const Vec3 wr = m.w.cross(r);
+  return {m.p + r, m.R, m.v + wr, m.w, m.a + m.al.cross(r) + m.w.cross(wr), m.al};
+}
+
+// orientation.py: Euler angles (the paper's, Eq. 10) or the rotation vector
+struct Orientation {
+  bool euler;
+  Vec3 coordinates(const Mat3 & R) const { return euler ? Vec3(pinocchio::rpy::matrixToRpy(R)) : Vec3(pinocchio::log3(R)); }
+  Mat3 matrix(const Vec3 & c) const { return euler ? rpy_matrix(c) : Mat3(pinocchio::exp3(c)); }
+  Vec3 error(const Vec3 & c_des, const Vec3 & c) const {
+    if (euler) return wrap_angles(c_des - c);
+    return pinocchio::log3(Mat3(matrix(c_des) * matrix(c).transpose()));
+  }
+  void check(const Vec3 & c, const std::string & body, const std::string & who, double t) const {
+    if (euler && std::abs(std::cos(c(1))) < 0.01) {  // EULER_SINGULARITY_MARGIN
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "%.2f", c(1) * (180.0 / M_PI));
+      throw NumericalFailure(who + ": S(delta) of " + body + " is singular at t = " + fmt3(t) + " s (pitch " + buf +
+                             " deg; Euler angles, Eq. 10); use impedance.orientation: rotation_vector");
+    }
+  }
+  // alpha = S delta'' + S' delta' ; its inverse
+  Vec3 angular_acceleration(const Vec3 & c, const Vec3 & rate, const Vec3 & acc) const {
+    return euler_rate_matrix(c) * acc + euler_rate_matrix_dot(c, rate) * rate;
+  }
+  Vec3 coordinate_acceleration(const Vec3 & c, const Vec3 & rate, const Vec3 & alpha) const {
+    return euler_rates(c, alpha - euler_rate_matrix_dot(c, rate) * rate);
+  }
+};
+
+// estimators.py in 3-D: finite differences of (x, Euler angles) or, with the rotation vector, of (x_G, R) and (v, omega)
+struct Estimator3 {
+  int type;  // 0 finite difference, 1 low-pass, 2 exact
+  bool second_difference, rotation;
+  int m, history, dim;  // dim: one ring sample's size (6; 12 for (x_G, R) samples)
+  double dt, alpha;
+  int ring_size() const { return type == 2 ? 0 : dim * history; }
+
+  VectorXd estimate(VectorXd & state, const VectorXd & x, const VectorXd & xd, const MatrixXd & M, const Vec6 & F_omega,
+                    const Vec6 & F_o, const Vec6 & G_Fe, const Vec6 & true_force) const {
+    if (type == 2) return true_force;
+    const int n = ring_size();
+    Vec6 xdd;
+    if (second_difference && rotation) {  // RotationFiniteDifferenceEstimator: mean angular velocities on SO(3)
+      const VectorXd s1 = state.segment(dim * (m - 1), dim), s2 = state.segment(dim * (2 * m - 1), dim);
+      auto rot = [](const VectorXd & sample) { return Mat3(Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(sample.data() + 3)); };
+      const Mat3 R0 = rot(x), R1 = rot(s1), R2 = rot(s2);
+      const Vec3 w_new = R1 * pinocchio::log3(Mat3(R1.transpose() * R0)) / dt;
+      const Vec3 w_old = R2 * pinocchio::log3(Mat3(R2.transpose() * R1)) / dt;
+      xdd << (x.head<3>() - 2.0 * s1.head<3>() + s2.head<3>()) / (dt * dt), (w_new - w_old) / dt;
+    } else if (second_difference) {
+      xdd = (x - 2.0 * state.segment(dim * (m - 1), dim) + state.segment(dim * (2 * m - 1), dim)) / (dt * dt);
+    } else {
+      xdd = (xd - state.segment(dim * (m - 1), dim)) / dt;
+    }
+    Vec6 raw = M * xdd + F_omega - F_o - G_Fe;
+    VectorXd ring(n);
+    ring.head(dim) = second_difference ? x : xd;
+    ring.tail(n - dim) = state.head(n - dim);
+    state.head(n) = ring;
+    if (type == 0) return raw;
+    const Vec6 y_prev = state.segment<6>(n);
+    const Vec6 y = y_prev + alpha * (raw - y_prev);
+    state.segment<6>(n) = y;
+    return y;
+  }
+};
+
+struct Controller3 {
+  std::string name;
+  int kind;  // 0 mic, 1 oic, 2 ic
+  RobotModel robot;
+  Estimator3 est;
+  Orientation orientation;
+  bool floating, base_actuated;
+  int n_base_rows, n_base, base_frame;
+  std::vector<int> ee_index, ufc_index, angle_rows, grasp_rigid, wrench_rows;
+  VectorXd ufc_mask;  // empty: every row takes its component
+  struct Body { std::string name; int rows0, rows1, rot0, rot1; };
+  std::vector<Body> bodies;
+  Vec6 M_d, K_d, K_p, F_o;
+  VectorXd md_t, kd_t, kp_t, W, F_int;
+  bool has_F_int;
+  double mass;
+  Mat3 inertia;  // principal moments, body frame
+  MatrixXd grasp_points;  // (n_arms, 3)
+  std::vector<Mat3> R_rel;  // each end-effector's orientation relative to the object at t = 0
+  VectorXd base_hold;       // x~ coordinates of the base pose to hold
+
+  explicit Controller3(const py::dict & spec) : name(get<std::string>(spec, "name")), robot(spec["robot"].cast<py::dict>()) {
+    std::string k = get<std::string>(spec, "kind");
+    kind = k == "mic" ? 0 : k == "oic" ? 1 : k == "ic" ? 2 : -1;
+    if (kind < 0) throw std::invalid_argument("micbench engine: unsupported controller " + k);
+    auto e = spec["estimator"].cast<py::dict>();
+    std::string et = get<std::string>(e, "type");
+    est.type = et == "finite_difference" ? 0 : et == "low_pass" ? 1 : et == "exact" ? 2 : -1;
+    if (est.type < 0) throw std::invalid_argument("micbench engine: unsupported estimator " + et);
+    est.second_difference = get<std::string>(e, "formula") == "second_difference";
+    est.rotation = get<bool>(e, "rotation");
+    est.m = get<int>(e, "m");
+    est.history = est.second_difference ? 2 * est.m : est.m;
+    est.dim = get<int>(e, "dim");
+    est.dt = get<double>(e, "dt");
+    est.alpha = get<double>(e, "alpha");
+    orientation.euler = get<std::string>(spec, "orientation") == "euler";
+    floating = get<bool>(spec, "floating");
+    base_actuated = get<bool>(spec, "base_actuated");
+    n_base_rows = get<int>(spec, "n_base_rows");
+    n_base = get<int>(spec, "n_base");
+    base_frame = get<int>(spec, "base_frame");
+    ee_index = get<std::vector<int>>(spec, "ee_index");
+    ufc_index = get<std::vector<int>>(spec, "ufc_index");
+    angle_rows = get<std::vector<int>>(spec, "angle_rows");
+    grasp_rigid = get<std::vector<int>>(spec, "grasp_rigid");
+    wrench_rows = get<std::vector<int>>(spec, "wrench_rows");
+    ufc_mask = get<VectorXd>(spec, "ufc_mask");
+    for (auto item : spec["bodies"].cast<py::list>()) {
+      auto b = item.cast<py::tuple>();
+      bodies.push_back({b[0].cast<std::string>(), b[1].cast<int>(), b[2].cast<int>(), b[3].cast<int>(), b[4].cast<int>()});
+    }
+    M_d = get<Vec6>(spec, "M_d");
+    K_d = get<Vec6>(spec, "K_d");
+    K_p = get<Vec6>(spec, "K_p");
+    F_o = get<Vec6>(spec, "F_o");
+    md_t = get<VectorXd>(spec, "md_t");
+    kd_t = get<VectorXd>(spec, "kd_t");
+    kp_t = get<VectorXd>(spec, "kp_t");
+    W = get<VectorXd>(spec, "W");
+    F_int = get<VectorXd>(spec, "F_int");
+    has_F_int = get<bool>(spec, "has_F_int");
+    mass = get<double>(spec, "mass");
+    inertia = get<Mat3>(spec, "inertia");
+    grasp_points = get<MatrixXd>(spec, "grasp_points");
+    for (auto item : spec["R_rel"].cast<py::list>()) R_rel.push_back(item.cast<Mat3>());
+    base_hold = get<VectorXd>(spec, "base_hold");
+  }
+
+  // general_grasp_matrix (Eq. 7): the blocks [[1, 0], [skew(r_i), 1]], a weld's six columns, a pivot's three
+  MatrixXd grasp_matrix(const Mat3 & R) const {
+    int k = 0;
+    for (int r : grasp_rigid) k += r ? 6 : 3;
+    MatrixXd G = MatrixXd::Zero(6, k);
+    int col = 0;
+    for (int a = 0; a < grasp_points.rows(); ++a) {
+      const Vec3 r = R * Vec3(grasp_points.row(a).transpose());
+      G.block<3, 3>(0, col).setIdentity();
+      G.block<3, 3>(3, col) = skew(r);
+      if (grasp_rigid[a]) {
+        G.block<3, 3>(3, col + 3).setIdentity();
+        col += 6;
+      } else {
+        col += 3;
+      }
+    }
+    return G;
+  }
+
+  VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const {
+    LUSolve s(J);
+    double norms = J.rowwise().norm().prod();
+    if (!(s.abs_det >= 1e-6 * norms))
+      throw NumericalFailure(name + ": J_C is singular at t = " + fmt3(t) + " s (an arm is at a kinematic singularity)");
+    return s.lu.solve(rhs);
+  }
+
+  // Controller.task_error
+  VectorXd task_error(const VectorXd & x_des, const VectorXd & x) const {
+    VectorXd e = x_des - x;
+    if (angle_rows.empty()) return e;
+    if (orientation.euler) {
+      for (int r : angle_rows) e(r) = wrap_angle(e(r));
+    } else {
+      for (const Body & b : bodies)
+        if (b.rot1 > b.rot0) e.segment<3>(b.rot0) = orientation.error(x_des.segment<3>(b.rot0), x.segment<3>(b.rot0));
+    }
+    return e;
+  }
+
+  // Controller.task_impedance; ``n_bodies``: the first bodies whose Euler rows are converted (-1: all)
+  VectorXd task_impedance(double t, const VectorXd & x_des, const VectorXd & v_des, const VectorXd & a_des, const VectorXd & x,
+                          const VectorXd & v, const VectorXd & F, int n_bodies = -1) const {
+    const VectorXd e = task_error(x_des, x);
+    VectorXd a = a_des + (kd_t.cwiseProduct(v_des - v) + kp_t.cwiseProduct(e) + F).cwiseQuotient(md_t);
+    if (!orientation.euler) return a;
+    const int nb = n_bodies < 0 ? static_cast<int>(bodies.size()) : n_bodies;
+    for (int i = 0; i < nb; ++i) {
+      const Body & b = bodies[i];
+      if (b.rot1 <= b.rot0) continue;
+      const int r = b.rot0;
+      const Vec3 delta = x.segment<3>(r), delta_d = x_des.segment<3>(r);
+      orientation.check(delta, b.name, name, t);
+      orientation.check(delta_d, b.name + "'s desired orientation", name, t);
+      const Vec3 rate = euler_rates(delta, v.segment<3>(r)), rate_d = euler_rates(delta_d, v_des.segment<3>(r));
+      const Vec3 acc_d = orientation.coordinate_acceleration(delta_d, rate_d, a_des.segment<3>(r));
+      const Vec3 acc = acc_d + (kd_t.segment<3>(r).cwiseProduct(rate_d - rate) + kp_t.segment<3>(r).cwiseProduct(e.segment<3>(r))
+                                + F.segment<3>(r)).cwiseQuotient(md_t.segment<3>(r));
+      a.segment<3>(r) = orientation.angular_acceleration(delta, rate, acc);
+    }
+    return a;
+  }
+
+  // Controller.task_generalised: (f, S^T n) per body with Euler angles
+  VectorXd task_generalised(const VectorXd & F_t, const VectorXd & x_t) const {
+    if (!orientation.euler) return F_t;
+    VectorXd F = F_t;
+    for (const Body & b : bodies)
+      if (b.rot1 > b.rot0) F.segment<3>(b.rot0) = euler_rate_matrix(x_t.segment<3>(b.rot0)).transpose() * F_t.segment<3>(b.rot0);
+    return F;
+  }
+
+  VectorXd task_wrench(const VectorXd & stacked) const {
+    const int n_rows = static_cast<int>(ufc_index.size());
+    VectorXd out = VectorXd::Zero(n_rows);
+    if (wrench_rows.empty()) out.tail(n_rows - n_base_rows) = stacked;
+    else for (std::size_t j = 0; j < wrench_rows.size(); ++j) out(n_base_rows + wrench_rows[j]) = stacked(j);
+    return out;
+  }
+
+  VectorXd task_contact(const Vec6 & F) const {
+    VectorXd out(ufc_index.size());
+    for (std::size_t r = 0; r < ufc_index.size(); ++r) out(r) = F(ufc_index[r]);
+    if (ufc_mask.size()) out = out.cwiseProduct(ufc_mask);
+    return out;
+  }
+
+  // the frame's placement in x~'s coordinates, Jacobian (6, n) and Jdot qdot
+  void frame_terms(int fid, Vec6 & x, MatrixXd & J, Vec6 & bias) {
+    const auto & M = robot.data.oMf[fid];
+    J.setZero(6, robot.n);
+    pinocchio::getFrameJacobian(robot.model, robot.data, fid, LWA, J);
+    bias = pinocchio::getFrameClassicalAcceleration(robot.model, robot.data, fid, LWA).toVector();
+    x << M.translation(), orientation.coordinates(M.rotation());
+  }
+
+  // Controller.task_jacobian in 3-D (after robot.update)
+  void task_jacobian(VectorXd & x_t, MatrixXd & J, VectorXd & Jdv) {
+    const int na = static_cast<int>(robot.ee_frames.size());
+    const int n_ee = static_cast<int>(ee_index.size()), n_rows = n_base_rows + n_ee;
+    x_t.resize(n_rows);
+    J.resize(n_rows, robot.n);
+    Jdv.resize(n_rows);
+    MatrixXd J_all(6 * na, robot.n), Ja(6, robot.n);
+    VectorXd poses(6 * na), bias(6 * na);
+    for (int a = 0; a < na; ++a) {
+      const auto & M = robot.data.oMf[robot.ee_frames[a]];
+      Ja.setZero();
+      pinocchio::getFrameJacobian(robot.model, robot.data, robot.ee_frames[a], LWA, Ja);
+      J_all.middleRows(6 * a, 6) = Ja;
+      bias.segment<6>(6 * a) = pinocchio::getFrameClassicalAcceleration(robot.model, robot.data, robot.ee_frames[a], LWA).toVector();
+      poses.segment<3>(6 * a) = M.translation();
+      poses.segment<3>(6 * a + 3) = orientation.coordinates(Mat3(M.rotation() * R_rel[a].transpose()));
+    }
+    for (int i = 0; i < n_ee; ++i) {
+      x_t(n_base_rows + i) = poses(ee_index[i]);
+      J.row(n_base_rows + i) = J_all.row(ee_index[i]);
+      Jdv(n_base_rows + i) = bias(ee_index[i]);
+    }
+    if (n_base_rows) {
+      Vec6 xb, bb;
+      MatrixXd Jb;
+      frame_terms(base_frame, xb, Jb, bb);
+      x_t.head(6) = xb;
+      J.topRows(6) = Jb;
+      Jdv.head(6) = bb;
+    }
+  }
+
+  // Controller.task_desired from the object's desired motion (desired_ee: the rigid-grasp kinematics)
+  void task_desired(const Vec6 & x_des, const Vec6 & xd_des, const Vec6 & xdd_des, VectorXd & p, VectorXd & v, VectorXd & a) const {
+    const Motion motion = object_motion(x_des, xd_des, xdd_des);
+    const Vec3 rot = orientation.coordinates(motion.R);
+    const int na = static_cast<int>(grasp_points.rows());
+    VectorXd P(6 * na), V(6 * na), A(6 * na);
+    for (int i = 0; i < na; ++i) {
+      const Motion pm = point_motion(motion, grasp_points.row(i).transpose());
+      P.segment<6>(6 * i) << pm.p, rot;
+      V.segment<6>(6 * i) << pm.v, pm.w;
+      A.segment<6>(6 * i) << pm.a, pm.al;
+    }
+    const int n_ee = static_cast<int>(ee_index.size()), n_rows = n_base_rows + n_ee;
+    p.resize(n_rows);
+    v.setZero(n_rows);
+    a.setZero(n_rows);
+    if (n_base_rows) p.head(n_base_rows) = base_hold;
+    for (int i = 0; i < n_ee; ++i) {
+      p(n_base_rows + i) = P(ee_index[i]);
+      v(n_base_rows + i) = V(ee_index[i]);
+      a(n_base_rows + i) = A(ee_index[i]);
+    }
+  }
+
+  VectorXd command(double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J, const VectorXd & Jdv,
+                   const VectorXd & a_task, const VectorXd & wrench) {
+    if (!floating) {
+      VectorXd Q = H * solve_task(t, J, a_task - Jdv) + C + J.transpose() * wrench;
+      if (n_base == 0) return Q;
+      if (!base_actuated) return Q.tail(Q.size() - n_base);
+      // Controller.actuated: an actuated base's wrench from J_bb^T (f, n) = Q_b
+      MatrixXd Jb(6, robot.n);
+      Jb.setZero();
+      pinocchio::getFrameJacobian(robot.model, robot.data, base_frame, LWA, Jb);
+      const MatrixXd Jbb = Jb.leftCols(n_base);
+      VectorXd out(Q.size());
+      out.head(n_base) = Jbb.transpose().partialPivLu().solve(Q.head(n_base));
+      out.tail(Q.size() - n_base) = Q.tail(Q.size() - n_base);
+      return out;
+    }
+    // free_floating_command: the generalised-Jacobian law on an unactuated base
+    const int n = static_cast<int>(H.rows()), nb = n_base, nj = n - nb;
+    MatrixXd rhs_b(nb, nj + 1 + J.rows());
+    rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
+    LUSolve hb(H.topLeftCorner(nb, nb));
+    hb.require_regular();
+    MatrixXd Hb_inv_Hbm = hb.lu.solve(rhs_b);
+    MatrixXd Hbm_part = Hb_inv_Hbm.leftCols(nj);
+    VectorXd Cb_part = Hb_inv_Hbm.col(nj);
+    MatrixXd Jb_part = Hb_inv_Hbm.rightCols(J.rows());
+    MatrixXd H_star = H.bottomRightCorner(nj, nj) - H.block(nb, 0, nj, nb) * Hbm_part;
+    VectorXd C_star = C.tail(nj) - H.block(nb, 0, nj, nb) * Cb_part;
+    MatrixXd J_b = J.leftCols(nb);
+    MatrixXd J_star = J.rightCols(nj) - J_b * Hbm_part;
+    VectorXd base_bias = J_b * (Cb_part + Jb_part * wrench);
+    VectorXd qdd_m = solve_task(t, J_star, a_task - Jdv + base_bias);
+    return H_star * qdd_m + C_star + J_star.transpose() * wrench;
+  }
+
+  // one sample: the command (before limits) and the contact-force estimate; ``state`` in place
+  VectorXd step(double t, const VectorXd & q, const VectorXd & v, const VectorXd & x, const VectorXd & xd,
+                const std::vector<VectorXd> & grasp_forces, const VectorXd & true_force, VectorXd & state,
+                const Vec6 & x_des, const Vec6 & xd_des, const Vec6 & xdd_des, VectorXd & Fc_hat) {
+    int k_total = 0;
+    for (const auto & f : grasp_forces) k_total += static_cast<int>(f.size());
+    VectorXd Fe(k_total);
+    int off = 0;
+    for (const auto & f : grasp_forces) { Fe.segment(off, f.size()) = f; off += static_cast<int>(f.size()); }
+    const Vec3 delta = x.tail<3>(), delta_rate = xd.tail<3>();
+    const Mat3 R = rpy_matrix(delta);
+    const Vec3 omega = euler_rate_matrix(delta) * delta_rate;
+
+    Vec6 acc = Vec6::Zero(), Fc_gen = Vec6::Zero();
+    VectorXd F_e_req;
+    if (kind != 2) {  // ObjectLevelController.object_level, Eq. 9-15
+      const MatrixXd G = grasp_matrix(R);
+      const Vec6 G_Fe = G * Fe;
+      MatrixXd M = MatrixXd::Zero(6, 6);
+      M.topLeftCorner<3, 3>() = mass * Mat3::Identity();
+      const Mat3 I_w = R * inertia * R.transpose();
+      M.bottomRightCorner<3, 3>() = I_w;
+      Vec6 F_w;
+      F_w << Vec3::Zero(), omega.cross(I_w * omega);
+      Vec6 F_hat;
+      if (!orientation.euler) {  // (x_G, log(R_des R^T)), the estimate a wrench from (x_G, R) samples
+        VectorXd xs(12), xds(6);
+        xs.head<3>() = x.head<3>();
+        for (int r = 0; r < 3; ++r) xs.segment<3>(3 + 3 * r) = R.row(r).transpose();
+        xds << xd.head<3>(), omega;
+        F_hat = est.estimate(state, est.dim == 12 ? xs : VectorXd(xs.head(6)), xds, M, F_w, F_o, G_Fe, true_force);
+        Fc_gen = F_hat;
+        const Motion des = object_motion(x_des, xd_des, xdd_des);
+        Vec6 e, ed, a_des;
+        e << des.p - x.head<3>(), pinocchio::log3(Mat3(des.R * R.transpose()));  // matrix_error
+        ed << des.v - xd.head<3>(), des.w - omega;
+        a_des << des.a, des.al;
+        acc = a_des + (K_d.cwiseProduct(ed) + K_p.cwiseProduct(e) + F_hat).cwiseQuotient(M_d);
+      } else {  // Euler angles: Eq. 7 in (x_G, delta)
+        orientation.check(delta, "the object", name, t);
+        const Mat3 S = euler_rate_matrix(delta);
+        const Vec3 Sdot_rate = euler_rate_matrix_dot(delta, delta_rate) * delta_rate;
+        MatrixXd T = MatrixXd::Identity(6, 6);
+        T.bottomRightCorner<3, 3>() = S;
+        const MatrixXd M_gen = T.transpose() * M * T;
+        Vec6 Sdot_full;
+        Sdot_full << Vec3::Zero(), Sdot_rate;
+        const Vec6 F_w_gen = T.transpose() * (F_w + M * Sdot_full);
+        Fc_gen = est.estimate(state, x, xd, M_gen, F_w_gen, T.transpose() * F_o, T.transpose() * G_Fe, T.transpose() * true_force);
+        const Vec6 e = x_des - x, ed = xd_des - xd;
+        const Vec6 a_gen = xdd_des + (K_d.cwiseProduct(ed) + K_p.cwiseProduct(e) + Fc_gen).cwiseQuotient(M_d);
+        acc << a_gen.head<3>(), S * a_gen.tail<3>() + Sdot_rate;
+        F_hat << Fc_gen.head<3>(), S.transpose().partialPivLu().solve(Vec3(Fc_gen.tail<3>()));
+      }
+      Fc_hat = F_hat;
+      MatrixXd GW = G * W.cwiseInverse().asDiagonal();
+      MatrixXd A = GW * G.transpose();
+      LUSolve s(A);
+      s.require_regular();  // weighted_pseudoinverse's solve
+      MatrixXd G_pinv = s.lu.solve(GW).transpose();
+      F_e_req = G_pinv * (M * acc + F_w - (F_hat + F_o));
+      if (has_F_int) F_e_req = F_e_req + F_int - G_pinv * (G * F_int);
+    } else {
+      Fc_hat = VectorXd::Constant(6, std::numeric_limits<double>::quiet_NaN());
+    }
+
+    robot.update(q, v);
+    VectorXd x_t, Jdv;
+    MatrixXd J;
+    task_jacobian(x_t, J, Jdv);
+    const MatrixXd H = robot.H();
+    const VectorXd v_t = J * v;
+    VectorXd a_t, wrench;
+    if (kind == 0) {  // MIC: every body the target impedance with U_fc Fc_hat; F_e,req in the end-effector rows
+      VectorXd xt_des, vt_des, at_des;
+      task_desired(x_des, xd_des, xdd_des, xt_des, vt_des, at_des);
+      a_t = task_impedance(t, xt_des, vt_des, at_des, x_t, v_t, task_contact(Fc_gen));
+      wrench = task_wrench(F_e_req);
+    } else if (kind == 2) {  // IC: each end-effector's own interaction wrench, F_ext = -F_e
+      VectorXd xt_des, vt_des, at_des;
+      task_desired(x_des, xd_des, xdd_des, xt_des, vt_des, at_des);
+      const VectorXd F_ext = task_wrench(-Fe);
+      a_t = task_impedance(t, xt_des, vt_des, at_des, x_t, v_t, task_generalised(F_ext, x_t));
+      wrench = -F_ext;
+    } else {  // OIC: the end-effector accelerations the commanded object motion implies (grasp_point_accelerations)
+      const int na = static_cast<int>(grasp_points.rows());
+      VectorXd pts(6 * na);
+      for (int i = 0; i < na; ++i) {
+        const Vec3 r = R * Vec3(grasp_points.row(i).transpose());
+        pts.segment<3>(6 * i) = acc.head<3>() + acc.tail<3>().cross(r) + omega.cross(omega.cross(r));
+        pts.segment<3>(6 * i + 3) = acc.tail<3>();
+      }
+      const int n_ee = static_cast<int>(ee_index.size());
+      a_t.resize(n_base_rows + n_ee);
+      for (int i = 0; i < n_ee; ++i) a_t(n_base_rows + i) = pts(ee_index[i]);
+      if (n_base_rows) {  // hold the base with the target impedance, no force term
+        VectorXd hold = x_t;
+        hold.head(n_base_rows) = base_hold;
+        const VectorXd zero = VectorXd::Zero(x_t.size());
+        const VectorXd a_base = task_impedance(t, hold, zero, zero, x_t, v_t, zero, 1);
+        a_t.head(n_base_rows) = a_base.head(n_base_rows);
+      }
+      wrench = task_wrench(F_e_req);
+    }
+    return command(t, H, robot.data.nle, J, Jdv, a_t, wrench);
+  }
+};
+
+// --- the 3-D record (micbench/sim/records.py SpatialRecord._log) ----------------------------------------------------
+
+// One frame's motion in the plant: p, R, (v, omega) = J v, (a, alpha) = J qdd + the classical bias
+Motion plant_frame_motion(const Model & model, Data & data, int fid, const VectorXd & v, const VectorXd & qdd, MatrixXd & J6) {
+  const auto & M = data.oMf[fid];
+  J6.setZero();
+  pinocchio::getFrameJacobian(model, data, fid, LWA, J6);
+  const Vec6 twist = J6 * v;
+  const Vec6 a = J6 * qdd + pinocchio::getFrameClassicalAcceleration(model, data, fid, LWA).toVector();
+  return {M.translation(), M.rotation(), twist.head<3>(), twist.tail<3>(), a.head<3>(), a.tail<3>()};
+}
+
+struct SpatialLog {
+  Orientation orientation;
+  std::vector<Mat3> R_rel;  // the record's: each end-effector's orientation relative to the object at t = 0
+  MatrixXd grasp_points;
+  std::vector<int> rigid;
+  bool base_moves = false;
+  Vec3 base_p = Vec3::Zero();
+  Mat3 base_R = Mat3::Identity();
+  RowMatrixXd x_des, xd_des, xdd_des;  // the scenario's trajectory at the sample times
+  int columns = 0, n_bodies = 0;
+
+  explicit SpatialLog(const py::dict & spec) {
+    orientation.euler = get<std::string>(spec, "orientation") == "euler";
+    for (auto item : spec["R_rel"].cast<py::list>()) R_rel.push_back(item.cast<Mat3>());
+    grasp_points = get<MatrixXd>(spec, "grasp_points");
+    rigid = get<std::vector<int>>(spec, "rigid");
+    base_moves = get<bool>(spec, "base_moves");
+    base_p = get<Vec3>(spec, "base_hold_p");
+    base_R = get<Mat3>(spec, "base_hold_R");
+    x_des = get<RowMatrixXd>(spec, "x_des");
+    xd_des = get<RowMatrixXd>(spec, "xd_des");
+    xdd_des = get<RowMatrixXd>(spec, "xdd_des");
+    columns = get<int>(spec, "columns");
+    n_bodies = 1 + static_cast<int>(R_rel.size()) + (base_moves ? 1 : 0);
+  }
+
+  // Orientation.body_errors and SpatialRecord._errors: a body's (e, ed, edd) in the representation's coordinates
+  void errors(const Motion & m, const Motion & d, double * out) const {
+    Vec3 e_rot, ed_rot, edd_rot;
+    if (!orientation.euler) {
+      e_rot = pinocchio::log3(Mat3(d.R * m.R.transpose()));
+      ed_rot = d.w - m.w;
+      edd_rot = d.al - m.al;
+    } else {
+      const Vec3 c = pinocchio::rpy::matrixToRpy(m.R), c_des = pinocchio::rpy::matrixToRpy(d.R);
+      e_rot = wrap_angles(c_des - c);
+      if (std::min(std::abs(std::cos(c(1))), std::abs(std::cos(c_des(1)))) < 1e-9) {
+        ed_rot.setConstant(std::numeric_limits<double>::quiet_NaN());
+        edd_rot = ed_rot;
+      } else {
+        const Vec3 rate = euler_rates(c, m.w), rate_des = euler_rates(c_des, d.w);
+        ed_rot = rate_des - rate;
+        edd_rot = orientation.coordinate_acceleration(c_des, rate_des, d.al) - orientation.coordinate_acceleration(c, rate, m.al);
+      }
+    }
+    Eigen::Map<Vec6>{out} << d.p - m.p, e_rot;
+    Eigen::Map<Vec6>{out + 6} << d.v - m.v, ed_rot;
+    Eigen::Map<Vec6>{out + 12} << d.a - m.a, edd_rot;
+  }
+
+  static double angle(const Mat3 & R) { return pinocchio::log3(R).norm(); }
+
+  // row k (the logged columns, NaN for the residuals) and the bodies' residual terms (n_bodies x (e, ed, edd, F) x 6)
+  void log(int k, double t, const VectorXd & x, const VectorXd & xd, const VectorXd & xdd, const VectorXd & Fc,
+           const VectorXd & Fc_est, double drift, const VectorXd & u, const VectorXd & u_cmd, const std::vector<Motion> & ee,
+           const std::vector<VectorXd> & forces, const Motion * base, const MatrixXd & contact_points, double * row,
+           double * terms) const {
+    const Vec6 xdes = x_des.row(k).transpose(), xddes = xd_des.row(k).transpose(), xdddes = xdd_des.row(k).transpose();
+    const Motion des = object_motion(xdes, xddes, xdddes);
+    const Vec3 delta = x.tail<3>();
+    const Mat3 S_x = euler_rate_matrix(delta), Sd_x = euler_rate_matrix_dot(delta, xd.tail<3>());
+    const Motion obj{x.head<3>(), rpy_matrix(delta), xd.head<3>(), S_x * xd.tail<3>(), xdd.head<3>(),
+                     S_x * xdd.tail<3>() + Sd_x * xd.tail<3>()};
+    Vec6 Fc_gen = Fc;
+    if (orientation.euler) Fc_gen.tail<3>() = S_x.transpose() * Fc.tail<3>();
+    if (orientation.euler) {
+      Eigen::Map<Vec6>{terms} = xdes - x;
+      Eigen::Map<Vec6>{terms + 6} = xddes - xd;
+      Eigen::Map<Vec6>{terms + 12} = xdddes - xdd;
+    } else {
+      errors(obj, des, terms);
+    }
+    Eigen::Map<Vec6>{terms + 18} = Fc_gen;
+    int c = 0;
+    auto put = [&](const VectorXd & a) { for (Eigen::Index i = 0; i < a.size(); ++i) row[c++] = a(i); };
+    row[c++] = t;
+    put(x);
+    put(xdes - x);
+    put(xddes - xd);
+    put(xdddes - xdd);
+    row[c++] = angle(des.R * obj.R.transpose());
+    put(Fc);
+    put(Fc_est);
+    row[c++] = drift;
+    put(u);
+    put(u_cmd);
+    const int na = static_cast<int>(ee.size());
+    std::vector<Motion> desired(na);
+    for (int a = 0; a < na; ++a) {
+      desired[a] = point_motion(des, grasp_points.row(a).transpose());
+      put(ee[a].p);
+      put(Vec3(pinocchio::rpy::matrixToRpy(ee[a].R)));
+    }
+    for (int a = 0; a < na; ++a) {
+      const Mat3 R_eff = ee[a].R * R_rel[a].transpose();
+      put(Vec3(desired[a].p - ee[a].p));
+      row[c++] = angle(des.R * R_eff.transpose());
+      Motion m = ee[a];
+      m.R = R_eff;
+      double * body = terms + 24 * (1 + a);
+      errors(m, desired[a], body);
+      Eigen::Map<Vec6>{body + 18} = Fc_gen;
+      if (!rigid[a]) Eigen::Map<Vec6>{body + 18}.tail<3>().setZero();
+    }
+    for (int a = 0; a < na; ++a) put(forces[a].head<3>());
+    if (base_moves) {
+      put(base->p);
+      put(Vec3(pinocchio::rpy::matrixToRpy(base->R)));
+      put(Vec3(base_p - base->p));
+      row[c++] = angle(base_R * base->R.transpose());
+      const Vec3 z = Vec3::Zero();
+      double * body = terms + 24 * (n_bodies - 1);
+      errors(*base, Motion{base_p, base_R, z, z, z, z}, body);
+      Eigen::Map<Vec6>{body + 18} = Fc_gen;
+    }
+    for (int i = 0; i < n_bodies; ++i) row[c++] = std::numeric_limits<double>::quiet_NaN();
+    for (Eigen::Index r = 0; r < contact_points.rows(); ++r)
+      for (int j = 0; j < 3; ++j) row[c++] = contact_points(r, j);
+    if (c != columns) throw std::logic_error("micbench engine: the 3-D record's row has " + std::to_string(c) + " columns, not " +
+                                             std::to_string(columns));
+  }
+};
+
 // --- the sensors (micbench/sensors.py SensorModel) -------------------------------------------
 
 struct Measurement {
   VectorXd q, v;
-  Vec3 x, xd;
+  VectorXd x, xd;  // (pose size)
   std::vector<VectorXd> grasp_forces;
-  Vec3 true_contact_force;
+  VectorXd true_contact_force;
 };
 
 struct Sensors {
   bool ideal;
   int delay;  // samples
-  Vec3 pose_bias, pose_noise, rate_noise, wrench_bias;
+  VectorXd pose_bias, pose_noise, rate_noise, wrench_bias;  // (pose size)
   double wrench_noise;
   RowMatrixXd normals;  // every standard normal draw of the run, a row per sample (SensorModel.noise_table)
   std::vector<Measurement> ring;  // the last delay + 1 corrupted measurements, by sample index modulo delay + 1
   Measurement first;
 
   explicit Sensors(const py::dict & spec)
-      : ideal(get<bool>(spec, "ideal")), delay(get<int>(spec, "delay")), pose_bias(get<Vec3>(spec, "pose_bias")),
-        pose_noise(get<Vec3>(spec, "pose_noise")), rate_noise(get<Vec3>(spec, "rate_noise")),
-        wrench_bias(get<Vec3>(spec, "wrench_bias")), wrench_noise(get<double>(spec, "wrench_noise")),
+      : ideal(get<bool>(spec, "ideal")), delay(get<int>(spec, "delay")), pose_bias(get<VectorXd>(spec, "pose_bias")),
+        pose_noise(get<VectorXd>(spec, "pose_noise")), rate_noise(get<VectorXd>(spec, "rate_noise")),
+        wrench_bias(get<VectorXd>(spec, "wrench_bias")), wrench_noise(get<double>(spec, "wrench_noise")),
         normals(get<RowMatrixXd>(spec, "normals")), ring(delay + 1) {}
 
   // SensorModel.corrupt with sample k's draws, then the delay line: what the controller reads at sample k
@@ -809,9 +1666,10 @@ struct Sensors {
     Measurement & seen = ring[k % (delay + 1)];
     seen = truth;
     const auto draw = normals.row(k);
-    seen.x = (truth.x + pose_bias) + pose_noise.cwiseProduct(Vec3(draw(0), draw(1), draw(2)));
-    seen.xd = truth.xd + rate_noise.cwiseProduct(Vec3(draw(3), draw(4), draw(5)));
-    int c = 6;
+    const int P = static_cast<int>(truth.x.size());  // the draws: the pose's P, the rate's P, then each grasp's force
+    seen.x = (truth.x + pose_bias) + pose_noise.cwiseProduct(draw.segment(0, P).transpose());
+    seen.xd = truth.xd + rate_noise.cwiseProduct(draw.segment(P, P).transpose());
+    int c = 2 * P;
     for (std::size_t i = 0; i < truth.grasp_forces.size(); ++i) {
       const auto n = truth.grasp_forces[i].size();
       seen.grasp_forces[i] = (truth.grasp_forces[i] + wrench_bias.head(n)) + wrench_noise * draw.segment(c, n).transpose();
@@ -828,10 +1686,10 @@ struct Sensors {
       const Measurement & m = j <= 0 ? first : ring[j % (delay + 1)];
       flat.insert(flat.end(), m.q.data(), m.q.data() + m.q.size());
       flat.insert(flat.end(), m.v.data(), m.v.data() + m.v.size());
-      flat.insert(flat.end(), m.x.data(), m.x.data() + 3);
-      flat.insert(flat.end(), m.xd.data(), m.xd.data() + 3);
+      flat.insert(flat.end(), m.x.data(), m.x.data() + m.x.size());
+      flat.insert(flat.end(), m.xd.data(), m.xd.data() + m.xd.size());
       for (const auto & f : m.grasp_forces) flat.insert(flat.end(), f.data(), f.data() + f.size());
-      flat.insert(flat.end(), m.true_contact_force.data(), m.true_contact_force.data() + 3);
+      flat.insert(flat.end(), m.true_contact_force.data(), m.true_contact_force.data() + m.true_contact_force.size());
     }
     return Eigen::Map<VectorXd>(flat.data(), static_cast<Eigen::Index>(flat.size()));
   }
@@ -847,7 +1705,7 @@ struct PythonLaw {
   py::object law;
   std::string status, message;
   // false: the run stops here (status, message)
-  bool step(int k, double t, const Measurement & m, VectorXd & u_cmd, Vec3 & Fc_hat) {
+  bool step(int k, double t, const Measurement & m, VectorXd & u_cmd, VectorXd & Fc_hat) {
     py::gil_scoped_acquire acquire;
     py::list forces;
     for (const auto & f : m.grasp_forces) forces.append(py::cast(f));
@@ -858,7 +1716,7 @@ struct PythonLaw {
       return false;
     }
     u_cmd = r[2].cast<VectorXd>();
-    Fc_hat = r[3].cast<Vec3>();
+    Fc_hat = r[3].cast<VectorXd>();
     return true;
   }
 };
@@ -867,9 +1725,13 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   Plant plant(plant_spec);
   const bool python_law = get<std::string>(ctrl_spec, "kind") == "python";
   std::unique_ptr<Controller> builtin;
+  std::unique_ptr<Controller3> builtin3;  // (3-D)
   PythonLaw law;
+  std::string law_name;
   if (python_law) law.law = ctrl_spec["law"];
+  else if (plant.spatial) builtin3 = std::make_unique<Controller3>(ctrl_spec);
   else builtin = std::make_unique<Controller>(ctrl_spec);
+  if (!python_law) law_name = get<std::string>(ctrl_spec, "name");
   const int N = get<int>(loop, "samples");
   const double rate = get<double>(loop, "control_rate");
   const double h = get<double>(loop, "step");
@@ -879,13 +1741,15 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   const double divergence_drift = get<double>(loop, "divergence_drift");
   const double control_period = get<double>(loop, "control_period");
   RowMatrixXd tab_x, tab_xd, tab_xdd, tab_pt, tab_vt, tab_at;  // the built-in law's desired motion, tabulated in Python
-  if (!python_law) {  // (a Python law computes its own)
+  if (!python_law) {  // (a Python law computes its own; the 3-D laws compute x~_des from the object's)
     tab_x = get<RowMatrixXd>(loop, "x_des");
     tab_xd = get<RowMatrixXd>(loop, "xd_des");
     tab_xdd = get<RowMatrixXd>(loop, "xdd_des");
-    tab_pt = get<RowMatrixXd>(loop, "xt_des");
-    tab_vt = get<RowMatrixXd>(loop, "vt_des");
-    tab_at = get<RowMatrixXd>(loop, "at_des");
+    if (!plant.spatial) {
+      tab_pt = get<RowMatrixXd>(loop, "xt_des");
+      tab_vt = get<RowMatrixXd>(loop, "vt_des");
+      tab_at = get<RowMatrixXd>(loop, "at_des");
+    }
   }
   VectorXd q = get<VectorXd>(loop, "q0"), v = get<VectorXd>(loop, "v0");
   VectorXd state = get<VectorXd>(loop, "controller_state0");
@@ -895,16 +1759,25 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   const std::vector<int> plant_ee = get<std::vector<int>>(plant_spec, "ee_frames");
   const int n_arms = static_cast<int>(plant_ee.size());
   const int nr = static_cast<int>(plant.robot.size());
-
-  RowMatrixXd rec_q(n, nq), rec_v(n, nq), rec_qdd(n, nq), rec_u(n, nu), rec_ucmd(n, nu), rec_fc(n, 3), rec_est(n, 3),
-      rec_drift(n, 1), rec_eep(n, 3 * n_arms), rec_eev(n, 3 * n_arms), rec_eea(n, 3 * n_arms), rec_fe(n, 2 * n_arms),
-      rec_cp(n, 2 * plant.n_contacts), rec_obj(n, 9);
+  const int P = plant.pose, dim = plant.dim;
+  // the planar record's end-effector pose, rate and acceleration (x, y, phi); in 3-D the record's rows themselves
+  // (SpatialRecord's columns and its bodies' residual terms: SpatialLog)
+  const int planar_ee = plant.spatial ? 0 : n;
+  std::unique_ptr<SpatialLog> spatial_log;
+  if (plant.spatial) spatial_log = std::make_unique<SpatialLog>(loop["record"].cast<py::dict>());
+  const int spatial_rows = plant.spatial ? n : 0;
+  RowMatrixXd rec_q(n, nq), rec_v(n, nq), rec_qdd(n, nq), rec_u(n, nu), rec_ucmd(n, nu), rec_fc(n, P), rec_est(n, P),
+      rec_drift(n, 1), rec_eep(planar_ee, 3 * n_arms), rec_eev(planar_ee, 3 * n_arms), rec_eea(planar_ee, 3 * n_arms),
+      rec_rows(spatial_rows, spatial_log ? spatial_log->columns : 0), rec_terms(spatial_rows, spatial_log ? 24 * spatial_log->n_bodies : 0),
+      rec_fe(n, dim * n_arms), rec_cp(n, dim * plant.n_contacts), rec_obj(n, 3 * P);
+  std::vector<Motion> ee_motions(n_arms);
   VectorXd u_held = VectorXd::Zero(nu), state_in = state;
   std::string status = "ok", message;
   int k_done = -1;
   Terms prepared, scratch;
   MatrixXd J6 = MatrixXd::Zero(6, nq), J3;
   Vec3 ee_pose, ee_bias;
+
   double time_plant = 0.0, time_controller = 0.0, time_record = 0.0;
   const auto loop_start = std::chrono::steady_clock::now();
   {
@@ -918,13 +1791,13 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
       plant.terms(q, v, true, prepared);
       VectorXd qdd_sensed = plant.qdd(prepared, u_held);
       std::vector<VectorXd> sensed_forces = plant.solved_grasp_forces(prepared);
-      Vec3 x_obj, xd_obj, xdd_unused;
+      VectorXd x_obj, xd_obj, xdd_unused;
       plant.object_pose(q, v, nullptr, x_obj, xd_obj, xdd_unused);
       VectorXd q_r(nr), v_r(nr);
       for (int i = 0; i < nr; ++i) { q_r(i) = q(plant.robot[i]); v_r(i) = v(plant.robot[i]); }
       Measurement truth{q_r, v_r, x_obj, xd_obj, sensed_forces, prepared.contact};
       const Measurement & m = sensors.ideal ? truth : sensors.read(k, truth);
-      Vec3 Fc_hat;
+      VectorXd Fc_hat;
       VectorXd u_cmd;
       time_plant += seconds_since(tick);
       tick = std::chrono::steady_clock::now();
@@ -936,11 +1809,18 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
         }
       } else {
         try {
-          u_cmd = builtin->step(t, m.q, m.v, m.x, m.xd, m.grasp_forces, m.true_contact_force, state,
-                                tab_x.row(k).transpose(), tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(),
-                                tab_pt.row(k).transpose(), tab_vt.row(k).transpose(), tab_at.row(k).transpose(), Fc_hat);
+          if (builtin3) {
+            u_cmd = builtin3->step(t, m.q, m.v, m.x, m.xd, m.grasp_forces, m.true_contact_force, state, tab_x.row(k).transpose(),
+                                   tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(), Fc_hat);
+          } else {
+            Vec3 estimate;
+            u_cmd = builtin->step(t, m.q, m.v, m.x, m.xd, m.grasp_forces, m.true_contact_force, state,
+                                  tab_x.row(k).transpose(), tab_xd.row(k).transpose(), tab_xdd.row(k).transpose(),
+                                  tab_pt.row(k).transpose(), tab_vt.row(k).transpose(), tab_at.row(k).transpose(), estimate);
+            Fc_hat = estimate;
+          }
           if (!u_cmd.allFinite())
-            throw NumericalFailure(builtin->name + " returned a non-finite command (a singular matrix in its model?)");
+            throw NumericalFailure(law_name + " returned a non-finite command (a singular matrix in its model?)");
         } catch (const NumericalFailure & exc) {
           status = "diverged";
           message = "diverged at t = " + fmt3(t) + " s: " + exc.what();
@@ -956,11 +1836,9 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
 
       // -- log: the plant's truth at t_k
       rec_q.row(k) = q.transpose();
-      {
-        Vec3 x_rec, xd_rec, xdd_rec;
-        plant.object_pose(q, v, &qdd, x_rec, xd_rec, xdd_rec);
-        rec_obj.row(k) << x_rec.transpose(), xd_rec.transpose(), xdd_rec.transpose();
-      }
+      VectorXd x_rec, xd_rec, xdd_rec;
+      plant.object_pose(q, v, &qdd, x_rec, xd_rec, xdd_rec);
+      rec_obj.row(k) << x_rec.transpose(), xd_rec.transpose(), xdd_rec.transpose();
       rec_v.row(k) = v.transpose();
       rec_qdd.row(k) = qdd.transpose();
       rec_u.row(k) = u.transpose();
@@ -969,16 +1847,23 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
       rec_est.row(k) = Fc_hat.transpose();
       rec_drift(k, 0) = prepared.constraint_error;
       for (int a = 0; a < n_arms; ++a) {
-        planar_frame_terms(plant.model, plant.data, plant_ee[a], J6, ee_pose, J3, ee_bias);
-        rec_eep.block<1, 3>(k, 3 * a) = ee_pose.transpose();
-        rec_eev.block<1, 3>(k, 3 * a) = (J3 * v).transpose();
-        rec_eea.block<1, 3>(k, 3 * a) = (J3 * qdd + ee_bias).transpose();
-        rec_fe(k, 2 * a) = sensed_forces[a](0);
-        rec_fe(k, 2 * a + 1) = sensed_forces[a](1);
+        if (plant.spatial) {
+          ee_motions[a] = plant_frame_motion(plant.model, plant.data, plant_ee[a], v, qdd, J6);
+        } else {
+          planar_frame_terms(plant.model, plant.data, plant_ee[a], J6, ee_pose, J3, ee_bias);
+          rec_eep.block<1, 3>(k, 3 * a) = ee_pose.transpose();
+          rec_eev.block<1, 3>(k, 3 * a) = (J3 * v).transpose();
+          rec_eea.block<1, 3>(k, 3 * a) = (J3 * qdd + ee_bias).transpose();
+        }
+        for (int r = 0; r < dim; ++r) rec_fe(k, dim * a + r) = sensed_forces[a](r);
       }
-      for (int c = 0; c < plant.n_contacts; ++c) {
-        rec_cp(k, 2 * c) = prepared.contact_points(c, 0);
-        rec_cp(k, 2 * c + 1) = prepared.contact_points(c, 1);
+      for (int c = 0; c < plant.n_contacts; ++c)
+        for (int r = 0; r < dim; ++r) rec_cp(k, dim * c + r) = prepared.contact_points(c, r);
+      if (spatial_log) {
+        Motion base;
+        if (spatial_log->base_moves) base = plant_frame_motion(plant.model, plant.data, plant.base_frame, v, qdd, J6);
+        spatial_log->log(k, t, x_rec, xd_rec, xdd_rec, prepared.contact, Fc_hat, prepared.constraint_error, u, u_cmd, ee_motions,
+                         sensed_forces, &base, prepared.contact_points, rec_rows.row(k).data(), rec_terms.row(k).data());
       }
       k_done = k;
       time_record += seconds_since(tick);
@@ -1036,6 +1921,12 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
                   " m, beyond divergence_drift = " + fmtg(divergence_drift) + " m)";
         break;
       }
+      const std::string singular = plant.coordinate_singularity(q);
+      if (!singular.empty()) {
+        status = "diverged";
+        message = "diverged at t = " + fmt3((k + 1) * control_period) + " s: " + singular;
+        break;
+      }
       u_held = u;
     }
   }
@@ -1056,9 +1947,9 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
   const std::pair<const char *, RowMatrixXd *> records[] = {
       {"q", &rec_q}, {"v", &rec_v}, {"qdd", &rec_qdd}, {"u", &rec_u}, {"u_cmd", &rec_ucmd}, {"contact_force", &rec_fc},
       {"contact_force_estimate", &rec_est}, {"constraint_drift", &rec_drift}, {"ee_pose", &rec_eep},
-      {"ee_velocity", &rec_eev}, {"ee_acceleration", &rec_eea}, {"grasp_force", &rec_fe}, {"contact_points", &rec_cp},
-      {"object", &rec_obj}};
-  for (const auto & rec : records) out[rec.first] = RowMatrixXd(rec.second->topRows(m));
+      {"ee_velocity", &rec_eev}, {"ee_acceleration", &rec_eea}, {"rows", &rec_rows}, {"residual_terms", &rec_terms},
+      {"grasp_force", &rec_fe}, {"contact_points", &rec_cp}, {"object", &rec_obj}};
+  for (const auto & rec : records) out[rec.first] = RowMatrixXd(rec.second->topRows(std::min<Eigen::Index>(m, rec.second->rows())));
   out["final_q"] = q;
   out["final_v"] = v;
   out["controller_state"] = state_in;

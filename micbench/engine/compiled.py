@@ -112,11 +112,12 @@ def plant_unsupported_reason(plant):
     """Why the compiled engine cannot run this plant, with any controller ("" when it can).
 
     The engine runs a plant that declares its constants to it through
-    ``engine_spec()``: the planar plant. A controller it does not mirror runs
-    on it in Python (:func:`unsupported_reason`).
+    ``engine_spec()``: micbench's plant, in the plane and in 3-D. A
+    controller it does not mirror runs on it in Python
+    (:func:`unsupported_reason`).
     """
-    if plant.geometry.name != "planar":  # (the plant declares no constants to it there: engine_spec() is None)
-        return "it runs planar scenarios only"
+    if not callable(getattr(plant, "engine_spec", None)):
+        return f"it runs micbench's own plant only, not {type(plant).__qualname__}"
     return ""
 
 

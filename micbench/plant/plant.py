@@ -769,15 +769,13 @@ class Plant:
 
     # -- the compiled engine's view ---------------------------------------------
     def engine_spec(self):
-        """Every constant of this plant as plain data, for the compiled engine (:mod:`micbench.engine.compiled`), or None
-        for a plant the engine has no twin of (3-D).
+        """Every constant of this plant as plain data, for the compiled engine (:mod:`micbench.engine.compiled`).
 
         The engine rebuilds the Pinocchio model from ``model`` and evaluates
         the same grasp, wall and bushing terms as :meth:`prepare` from these
-        constants; nothing else of the plant is read.
+        constants, in the plane with its closed forms and in 3-D with the
+        general ones; nothing else of the plant is read.
         """
-        if not self._planar:
-            return None
         # (a rotor, object.rotor_momentum, adds nothing here: in the plane its gyroscopic moment has no z row, see
         # gyroscopic_moment, and neither the plant nor F_omega of the controllers carries more)
         def vec(a):  # a grasp term's 2-vector (zeros where the kind has none)
@@ -790,13 +788,21 @@ class Plant:
                  for p, n, k, b, fids in self._wall_terms]
         L = self.layout
         bushings = [{"fa": int(fa), "fb": int(fb), "ia": [int(i) for i in L.segments[j]], "ib": [int(i) for i in L.segments[j + 1]],
-                     "K": K6.take(self._task), "B": np.concatenate([Bt, Br]).take(self._task)}
-                    for j, (fa, fb, (Kt, Kr, Bt, Br, _), K6) in enumerate(self._bushing_terms)]
-        return {"model": model_spec(self.model), "actuated": [int(i) for i in L.actuated], "robot": [int(i) for i in L.robot],
+                     "K": K6.take(self._task), "B": np.concatenate([Bt, Br]).take(self._task), "damped": bool(damped)}
+                    for j, (fa, fb, (Kt, Kr, Bt, Br, damped), K6) in enumerate(self._bushing_terms)]
+        # 3-D: F_o on the first segment, a free-flying base's wrench, rows to reduce, the free bodies' pitch coordinates
+        spatial = {"F_o6": np.zeros(6) if self._F_o6 is None else np.asarray(self._F_o6, float), "has_F_o6": self._F_o6 is not None,
+                   "load_frame": int(self._load_frame), "base_wrench": bool(self._base_wrench),
+                   "base_frame": int(self.frames["base"]) if len(L.base) else -1, "base_index": [int(i) for i in L.base],
+                   "joint_index": [int(i) for i in self._joint_index], "reduce_rows": bool(self._reduce_rows),
+                   "free_pitch": [(name, int(i)) for name, i in self._free_pitch], "coordinate_margin": float(COORDINATE_MARGIN)}
+        return {"space": self.geometry.name, **spatial,
+                "model": model_spec(self.model), "actuated": [int(i) for i in L.actuated], "robot": [int(i) for i in L.robot],
                 "segments": [[int(i) for i in seg] for seg in L.segments], "segment_mass": [float(m) for m in self._segment_mass],
                 "bushings": bushings,
                 # object_pose: one segment's pose ("segment"), or the composite CM and the grasp line's angle
                 "measure_segment": -1 if len(L.segments) == 1 or self._composite else self._measured_segment,
+                "measured_segment": int(self._measured_segment), "composite": bool(self._composite),
                 "line_fa": int(self._line_frames[0]), "line_fb": int(self._line_frames[1]), "line_angle0": float(self._line_angle0),
                 "object": [int(i) for i in L.segments[0]], "baumgarte_d": float(self._bg_d), "baumgarte_p": float(self._bg_p),
                 "tau_external": self._tau_external.astype(float), "command_limit": self.command_limit.astype(float),

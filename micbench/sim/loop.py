@@ -116,7 +116,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
             raise EngineError(f"engine compiled cannot run {scenario.name} with {name}: {engine_note}; use engine auto or python")
         if not engine_note:
             law_note = compiled_engine.unsupported_reason(plant, ctrl)
-            compiled = _run_compiled(plant, ctrl, sensors, scenario, progress, python_law=bool(law_note))
+            compiled = _run_compiled(plant, ctrl, sensors, scenario, record, progress, python_law=bool(law_note))
             if compiled is None:  # the controller cannot act on the plant: the Python loop reports it
                 engine_note = "the first sample failed; the Python engine reports why"
             elif law_note:
@@ -186,7 +186,7 @@ def _result(scenario, plant, name, status, message, signals, wall_time, k_done, 
                                     "limits": plant.command_limit.copy(), "n_arms": record.n_arms, **engine})
 
 
-def _run_compiled(plant, ctrl, sensors, scenario, progress=None, *, python_law=False):
+def _run_compiled(plant, ctrl, sensors, scenario, record, progress=None, *, python_law=False):
     """Run the loop on the compiled engine (:func:`micbench.engine.compiled.run`).
 
     ``python_law``: the compiled plant and integrator with the controller's
@@ -212,11 +212,13 @@ def _run_compiled(plant, ctrl, sensors, scenario, progress=None, *, python_law=F
                    "wrench_bias": sensors.wrench_bias, "wrench_noise": float(sensors.spec.wrench_noise),
                    "normals": np.zeros((0, 0))}
     if not sensors.ideal:  # every draw of the run up front, in SensorModel.read's order
-        sensor_spec["normals"] = sensors.noise_table(n, 6 + sum(len(f) for f in meas.grasp_forces))
+        sensor_spec["normals"] = sensors.noise_table(n, 2 * len(x0) + sum(len(f) for f in meas.grasp_forces))
     loop = {"samples": int(sim.samples), "control_rate": float(sim.control_rate), "step": float(sim.step),
             "substeps": int(sim.substeps), "integrator": sim.integrator, "divergence_speed": float(sim.divergence_speed),
             "divergence_drift": float(sim.divergence_drift), "control_period": float(sim.control_period),
             "q0": q0, "v0": v0, "sensors": sensor_spec, "x0": x0}
+    if scenario.space != "planar":  # (the engine logs the 3-D record's rows itself)
+        loop["record"] = record.engine_spec(n)
     if python_law:
         law = _PythonLaw(ctrl, plant)
         out = compiled_engine.run(plant, ctrl, {**loop, "controller_state0": np.zeros(0)}, progress, law=law)

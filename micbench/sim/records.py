@@ -272,16 +272,42 @@ class SpatialRecord:
     def sample(self, k, t, q, v, step):
         """Log sample ``k``: the plant's truth at t_k (world frame), what the controller commanded, each body's errors."""
         plant = self.plant
-        sensed, after, info, u, u_cmd = step.sensed, step.after, step.info, step.u, step.u_cmd
-        qdd = after.qdd
+        sensed, qdd = step.sensed, step.after.qdd
         x, xd, xdd = plant.object_pose(q, v, qdd)
+        ee = [self._frame_motion(fid, v, qdd) for fid in plant.frames["ee"]]
+        base = self._frame_motion(plant.frames["base"], v, qdd) if self.base_moves else None
+        self._log(k, t, x, xd, xdd, sensed.contact_force, step.info["contact_force_estimate"], sensed.constraint_error, step.u,
+                  step.u_cmd, ee, [F[:3] for F in sensed.grasp_forces], base, sensed.contact_points.ravel())
+
+    def engine_spec(self, n):
+        """What the compiled engine needs to log this record's rows itself (its twin of :meth:`_log`): the orientation
+        representation, each end-effector's orientation relative to the object at t = 0, the grasps, the base pose held
+        and the scenario's trajectory at the first ``n`` sample times."""
+        t = np.arange(n) / self.scenario.simulation.control_rate
+        x, xd, xdd = (np.ascontiguousarray(a) for a in trajectory_table(self.traj, t))
+        pb, Rb = self.base_hold if self.base_moves else (np.zeros(3), np.eye(3))
+        return {"orientation": self.orientation.name, "R_rel": [np.asarray(R, float) for R in self.R_rel],
+                "grasp_points": self.grasp_points, "rigid": [int(g.type == "rigid") for g in self.plant.grasps],
+                "base_moves": bool(self.base_moves), "base_hold_p": np.asarray(pb, float), "base_hold_R": np.asarray(Rb, float),
+                "x_des": x, "xd_des": xd, "xdd_des": xdd, "columns": len(self.columns)}
+
+    def from_engine(self, out, plant):
+        """The compiled engine's rows (logged by its twin of :meth:`_log`, from :meth:`engine_spec`); returns the row count."""
+        m = int(out["k_done"]) + 1
+        self.rows[:m] = out["rows"]
+        self._res_terms[:m] = out["residual_terms"].reshape(m, -1, 4, 6)
+        return m
+
+    def _log(self, k, t, x, xd, xdd, Fc, Fc_est, drift, u, u_cmd, ee_motions, grasp_forces, base_motion, contact_points):
+        """Row ``k`` and its bodies' residual terms from the plant's truth at t_k: the object's measured pose, rate and
+        acceleration, each end-effector's and the base's frame motion (p, R, v, omega, a, alpha), the grasp forces."""
+        plant = self.plant
         x_des, xd_des, xdd_des = self.traj(t)
         des_obj = object_motion(x_des, xd_des, xdd_des)  # the desired motion of the object as a rigid body (Eq. 10)
         R_des = des_obj[1]
         # the object as the sensors see it (a flexible one: the composite CM, the measured segment's orientation)
         S_x, Sd_x = euler_rate_matrix(x[3:]), euler_rate_matrix_dot(x[3:], xd[3:])
         obj = (x[:3], rpy_matrix(x[3:]), xd[:3], S_x @ xd[3:], xdd[:3], S_x @ xdd[3:] + Sd_x @ xd[3:])
-        Fc = sensed.contact_force
         euler = self.orientation.uses_rates
         Fc_gen = np.concatenate([Fc[:3], S_x.T @ Fc[3:]]) if euler else Fc
         terms = self._res_terms[k]
@@ -291,26 +317,24 @@ class SpatialRecord:
             terms[0, :3] = self._errors(obj, des_obj)
         terms[0, 3] = Fc_gen
         row = [t, *x, *(x_des - x), *(xd_des - xd), *(xdd_des - xdd), float(np.linalg.norm(log3(R_des @ obj[1].T))),
-               *Fc, *info["contact_force_estimate"],
-               sensed.constraint_error, *u, *u_cmd]
+               *Fc, *Fc_est, drift, *u, *u_cmd]
         ee_pose, ee_err = [], []
         zero3 = np.zeros(3)
-        for a, fid in enumerate(plant.frames["ee"]):
-            p, R, ve, we, ae, ale = self._frame_motion(fid, v, qdd)
+        for a, (p, R, ve, we, ae, ale) in enumerate(ee_motions):
             des = point_motion(des_obj, self.grasp_points[a])
             R_eff = R @ self.R_rel[a].T
             ee_pose += [*p, *rpy_of(R)]
             ee_err += [*(des[0] - p), float(np.linalg.norm(log3(R_des @ R_eff.T)))]
             terms[1 + a, :3] = self._errors((p, R_eff, ve, we, ae, ale), des)
             terms[1 + a, 3] = Fc_gen if plant.grasps[a].type == "rigid" else np.concatenate([Fc_gen[:3], zero3])
-        row += ee_pose + ee_err + [float(f) for F in sensed.grasp_forces for f in F[:3]]
+        row += ee_pose + ee_err + [float(f) for F in grasp_forces for f in F]
         if self.base_moves:
-            bm = self._frame_motion(plant.frames["base"], v, qdd)
+            bm = base_motion
             pb, Rb = self.base_hold
             row += [*bm[0], *rpy_of(bm[1]), *(pb - bm[0]), float(np.linalg.norm(log3(Rb @ bm[1].T)))]
             terms[-1, :3] = self._errors(bm, (pb, Rb, zero3, zero3, zero3, zero3))
             terms[-1, 3] = Fc_gen
-        row += [np.nan] * (self._res.stop - self._res.start) + [*sensed.contact_points.ravel()]
+        row += [np.nan] * (self._res.stop - self._res.start) + [*contact_points]
         self.rows[k] = row
 
     def finish(self, m):
