@@ -43,7 +43,8 @@ def _cmeel_include():
 MIRRORED_SOURCES = ["micbench/sim/loop.py", "micbench/sim/steps.py", "micbench/sim/records.py", "micbench/sim/sensors.py",
                     "micbench/plant/model.py", "micbench/plant/plant.py", "micbench/controllers/base.py", "micbench/controllers/mic.py",
                     "micbench/controllers/oic.py", "micbench/controllers/ic.py", "micbench/controllers/estimators.py",
-                    "micbench/controllers/task.py", "micbench/linalg.py"]
+                    "micbench/controllers/task.py", "micbench/controllers/orientation.py", "micbench/rotations.py",
+                    "micbench/linalg.py"]
 
 
 def _mirrored_hashes():

@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["step_cost", "real_time_factors", "command_real_time_factor", "engine_profile", "one_core",
-           "compare_wall_time", "generated_scenario", "scaling", "machine",
+           "compare_wall_time", "generated_scenario", "generated_spatial_scenario", "scaling", "engine_scaling", "fitted_exponent",
+           "machine",
            "write_bench", "TARGET_REAL_TIME", "TARGET_COMPARE_SECONDS"]
 
 TARGET_REAL_TIME = 20.0
@@ -298,6 +299,126 @@ def generated_scenario(n_arms, joints, *, duration=1.0):
                        "baumgarte_frequency": 50.0, "divergence_speed": 1000.0},
     }
     return scenario_from_dict(data, source=data["name"])
+
+
+def generated_spatial_scenario(n_arms, joints, *, duration=0.3):
+    """A valid 3-D scenario with ``n_arms`` DH arms of ``joints`` revolute joints each holding one box, as a Scenario.
+
+    The arms stand on a circle of mounts around the object, each facing the
+    centre: joint 1 about the vertical, the others about horizontal axes,
+    folded the same way; the object's grasp points are where the
+    end-effectors are at t = 0 (pivot grasps, so every grasp closes
+    exactly), no wall, a fixed base.
+    """
+    from micbench.plant.model import RobotModel
+    from micbench.scenario.loading import scenario_from_dict
+
+    link = 1.2 / max(joints - 1, 1)
+    chain = [{"a": 0.0, "alpha": math.pi / 2, "d": 0.2, "theta0": 0.0, "mass": 4.0, "com": [0.0, 0.0, 0.1],
+              "inertia": [0.02, 0.02, 0.01], "torque_limit": 1e4}]
+    chain += [{"a": link, "alpha": 0.0, "d": 0.0, "theta0": 0.0, "mass": 6.0 / joints, "com": [-link / 2, 0.0, 0.0],
+               "inertia": [0.005, 0.5 / joints**2, 0.5 / joints**2], "torque_limit": 1e4} for _ in range(joints - 1)]
+    q0 = [0.0] + ([0.5] + [-1.0 / max(joints - 2, 1)] * (joints - 2) if joints > 1 else [])
+    arms = []
+    for a in range(n_arms):
+        ang = 2 * math.pi * a / n_arms
+        arms.append({"name": f"arm{a + 1}", "mount": [1.5 * math.cos(ang), 1.5 * math.sin(ang), 0.0, 0.0, 0.0, ang + math.pi],
+                     "q0": q0, "qd0": [0.0] * joints, "dh": chain})
+    data = {
+        "space": "spatial", "name": f"generated_3d_{n_arms}x{joints}", "description": "benchmark: generated 3-D arms", "seed": 0,
+        "gravity": [0.0, 0.0, 0.0],
+        "base": {"mode": "fixed", "mass": 500.0, "inertia": [80.0, 80.0, 80.0], "pose": [0.0] * 6, "velocity": [0.0] * 6},
+        "arms": arms,
+        "object": {"mass": 3.0, "inertia": [0.05, 0.05, 0.05], "grasp_points": [[0.1 * a, 0.0, 0.0] for a in range(n_arms)],
+                   "initial": {"at_grasp": 1, "orientation": [0.0, 0.0, 0.0], "velocity": [0.0] * 6}},
+        "grasps": [{"arm": a + 1, "point": a + 1, "type": "pivot"} for a in range(n_arms)],
+        "walls": [], "external_wrench": [0.0] * 6,
+        "trajectory": {"type": "exponential", "start": [0.0] * 6, "final": [0.02, 0.0, 0.0, 0.0, 0.0, 0.0], "time_constant": 1.0},
+        "impedance": {"M_d": [10.0, 10.0, 10.0, 1.0, 1.0, 1.0], "K_d": [300.0, 300.0, 300.0, 30.0, 30.0, 30.0],
+                      "K_p": [100.0, 100.0, 100.0, 10.0, 10.0, 10.0], "orientation": "euler"},
+        "estimator": {"type": "finite_difference", "formula": "second_difference", "dt": 0.01},
+        "simulation": {"duration": duration, "control_rate": 1000.0, "integrator": "rk4", "step": 0.001,
+                       "baumgarte_frequency": 50.0, "divergence_speed": 1000.0},
+    }
+    # where the end-effectors are at t = 0: the grasp points, about their centroid, and the desired motion from there
+    robot = RobotModel(scenario_from_dict(data, source=data["name"]))
+    q = np.concatenate([arm["q0"] for arm in arms])
+    robot.update(q, np.zeros(len(q)))
+    ees = np.array([robot.data.oMf[f].translation for f in robot.frames["ee"]])
+    centre = ees.mean(axis=0)
+    data["object"]["grasp_points"] = [[float(c) for c in p - centre] for p in ees]
+    data["trajectory"]["start"] = [*map(float, centre), 0.0, 0.0, 0.0]
+    data["trajectory"]["final"] = [float(centre[0]) + 0.02, *map(float, centre[1:]), 0.0, 0.0, 0.0]
+    return scenario_from_dict(data, source=data["name"])
+
+
+class _ZeroLaw:
+    """Zero commands from a plug-in the compiled plant calls: the plant's cost where no task-space law can run."""
+
+    name = "zero"
+    uses_estimator = False
+
+    def __init__(self, nu, pose_size):
+        self.nu, self.pose_size = nu, pose_size
+
+    def initial_state(self, measurement):
+        return np.zeros(0)
+
+    def step(self, t, measurement, state):
+        return np.zeros(self.nu), state, {"contact_force_estimate": np.full(self.pose_size, np.nan)}
+
+
+def engine_scaling(arms=(2, 3, 4), joints=range(2, 8), controller="mic", *, repeats=3):
+    """Step cost of the compiled engine against size, on generated scenarios in the plane and in 3-D.
+
+    One row per (space, arms, joints): the degrees of freedom (the plant's
+    coordinates), the plant's cost per control sample (sensing, the KKT
+    solves, four RK4 stages) and the built-in law's where it runs (a square
+    J_C: two joints per planar arm with pivots, three per 3-D arm with pivots
+    and at least three arms); elsewhere the plant is timed under zero
+    commands from a plug-in, and the law's column is empty. Medians of
+    ``repeats`` runs of 300 samples on one core, from the engine's own
+    counters.
+    """
+    from micbench.plant.plant import Plant
+    from micbench.sim.loop import simulate
+    from micbench.sim.steps import build_controller
+
+    rows = []
+    with one_core():
+        for space, make in (("planar", lambda n, j: generated_scenario(n, j, duration=0.3)), ("spatial", generated_spatial_scenario)):
+            for n in arms:
+                for j in joints:
+                    scn = make(n, j)
+                    plant = Plant(scn)
+                    ctrl = build_controller(scn, controller)
+                    probe = simulate(scn, controller_obj=ctrl, engine="compiled")
+                    law = controller if probe.extras["control_law"] == "compiled" and probe.status == "ok" else "zero"
+                    plant_us, law_us = [], []
+                    for _ in range(repeats):
+                        obj = build_controller(scn, controller) if law != "zero" else _ZeroLaw(plant.nu, scn.geometry.pose_size)
+                        res = simulate(scn, controller_obj=obj, engine="compiled")
+                        samples = len(res.signals["t"])
+                        plant_us.append(1e6 * res.extras["engine_timing"]["plant"] / samples)
+                        law_us.append(1e6 * res.extras["engine_timing"]["controller"] / samples)
+                    note = "" if law != "zero" else (f"{controller}: {one_line_reason(probe)}")
+                    rows.append({"space": space, "arms": n, "joints per arm": j, "dof": plant.nq,
+                                 "plant (µs)": statistics.median(plant_us),
+                                 "controller (µs)": statistics.median(law_us) if law != "zero" else float("nan"), "note": note})
+    return rows
+
+
+def one_line_reason(result):
+    """Why a probe run's law could not be timed: its stop, or that the engine ran it in Python."""
+    if result.status != "ok":
+        text = result.message.split(": ", 1)[-1]
+        return text if len(text) <= 70 else text[:67] + "..."
+    return "its law ran in Python"
+
+
+def fitted_exponent(dof, cost):
+    """b of cost = a dof^b, the least-squares line through (log dof, log cost)."""
+    return float(np.polyfit(np.log(np.asarray(dof, float)), np.log(np.asarray(cost, float)), 1)[0])
 
 
 def scaling(arms=(2, 3, 4), joints=range(2, 8), controller="mic", *, samples=200, repeats=3):

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from benchmarks.bench import generated_scenario, scaling, step_cost
+from benchmarks.bench import engine_scaling, fitted_exponent, generated_scenario, generated_spatial_scenario, scaling, step_cost
 from micbench.analysis.metrics import compute_metrics
 from micbench.sim.loop import simulate
 
@@ -24,6 +24,28 @@ def test_redundant_arms_time_the_plant_and_say_why_the_controller_is_missing():
     assert rows[0]["note"] == "" and rows[0]["controller (µs)"] > 0
     assert math.isnan(rows[1]["controller (µs)"]) and "not square" in rows[1]["note"]
     assert all(r["plant (µs)"] > 0 for r in rows)
+
+
+@pytest.mark.parametrize("arms, joints", [(2, 2), (3, 3), (4, 7)])
+def test_generated_3d_scenarios_are_valid_and_run(arms, joints):
+    # every grasp closes at t = 0; with three joints and three arms or more, MIC runs (position-only end-effectors)
+    scn = generated_spatial_scenario(arms, joints, duration=0.05)
+    res = simulate(scn, "mic")
+    assert compute_metrics(res)["constraint_drift_max"] < 1e-9 if res.status == "ok" else True
+    assert (res.status == "ok") == (arms >= 3 and joints == 3), res.message
+
+
+def test_engine_scaling_times_both_spaces_and_fits_an_exponent():
+    from micbench.engine import compiled
+
+    if not compiled.available():
+        pytest.skip("the compiled engine is not built")
+    rows = engine_scaling(arms=(3,), joints=(2, 3), repeats=1)
+    assert [(r["space"], r["joints per arm"]) for r in rows] == [("planar", 2), ("planar", 3), ("spatial", 2), ("spatial", 3)]
+    assert all(r["plant (µs)"] > 0 for r in rows)
+    assert rows[0]["controller (µs)"] > 0 and rows[3]["controller (µs)"] > 0  # square J_C: the law is timed
+    assert math.isnan(rows[1]["controller (µs)"]) and "not square" in rows[1]["note"]
+    assert fitted_exponent([10, 20, 40], [1.0, 4.0, 16.0]) == pytest.approx(2.0)
 
 
 def test_step_cost_splits_plant_and_controller():

@@ -321,6 +321,28 @@ def test_a_controller_that_cannot_act_fails_as_on_the_python_engine():
 
 
 @needs_engine
+@pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
+def test_engines_agree_on_3d_end_effectors_that_control_their_position_only(controller):
+    # three arms of three joints on pivots: each end-effector controls its position (no orientation rows), U_fc passes
+    # the contact force only, F_e lands in the position rows
+    from benchmarks.bench import generated_spatial_scenario
+
+    scn = generated_spatial_scenario(3, 3, duration=0.4)
+    python, compiled = simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled")
+    assert python.status == "ok" and compiled.extras["control_law"] == "compiled"
+    assert_same_run(python, compiled)
+
+
+@needs_engine
+def test_a_3d_plugin_that_fails_at_the_first_sample_fails_as_on_the_python_engine():
+    scn = load_scenario(ROOT / "scenarios/spatial/spatial_impact.yaml", ["simulation.duration=0.1"])
+    python = simulate(scn, controller_obj=_Faulty.make(scn, "raise", at=0.0), engine="python")
+    compiled = simulate(scn, controller_obj=_Faulty.make(scn, "raise", at=0.0), engine="compiled")
+    assert python.status == "failed" and "a bug in the plug-in" in python.message
+    assert_same_run(python, compiled)
+
+
+@needs_engine
 def test_compiled_runs_are_repeatable_and_report_progress():
     scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=1.5"])
     seen = []

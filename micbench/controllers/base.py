@@ -407,8 +407,6 @@ class Controller:
             return "it runs end-effectors that control what their grasp passes only (not a pivoted wrist with a joint to spare)"
         if self.planar and (self._wrench_rows is not None or self._ufc_mask is not None):
             return "it runs end-effectors that control what their grasp passes only (not a pivoted wrist with a joint to spare)"
-        if not self.planar and any(b.rotation.start == b.rotation.stop for b in self.bodies):
-            return "it runs 3-D bodies that control their orientation only"
         return ""
 
     def engine_spec(self, x0):
@@ -616,6 +614,8 @@ class Controller:
         coord = np.array(coord, dtype=int)
         self._ee_index = np.array(ee_index, dtype=int)
         self.bodies = tuple(bodies)
+        # the bodies whose orientation is controlled (a 3-D end-effector on a pivot with fewer joints than six: position only)
+        self._oriented = tuple(b for b in bodies if b.rotation.stop > b.rotation.start)
         # one impedance block per body (Eq. 18), U_fc puts Fc_hat's matching component in each row
         self._md_t, self._kd_t, self._kp_t = self.M_d[coord], self.K_d[coord], self.K_p[coord]
         self._ufc_index = coord
@@ -704,7 +704,7 @@ class Controller:
         if len(rows):
             orientation = self.orientation
             if orientation.name == "rotation_vector":
-                for body in self.bodies:
+                for body in self._oriented:
                     r = body.rotation
                     e[r] = orientation.error(x_des_t[r], x_t[r])
             else:
@@ -734,7 +734,7 @@ class Controller:
         a = a_des_t + (kd * (v_des_t - v_t) + kp * e + F_t) / md
         orientation = self.orientation
         if orientation.uses_rates:
-            for body in self.bodies if bodies is None else bodies:
+            for body in self._oriented if bodies is None else [b for b in bodies if b in self._oriented]:
                 r = body.rotation
                 delta, delta_d = x_t[r], x_des_t[r]
                 orientation.check(delta, body.name, self.name, t)
@@ -751,7 +751,7 @@ class Controller:
         if not self.orientation.uses_rates:
             return F_t
         F = np.array(F_t, float)
-        for body in self.bodies:
+        for body in self._oriented:
             r = body.rotation
             F[r] = self.orientation.rate_matrix(x_t[r]).T @ F_t[r]
         return F

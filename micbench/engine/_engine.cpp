@@ -192,12 +192,20 @@ Model build_model(const py::dict & spec) {
 // frame placements, the velocities and bias accelerations behind getFrameClassicalAcceleration), from the
 // algorithms that compute just these; computeAllTerms also fills the centroidal quantities, the CoM and its
 // Jacobian, the energies and dJ, which nothing here reads (and which took half the plant's time)
+//
+// Two passes over the tree, not four: nonLinearEffects' forward pass already computes every joint's velocity and its
+// acceleration with gravity offset, a_gf[i] = a[i] - oMi[i]^-1 g (a[0] = 0, a_gf[0] = -g, and the recursion is linear),
+// and crba's world-convention pass computes the joint placements oMi and the world-frame joint Jacobians data.J, which
+// is what forwardKinematics(q, v, 0) and computeJointJacobians would compute again (with g = 0 the bias acceleration is
+// a_gf itself, bit for bit). ``zero`` is unused (kept for the callers).
 void dynamics_terms(const Model & model, Data & data, const VectorXd & q, const VectorXd & v,
                     const VectorXd & zero) {
+  (void)zero;
   pinocchio::nonLinearEffects(model, data, q, v);
   pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
-  pinocchio::forwardKinematics(model, data, q, v, zero);  // (after crba: data.a is the bias acceleration)
-  pinocchio::computeJointJacobians(model, data);
+  const bool gravity = !model.gravity.toVector().isZero(0.0);
+  for (pinocchio::JointIndex i = 1; i < static_cast<pinocchio::JointIndex>(model.njoints); ++i)
+    data.a[i] = gravity ? pinocchio::Motion(data.a_gf[i] + data.oMi[i].actInv(model.gravity)) : data.a_gf[i];
   pinocchio::updateFramePlacements(model, data);
 }
 

@@ -294,8 +294,9 @@ class SpatialRecord:
     def from_engine(self, out, plant):
         """The compiled engine's rows (logged by its twin of :meth:`_log`, from :meth:`engine_spec`); returns the row count."""
         m = int(out["k_done"]) + 1
-        self.rows[:m] = out["rows"]
-        self._res_terms[:m] = out["residual_terms"].reshape(m, -1, 4, 6)
+        if m:  # (none where the first sample stopped the run)
+            self.rows[:m] = out["rows"]
+            self._res_terms[:m] = out["residual_terms"].reshape(m, -1, 4, 6)
         return m
 
     def _log(self, k, t, x, xd, xdd, Fc, Fc_est, drift, u, u_cmd, ee_motions, grasp_forces, base_motion, contact_points):
