@@ -44,7 +44,8 @@ def test_engine_scaling_times_both_spaces_and_fits_an_exponent():
     assert [(r["space"], r["joints per arm"]) for r in rows] == [("planar", 2), ("planar", 3), ("spatial", 2), ("spatial", 3)]
     assert all(r["plant (µs)"] > 0 for r in rows)
     assert rows[0]["controller (µs)"] > 0 and rows[3]["controller (µs)"] > 0  # square J_C: the law is timed
-    assert math.isnan(rows[1]["controller (µs)"]) and "not square" in rows[1]["note"]
+    # a planar pivot with a joint to spare: the engine does not mirror that layout, so only the plant is timed, and why
+    assert math.isnan(rows[1]["controller (µs)"]) and rows[1]["note"] == "mic: its law ran in Python"
     assert fitted_exponent([10, 20, 40], [1.0, 4.0, 16.0]) == pytest.approx(2.0)
 
 
