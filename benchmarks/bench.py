@@ -404,19 +404,21 @@ def engine_scaling(arms=(2, 3, 4), joints=range(2, 8), controller="mic", *, repe
                         samples = len(res.signals["t"])
                         plant_us.append(1e6 * res.extras["engine_timing"]["plant"] / samples)
                         law_us.append(1e6 * res.extras["engine_timing"]["controller"] / samples)
-                    note = "" if law != "zero" else (f"{controller}: {one_line_reason(probe)}")
-                    rows.append({"space": space, "arms": n, "joints per arm": j, "dof": plant.nq,
+                    note = "" if law != "zero" else one_line_reason(probe, controller)
+                    if plant._reduce_rows:  # (an arm with fewer joints than its grasp's rows: J_c's rows repeat)
+                        note = ("over-constrained: J_c reduced to its row space (an SVD) at each evaluation; " + note).rstrip("; ")
+                    rows.append({"space": space, "arms": n, "joints per arm": j, "dof": plant.nq, "reduced": plant._reduce_rows,
                                  "plant (µs)": statistics.median(plant_us),
                                  "controller (µs)": statistics.median(law_us) if law != "zero" else float("nan"), "note": note})
     return rows
 
 
-def one_line_reason(result):
+def one_line_reason(result, controller):
     """Why a probe run's law could not be timed: its stop, or that the engine ran it in Python."""
     if result.status != "ok":
-        text = result.message.split(": ", 1)[-1]
+        text = result.message.split(": ", 1)[-1]  # ("controller failed at t = 0.000 s: mic: ...")
         return text if len(text) <= 70 else text[:67] + "..."
-    return "its law ran in Python"
+    return f"{controller}: its law ran in Python"
 
 
 def fitted_exponent(dof, cost):
@@ -646,10 +648,15 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
             w(f"| {r['space']} | {r['arms']} | {r['joints per arm']} | {r['dof']} | {r['plant (µs)']:.1f} | {ctrl} | {r['note']} |\n")
         fits = []
         for space in ("planar", "spatial"):
-            sel = [r for r in rows if r["space"] == space]
+            sel = [r for r in rows if r["space"] == space and not r["reduced"]]
+            if len(sel) < 2:
+                continue
             b = fitted_exponent([r["dof"] for r in sel], [r["plant (µs)"] for r in sel])
-            fits.append(f"{'2-D' if space == 'planar' else '3-D'} {b:.2f} (DOF {min(r['dof'] for r in sel)}-{max(r['dof'] for r in sel)})")
-        w(f"\nFitted exponent b of the plant's cost = a DOF^b (least squares in log-log): {'; '.join(fits)}.\n")
+            fits.append(f"{'2-D' if space == 'planar' else '3-D'} {b:.2f} (DOF {min(r['dof'] for r in sel)}-{max(r['dof'] for r in sel)}, "
+                        f"{len(sel)} sizes)")
+        w(f"\nFitted exponent b of the plant's cost = a DOF^b (least squares in log-log), over the sizes whose grasps are not "
+          f"over-constrained: {'; '.join(fits)}. The over-constrained ones (3-D arms of two joints on pivots) pay an SVD per "
+          "evaluation and are left out of the fit.\n")
         targets.append(("Step cost against size, 2-4 arms, 2-7 joints, 2-D and 3-D", "exponent " + "; ".join(fits), "state it", None))
 
     progress("profile ...")

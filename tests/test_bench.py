@@ -46,6 +46,8 @@ def test_engine_scaling_times_both_spaces_and_fits_an_exponent():
     assert rows[0]["controller (µs)"] > 0 and rows[3]["controller (µs)"] > 0  # square J_C: the law is timed
     # a planar pivot with a joint to spare: the engine does not mirror that layout, so only the plant is timed, and why
     assert math.isnan(rows[1]["controller (µs)"]) and rows[1]["note"] == "mic: its law ran in Python"
+    # 3-D arms of two joints on pivots over-constrain the object: J_c's rows are reduced, and the note says so
+    assert [r["reduced"] for r in rows] == [False, False, True, False] and rows[2]["note"].startswith("over-constrained")
     assert fitted_exponent([10, 20, 40], [1.0, 4.0, 16.0]) == pytest.approx(2.0)
 
 

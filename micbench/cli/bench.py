@@ -19,11 +19,16 @@ def bench(
 ):
     """Run the benchmark suite and write results/bench.md (with the machine it ran on).
 
-    Step cost per controller (plant and controller separately), the
-    real-time factor of every scenario, the wall time of the whole
-    three-controller comparison, the step cost on generated scenarios of
-    2-4 arms and 2-7 joints per arm, and a profile. Timings are measurements,
-    not tests; a full run takes several minutes.
+    A table of the speed targets met or missed; the whole first command
+    and --help as processes; step cost per controller (plant and
+    controller separately); the real-time factor of every planar and 3-D
+    scenario on both engines, with the compiled engine's own counters;
+    plug-ins on the compiled plant; the wall time of the whole
+    three-controller comparison; the compiled engine's step cost on
+    generated scenarios of 2-4 arms and 2-7 joints per arm in the plane and
+    in 3-D, with the fitted exponent against the degrees of freedom; and a
+    profile of the Python engine. Timings are measurements, not tests; a
+    full run takes several minutes.
     """
     with held():  # (an interrupt during these imports is delivered once they are done)
         from micbench.output.folders import output_file
