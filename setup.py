@@ -1,4 +1,4 @@
-"""Builds micbench's compiled engine (micbench/engine/_engine.cpp); everything else is in pyproject.toml.
+"""Builds micbench's compiled engine (micbench/engine/_engine.cpp, _engine_laws.cpp); everything else is in pyproject.toml.
 
 The engine is C++ on Pinocchio's header-only algorithms, bound with pybind11.
 The headers come from the build environment (pyproject's build-system
@@ -9,13 +9,18 @@ so the extension does not depend on the ABI of the installed ``pin``.
 The extension is optional: without a C++17 compiler the install goes on and
 ``micbench.engine.compiled.available()`` is False (every run then takes the Python
 engine, and ``micbench bench`` says so).
+
+The engine is two translation units (the plant, sensors and loop; the
+built-in laws and the 3-D record), compiled at once on as many cores as the
+machine has (pybind11's ParallelCompile; ``MICBENCH_BUILD_JOBS`` sets the
+count): about 70 s on 2 cores, where one unit took about 120 s.
 """
 
 import os
 import sys
 from importlib import metadata
 
-from pybind11.setup_helpers import Pybind11Extension, build_ext
+from pybind11.setup_helpers import ParallelCompile, Pybind11Extension, build_ext
 from setuptools import setup
 
 
@@ -69,7 +74,8 @@ ext_modules = []
 if include is not None:
     ext_modules.append(Pybind11Extension(
         "micbench.engine._engine",
-        ["micbench/engine/_engine.cpp"],
+        ["micbench/engine/_engine.cpp", "micbench/engine/_engine_laws.cpp"],
+        depends=["micbench/engine/engine.hpp"],
         include_dirs=[include, os.path.join(include, "eigen3")],
         # Pinocchio's own interface definitions (its CMake target's), without template instantiation: header-only
         define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
@@ -85,4 +91,5 @@ else:
     print("micbench: Pinocchio's headers were not found in the build environment; building without the compiled engine",
           file=sys.stderr)
 
+ParallelCompile("MICBENCH_BUILD_JOBS", default=0).install()  # (0: every core)
 setup(ext_modules=ext_modules, cmdclass={"build_ext": build_ext})

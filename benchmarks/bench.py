@@ -536,9 +536,9 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
     with tempfile.TemporaryDirectory() as tmp:
         whole = command_seconds(["run", "scenarios/impact.yaml", "-q", "--out", tmp], repeats=2 if quick else 5)
         no_plot = command_seconds(["run", "scenarios/impact.yaml", "-q", "--no-plot", "--out", tmp], repeats=2 if quick else 5)
-    helps = command_seconds(["--help"], repeats=2 if quick else 5)
+    helps = command_seconds(["--help"], repeats=2 if quick else 11)  # (0.15 s each: more repeats against the VM's noise)
     w("## The first command, as a whole process on one core\n\n"
-      "Start-up, imports, the run, its files, exit; median of 5 after a warm-up.\n\n"
+      "Start-up, imports, the run, its files, exit; median of 5 after a warm-up (`--help`: of 11).\n\n"
       "| command | seconds | target |\n|---|---|---|\n"
       f"| `micbench run scenarios/impact.yaml` (figure included) | {whole:.2f} | 0.7 s: {'met' if whole <= 0.7 else 'missed'} |\n"
       f"| `micbench run scenarios/impact.yaml --no-plot` | {no_plot:.2f} | - |\n"
