@@ -95,8 +95,9 @@ def _micbench(*args):
                           capture_output=True, text=True, timeout=300, cwd=REPO, env=env)
 
 
-def _cli_compare(out):
-    return _micbench("compare", "mic", DAMPER, "--scenario", IMPACT, "--set", SHORT[0], "--jobs", "2", "--out", str(out))
+def _cli_compare(out, *extra):
+    return _micbench("compare", "mic", DAMPER, "--scenario", IMPACT, "--set", SHORT[0], "--jobs", "2", "--out", str(out), "--full",
+                     *extra)
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +111,7 @@ def cli_run(tmp_path_factory):
 def test_cli_writes_every_file(cli_run):
     out, stem = cli_run.out, cli_run.stem
     names = sorted(p.name for p in out.iterdir() if p.name != "runs")
-    assert names == sorted([f"{stem}.csv", f"{stem}.md", f"{stem}.json", f"impact_{stem}.png"])
+    assert names == sorted([f"{stem}.csv", f"{stem}.md", f"{stem}.json", f"impact_{stem}.png", f"{stem}_overview.png"])
     saved = sorted(p.name for p in (out / "runs" / stem).iterdir())  # each run, saved as it finished, per comparison
     assert len(saved) == 2 and all(json.loads((out / "runs" / stem / n).read_text())["status"] == "ok" for n in saved)
     assert not any(":" in n for n in names)
@@ -128,8 +129,20 @@ def test_cli_writes_every_file(cli_run):
         assert {"wall_time", "real_time_factor", "rms_error_position", "saturation_intervals_tau_1_1"} <= set(r["metrics"])
     md = (out / f"{stem}.md").read_text()
     assert "## impact" in md and "| `rms_error_position`" in md and "**Verdict**" in md
-    assert "impact -- mic vs tests.test_compare:Damper" in cli_run.proc.stdout
+    assert "impact -- mic vs tests.test_compare:Damper" in cli_run.proc.stdout  # --full: every scenario's table
     assert "verdict (impact): tracks best:" in cli_run.proc.stdout
+    assert "Across 1 scenario, the better value of each headline metric" in cli_run.proc.stdout  # then the overview
+    assert "## Overview" in md and doc["overview"]["scenarios"][0]["scenario"] == "impact"
+
+
+def test_compare_prints_the_overview_and_full_adds_every_table(tmp_path):
+    p = _micbench("compare", "mic", "oic", "--scenario", IMPACT, "--set", "simulation.duration=0.3", "--jobs", "1", "--no-plot",
+                  "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    assert "Across 1 scenario, the better value of each headline metric" in p.stdout
+    assert "tracking error" in p.stdout and "rms_error_position" in p.stdout
+    assert "verdict (impact)" not in p.stdout and "saturation_fraction" not in p.stdout  # the per-scenario tables: --full
+    assert "--full" in _micbench("compare", "--help").stdout
 
 
 def _check_marks(df, controllers):
@@ -167,7 +180,7 @@ def test_table_marks_the_better_value(cli_run):
     line = next(ln for ln in cli_run.proc.stdout.splitlines() if "impedance_residual_rms_object" in ln)
     cells = [c.strip() for c in line.split("│")]
     assert cells[3].endswith(" *") and not cells[4].endswith("*"), line
-    md_line = next(ln for ln in (out / f"{stem}.md").read_text().splitlines() if "`impedance_residual_rms_object`" in ln)
+    md_line = next(ln for ln in (out / f"{stem}.md").read_text().splitlines() if ln.startswith("| `impedance_residual_rms_object`"))
     md_cells = [c.strip() for c in md_line.strip("|").split("|")]
     assert md_cells[2].startswith("**") and not md_cells[3].startswith("**"), md_line
     # the verdict follows from the metrics
@@ -220,7 +233,7 @@ def test_a_diverging_run_is_a_row(tmp_path):
     assert df.loc["verdict: unstable", "mic"] == "yes"
     assert not any("mic" in b.split(";") for b in df["better"])  # a diverged run is never the better one
     written = res.write(tmp_path)
-    assert [p.suffix for p in written] == [".png", ".csv", ".md", ".json"]
+    assert [p.suffix for p in written] == [".png", ".png", ".csv", ".md", ".json"]  # the overview, the scenario's overlay
     assert "diverged at t = " in (tmp_path / "mic_vs_tests.test_compare_Damper.md").read_text()
 
 
@@ -367,3 +380,113 @@ def test_better_rules():
     assert res2.verdict("s")["tracks_best"] == ["a", "b"]
     text = res.verdict_text("s")
     assert "tracks best: a (rms_error_position = 0.2 m)" in text and "unstable: c" in text and "failed: none" in text
+
+
+# -- the overview ------------------------------------------------------------------------------------------------------
+def _synthetic(values, statuses=None, stable=None):
+    """A comparison built from given headline values: ``values[scenario][controller] = (tracking, peak_theta, residual,
+    contact, effort)``; the other metrics of a run are absent."""
+    from micbench.studies.compare import HEADLINE
+
+    scenarios = list(values)
+    controllers = list(next(iter(values.values())))
+    runs = []
+    for s in scenarios:
+        for c in controllers:
+            status = (statuses or {}).get((s, c), "ok")
+            metrics = {"status": status, "stable": (stable or {}).get((s, c), "stable" if status == "ok" else status)}
+            metrics.update({m: v for (_, m), v in zip(HEADLINE, values[s][c])})
+            metrics["a_metric_with_a_rather_long_name_for_narrow_terminals"] = 1.0
+            runs.append(RunRecord(scenario=s, scenario_file=f"{s}.yaml", controller=c, status=status,
+                                  message="" if status == "ok" else f"{status} at t = 1.000 s (a reason)", metrics=metrics))
+    return ComparisonResult(controllers=tuple(controllers), scenarios=tuple(scenarios),
+                            scenario_files=tuple(f"{s}.yaml" for s in scenarios), overrides=(), runs=tuple(runs))
+
+
+def test_the_overview_holds_the_tables_values_their_ratios_and_winners():
+    from micbench.studies.compare import HEADLINE
+    from micbench.studies.gate import baseline_from
+
+    res = _synthetic({"impact": {"mic": (0.1, 0.02, 30.0, 4.0, 2000.0), "oic": (0.2, 0.01, 60.0, None, 2000.0)},
+                      "free_motion": {"mic": (0.3, 0.5, 10.0, None, 100.0), "oic": (0.15, 0.5, 5.0, None, 0.0)}})
+    view = res.overview()
+    table = res.to_pandas()
+    baseline = baseline_from(res)["runs"]
+    assert [e["scenario"] for e in view] == ["impact", "free_motion"]
+    for entry in view:
+        s = entry["scenario"]
+        for _, m in HEADLINE:
+            cell = entry["metrics"][m]
+            row = table[(table["scenario"] == s) & (table["metric"] == m)]
+            for c in res.controllers:
+                # the overview's numbers are the per-scenario table's and the baseline's (micbench check reads the same)
+                assert cell["values"][c] == row[c].iloc[0] or (cell["values"][c] is None and row[c].iloc[0] is None)
+                assert cell["values"][c] == baseline[f"{s}/{c}"].get(m)
+            assert cell["winners"] == list(res.better(s, m)) == [w for w in row["better"].iloc[0].split(";") if w]
+            base = cell["values"]["mic"]
+            for c in res.controllers:
+                v = cell["values"][c]
+                expected = None if v is None or base is None or base == 0 else v / base
+                assert cell["ratios"][c] == expected
+    impact = view[0]["metrics"]
+    assert impact["rms_error_position"]["winners"] == ["mic"] and impact["rms_error_position"]["ratios"]["oic"] == 2.0
+    assert impact["peak_error_theta"]["winners"] == ["oic"]
+    assert impact["control_effort"]["winners"] == []  # a tie: no winner
+    assert impact["contact_force_error_rms"]["ratios"]["oic"] is None  # oic has no value
+    assert view[1]["metrics"]["control_effort"]["winners"] == ["oic"]
+    assert view[1]["metrics"]["control_effort"]["ratios"]["oic"] == 0.0
+    doc = json.loads(res.to_json())
+    assert doc["overview"]["scenarios"][0]["metrics"]["rms_error_position"]["ratios"] == {"mic": 1.0, "oic": 2.0}
+    assert doc["overview"]["verdict"]["wins"]["rms_error_position"] == {"mic": 1, "oic": 1}
+    md = res.to_markdown()
+    assert md.index("## Overview") < md.index("## Per scenario") < md.index("## impact")
+    assert "| impact | ok / ok | stable / stable | 0.1 | 0.2 (2x) | `mic` |" in md
+
+
+def test_the_verdict_counts_wins_and_names_failures_and_instability():
+    res = _synthetic({"a": {"mic": (1.0, 1.0, 1.0, 1.0, 1.0), "oic": (2.0, 2.0, 2.0, 2.0, 2.0), "ic": (3.0, 0.5, 3.0, 3.0, 3.0)},
+                      "b": {"mic": (1.0, 1.0, 1.0, 1.0, 1.0), "oic": (0.5, 2.0, 2.0, 2.0, 2.0), "ic": (3.0, 3.0, 3.0, 3.0, 3.0)},
+                      "c": {"mic": (1.0, 1.0, 1.0, 1.0, 1.0), "oic": (2.0, 2.0, 2.0, 2.0, 2.0), "ic": (3.0, 3.0, 3.0, 3.0, 3.0)}},
+                     statuses={("c", "oic"): "diverged", ("c", "ic"): "failed"}, stable={("b", "ic"): "unstable"})
+    v = res.overview_verdict()
+    assert v["wins"]["rms_error_position"] == {"mic": 1, "oic": 1, "ic": 0}
+    assert v["wins"]["peak_error_theta"] == {"mic": 1, "oic": 0, "ic": 1}
+    assert v["decided"]["rms_error_position"] == 2  # on c only mic is ok: no competition, no winner
+    assert v["failed"] == {"mic": [], "oic": [], "ic": ["c"]}
+    assert v["unstable"] == {"mic": [], "oic": ["c"], "ic": ["b"]}
+    text = res.overview_text()
+    assert "tracking error (rms_error_position): wins mic 1, oic 1, ic 0 (1 without a winner)" in text
+    assert "Failed: ic on c." in text and "oic on c; ic on b." in text
+
+
+@pytest.mark.parametrize("width", [60, 80, 200])
+def test_the_terminal_tables_never_break_a_name(width):
+    import io
+
+    from rich.console import Console
+
+    from micbench.studies.compare import HEADLINE
+
+    res = _synthetic({"a_scenario_with_a_long_name": {"mic": (0.123456, 1.0, 12345.6, 0.5, 2e5),
+                                                      "oic": (0.2, 0.5, 2.0, 1.0, 1e5), "ic": (0.3, 0.7, 3.0, 2.0, 3e5)},
+                      "impact": {"mic": (1.0, 1.0, 1.0, None, 1.0), "oic": (2.0, 2.0, 2.0, None, 2.0), "ic": (3.0, 3.0, 3.0, None, 3.0)}})
+    buf = io.StringIO()
+    console = Console(width=width, file=buf, color_system=None)
+    for item in res.rich_tables(width=width) + res.rich_overview(width=width):
+        console.print(item)
+    text = buf.getvalue()
+    assert max(len(line) for line in text.splitlines()) <= width
+    names = {m for s in res.scenarios for m in res.metric_names(s)} | {m for _, m in HEADLINE} | set(res.scenarios)
+    for name in names:
+        assert name in text, name  # (a name broken across lines would not be found whole)
+    assert "…" not in text  # nothing shortened
+
+
+def test_the_overview_is_one_wide_table_where_it_fits():
+    from rich.table import Table
+
+    res = _synthetic({"impact": {"mic": (1.0, 1.0, 1.0, 1.0, 1.0), "oic": (2.0, 2.0, 2.0, 2.0, 2.0)}})
+    wide = res.rich_overview(width=10_000)
+    assert isinstance(wide[0], Table) and len(wide) == 2 and len(wide[0].columns) == 2 + 5 * 2
+    narrow = res.rich_overview(width=80)
+    assert len(narrow) == 1 + 5 + 1  # status and stability, one table per headline metric, the verdict

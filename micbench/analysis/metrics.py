@@ -218,6 +218,22 @@ def _residual(r):
             ["object", *(f"ee{a + 1}" for a in range(r.extras["n_arms"])), *(["base"] if "imp_res_base" in s else [])]}
 
 
+@_metric("contact_force_error_rms", "N",
+         "RMS, from first contact to the end, of |f_c - f_c,target|: the walls' force on the object against the force the "
+         "target impedance prescribes for the object's motion, f_c,target = -(M_d edd + K_d ed + K_p e) in the position rows "
+         "(Eq. 8; none: no contact)")
+def _contact_force_error(r):
+    s = r.signals
+    i = _first_contact_index(s)
+    if i is None:
+        return {"contact_force_error_rms": None}
+    M_d, K_d, K_p = _impedance(r)
+    axes = [c for c in ("x", "y", "z") if f"fc_{c}" in s and f"err_{c}" in s]
+    error = [M_d[k] * s[f"dderr_{c}"][i:] + K_d[k] * s[f"derr_{c}"][i:] + K_p[k] * s[f"err_{c}"][i:] + s[f"fc_{c}"][i:]
+             for k, c in enumerate(axes)]
+    return {"contact_force_error_rms": _rms(np.sqrt(sum(e * e for e in error)))}
+
+
 @_metric("constraint_drift_max", "m (rad for rigid-grasp angles)", "max over samples of the norm of the exact grasps' violation")
 def _drift(r):
     return {"constraint_drift_max": float(np.max(r.signals["constraint_drift"]))}

@@ -22,15 +22,24 @@ def compare(
                                    help="Override applied to every scenario (repeatable), e.g. --set simulation.duration=2."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
     out: str = typer.Option("results/compare", "--out", "-o", help="Output folder (it may hold other comparisons)."),
-    no_plot: bool = typer.Option(False, "--no-plot", help="Skip the overlay figures."),
+    no_plot: bool = typer.Option(False, "--no-plot", help="Skip the figures (the overview heat map and the overlays)."),
+    full: bool = typer.Option(False, "--full", help="Also print every scenario's table of every metric (the files always hold them)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the written files."),
 ):
     """Compare controllers side by side over a set of scenarios.
 
-    Runs every controller on every scenario (in parallel), prints one table
-    per scenario (better value marked *) with a verdict, and writes
-    <A>_vs_<B>.csv/.md/.json and <scenario>_<A>_vs_<B>.png into the output
-    folder. A run that diverges or fails is a row saying so; bad input exits
+    Runs every controller on every scenario (in parallel) and prints the
+    overview: per scenario, each controller's status, stability and
+    headline metrics (tracking error, peak orientation error, impedance
+    residual, contact force error against the target impedance, control
+    effort) with its ratio to the first controller and the better one
+    marked *, then a verdict across the library (wins per controller per
+    metric; where a controller failed or went unstable). --full adds one
+    table per scenario with every metric. Writes <A>_vs_<B>.csv/.md/.json
+    (the Markdown and JSON headed by the overview), <A>_vs_<B>_overview.png
+    (each controller's ratio to the first, log scale) and
+    <scenario>_<A>_vs_<B>.png into the output folder. Tables fit the
+    terminal: names never wrap; a table too wide is stacked. A run that diverges or fails is a row saying so; bad input exits
     with code 2 before any run starts. Each run's status and metrics are also
     saved as it finishes (OUT/runs/A_vs_B/), so Ctrl-C keeps every finished run.
     The files of one comparison are moved in together at the end; a second
@@ -87,7 +96,8 @@ def compare(
     from rich.markup import escape
 
     console = Console()
-    for item in result.rich_tables():
+    items = (result.rich_tables(width=console.width) if full else []) + result.rich_overview(width=console.width)
+    for item in items:
         console.print(item)
     n_fig = len(written) - 3
     console.print(escape(f"wrote {written[-3].with_suffix('')}.{{csv,md,json}}" + (f" and {n_fig} figure(s)" if n_fig else "")

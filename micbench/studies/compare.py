@@ -65,7 +65,9 @@ import matplotlib
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from rich.console import Console
 from rich.markup import escape
+from rich.measure import Measurement
 from rich.table import Table
 from rich.text import Text
 
@@ -85,6 +87,7 @@ from micbench.sim.loop import simulate
 __all__ = [
     "comparison_stem",
     "BETTER",
+    "HEADLINE",
     "TIE_TOLERANCE",
     "PLOT_SIGNALS",
     "RunRecord",
@@ -128,6 +131,7 @@ BETTER = {
     "impedance_residual_rms_object": "lower",
     "impedance_residual_rms_ee<arm>": "lower",
     "impedance_residual_rms_base": "lower",
+    "contact_force_error_rms": "lower",
     "constraint_drift_max": "lower",
     "wall_time": "lower",
     "real_time_factor": "higher",
@@ -138,6 +142,11 @@ TIE_TOLERANCE = 1e-3
 
 #: the time series a worker sends back, for the overlay figures
 PLOT_SIGNALS = ("t", "err_x", "err_y", "err_theta", "fc_x", "fc_y")
+
+#: the overview's headline metrics, (label, metric), in column order; status and stability are columns of their own
+HEADLINE = (("tracking error", "rms_error_position"), ("peak orientation error", "peak_error_theta"),
+            ("impedance residual", "impedance_residual_rms_object"), ("contact force error", "contact_force_error_rms"),
+            ("control effort", "control_effort"))
 
 #: the verdict rows: (row name in the tables, metric it is computed from or None)
 _VERDICTS = (("tracks best", "rms_error_position"), ("settles fastest", "settling_time_position"),
@@ -237,6 +246,12 @@ def _winners(vals, direction):
     best = vals[best_c]
     return tuple(c for c, v in vals.items()
                  if key(v) - key(best) <= TIE_TOLERANCE * max(abs(v), abs(best)))
+
+
+def _min_width(table):
+    """The terminal columns ``table`` needs to be drawn with no cell shortened or wrapped (its natural width)."""
+    console = Console(width=10_000, file=io.StringIO())
+    return Measurement.get(console, console.options, table).maximum
 
 
 def _short(message, width=48):
@@ -760,6 +775,202 @@ class ComparisonResult:
             parts.append(text)
         return "; ".join(parts)
 
+    # -- the overview: headline metrics across every scenario ---------------------
+    def overview(self):
+        """The overview: per scenario, each controller's status, stability and headline metrics (:data:`HEADLINE`).
+
+        Returns
+        -------
+        list of dict
+            One per scenario, in row order: ``scenario``; ``status`` and
+            ``stable`` ({controller: value}); ``metrics``: {metric:
+            {``values``: {controller: value}, ``ratios``: {controller:
+            value / the first controller's, or None where either is not a
+            finite number or the first is 0}, ``winners``: the better
+            controllers, as :meth:`better` gives them}}. The values are
+            the runs' own metrics: those of the per-scenario tables and of
+            a baseline made from this comparison.
+        """
+        first = self.controllers[0]
+        out = []
+        for s in self.scenarios:
+            runs = {r.controller: r for r in self._runs_of(s)}
+            entry = {"scenario": s, "status": {c: runs[c].status for c in self.controllers},
+                     "stable": {c: runs[c].metrics.get("stable") for c in self.controllers}, "metrics": {}}
+            for _, m in HEADLINE:
+                values = {c: runs[c].metrics.get(m) for c in self.controllers}
+                base = values[first]
+                ratios = {c: (float(values[c]) / float(base) if _number(values[c]) and _number(base) and base != 0 else None)
+                          for c in self.controllers}
+                entry["metrics"][m] = {"values": values, "ratios": ratios, "winners": list(self.better(s, m))}
+            out.append(entry)
+        return out
+
+    def overview_verdict(self):
+        """Across the library: wins per controller per headline metric, and where a controller failed or was unstable.
+
+        Returns
+        -------
+        dict
+            ``wins``: {metric: {controller: scenarios won (ties count for
+            each)}}; ``decided``: {metric: scenarios with a winner};
+            ``failed``, ``unstable``: {controller: [scenario, ...]} (unstable:
+            diverged, or its loop linearised at the run's end is unstable).
+        """
+        view = self.overview()
+        wins = {m: {c: 0 for c in self.controllers} for _, m in HEADLINE}
+        decided = {m: 0 for _, m in HEADLINE}
+        for entry in view:
+            for _, m in HEADLINE:
+                winners = entry["metrics"][m]["winners"]
+                decided[m] += bool(winners)
+                for c in winners:
+                    wins[m][c] += 1
+        failed = {c: [e["scenario"] for e in view if e["status"][c] == "failed"] for c in self.controllers}
+        unstable = {c: [e["scenario"] for e in view if e["status"][c] == "diverged" or e["stable"][c] == "unstable"]
+                    for c in self.controllers}
+        return {"wins": wins, "decided": decided, "failed": failed, "unstable": unstable}
+
+    def overview_text(self):
+        """The verdict across the library as one paragraph."""
+        v = self.overview_verdict()
+        n = len(self.scenarios)
+        parts = []
+        for label, m in HEADLINE:
+            ranked = sorted(self.controllers, key=lambda c: (-v["wins"][m][c], self.controllers.index(c)))
+            counts = ", ".join(f"{c} {v['wins'][m][c]}" for c in ranked)
+            undecided = n - v["decided"][m]
+            parts.append(f"{label} ({m}): wins {counts}" + (f" ({undecided} without a winner)" if undecided else ""))
+        text = f"Across {n} scenario{'s' if n != 1 else ''}, the better value of each headline metric: " + "; ".join(parts) + "."
+        for key, what in (("failed", "Failed"), ("unstable", "Unstable (diverged, or unstable when linearised at the end)")):
+            named = [f"{c} on {', '.join(v[key][c])}" for c in self.controllers if v[key][c]]
+            text += f" {what}: " + ("; ".join(named) if named else "none") + "."
+        return text
+
+    def _overview_cell(self, entry, metric, c):
+        """A controller's overview cell: the value, and after the first controller its ratio to the first's."""
+        cell = entry["metrics"][metric]
+        text = format_value(cell["values"][c])
+        ratio = cell["ratios"][c]
+        if c != self.controllers[0] and ratio is not None:
+            text += f" ({ratio:.3g}x)"
+        return text
+
+    def overview_markdown(self):
+        """The overview as Markdown: one row per scenario, and the verdict paragraph."""
+        first = self.controllers[0]
+        header = ["scenario", "status", "stability"]
+        for label, m in HEADLINE:
+            header += [f"{label}: `{c}`" for c in self.controllers] + [f"{label}: better"]
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for entry in self.overview():
+            row = [entry["scenario"], " / ".join(entry["status"][c] for c in self.controllers),
+                   " / ".join(str(entry["stable"][c]) if entry["stable"][c] is not None else "-" for c in self.controllers)]
+            for _, m in HEADLINE:
+                row += [self._overview_cell(entry, m, c) for c in self.controllers]
+                row.append(", ".join(f"`{c}`" for c in entry["metrics"][m]["winners"]) or "-")
+            lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
+        units = "; ".join(f"{label}: `{m}` ({metric_unit(m) or '-'})" for label, m in HEADLINE)
+        return ("\n".join(lines) + "\n\n" + f"Status and stability list {' / '.join(f'`{c}`' for c in self.controllers)} in turn; "
+                f"ratios (in parentheses) are to `{first}`; \"better\" is the per-scenario tables' (ok runs only, ties within "
+                f"{TIE_TOLERANCE:.1%}). Metrics: {units}.\n\n**Verdict.** {self.overview_text()}\n")
+
+    def rich_overview(self, width=None):
+        """The overview for a terminal of ``width`` columns: one wide table where it fits, else a table of status and
+        stability and one per headline metric (scenario, each controller's value with its ratio to the first, the better
+        marked *); then the verdict paragraph. Names are never wrapped."""
+        view = self.overview()
+        first = self.controllers[0]
+        wide = Table(title=escape(f"overview -- {' vs '.join(self.controllers)} (ratios to {first}; * better)"))
+        wide.add_column("scenario", no_wrap=True)
+        wide.add_column("status", no_wrap=True)
+        for label, m in HEADLINE:
+            for c in self.controllers:
+                wide.add_column(escape(f"{label}\n{c}"), justify="right", no_wrap=True)
+        for entry in view:
+            cells = [Text(entry["scenario"]), Text(" / ".join(entry["status"][c] for c in self.controllers))]
+            for _, m in HEADLINE:
+                for c in self.controllers:
+                    won = c in entry["metrics"][m]["winners"]
+                    cells.append(Text(self._overview_cell(entry, m, c) + (" *" if won else ""), style="bold green" if won else ""))
+            wide.add_row(*cells)
+        if width is None or _min_width(wide) <= width:
+            return [wide, Text(self.overview_text(), style="bold")]
+        def fitted(title, caption, rows):
+            """``rows`` ((scenario, [(text, style) per controller])) as a table, or as lines where it would not fit."""
+            t = Table(title=escape(title), caption=escape(caption) if caption else None)
+            t.add_column("scenario", no_wrap=True)
+            for c in self.controllers:
+                t.add_column(escape(c), justify="right", no_wrap=True)
+            for scenario, cells in rows:
+                t.add_row(Text(scenario), *(Text(text, style=style) for text, style in cells))
+            if _min_width(t) <= width:
+                return t
+            lines = Text()  # (wrapped at spaces only: no name holds one)
+            lines.append(title + "\n", style="bold")
+            for scenario, cells in rows:
+                lines.append(f"{scenario}:")
+                for k, (c, (text, style)) in enumerate(zip(self.controllers, cells)):
+                    # (a value, its ratio and its mark stay together: no-break spaces)
+                    lines.append(f" {c}:\u00a0" + text.replace(" ", "\u00a0") + (";" if k + 1 < len(cells) else ""), style=style)
+                lines.append("\n")
+            if caption:
+                lines.append(caption)
+            return lines
+
+        rows = []
+        for entry in view:
+            cells = []
+            for c in self.controllers:
+                st, stable = entry["status"][c], entry["stable"][c]
+                cells.append((st + (f", {stable}" if stable not in (None, st) else ""), "" if st == "ok" else "bold red"))
+            rows.append((entry["scenario"], cells))
+        out = [fitted(f"status and stability -- {' vs '.join(self.controllers)}", "", rows)]
+        for label, m in HEADLINE:
+            unit = metric_unit(m).split(" (", 1)[0]
+            rows = []
+            for entry in view:
+                cells = []
+                for c in self.controllers:
+                    won = c in entry["metrics"][m]["winners"]
+                    cells.append((self._overview_cell(entry, m, c) + (" *" if won else ""), "bold green" if won else ""))
+                rows.append((entry["scenario"], cells))
+            out.append(fitted(f"{label}: {m}" + (f" ({unit})" if unit and unit != "-" else ""), f"* better; (ratio to {first})", rows))
+        out.append(Text(self.overview_text(), style="bold"))
+        return out
+
+    def overview_figure(self):
+        """The overview as a heat map: for each scenario (rows) and headline metric, each controller's ratio to the first
+        (columns), on a log scale (blue: lower than the first's, red: higher; grey: no ratio).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        matplotlib.use("Agg")
+        view = self.overview()
+        others = self.controllers[1:] or self.controllers[:1]
+        cols = [(label, m, c) for label, m in HEADLINE for c in others]
+        data = np.full((len(view), len(cols)), np.nan)
+        for i, entry in enumerate(view):
+            for j, (_, m, c) in enumerate(cols):
+                r = entry["metrics"][m]["ratios"][c]
+                if r is not None and r > 0:
+                    data[i, j] = math.log10(r)
+        fig = Figure(figsize=(max(6.0, 0.8 * len(cols) + 3.5), max(3.0, 0.4 * len(view) + 2.5)), layout="constrained")
+        ax = fig.subplots()
+        cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.85")
+        im = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, vmin=-1.0, vmax=1.0, aspect="auto")
+        for i in range(len(view)):
+            for j in range(len(cols)):
+                if np.isfinite(data[i, j]):
+                    ax.text(j, i, f"{10 ** data[i, j]:.2g}", ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(cols)), [f"{label}\n{c}" for label, _, c in cols], rotation=60, ha="right", fontsize=7)
+        ax.set_yticks(range(len(view)), [e["scenario"] for e in view], fontsize=7)
+        fig.colorbar(im, ax=ax, label=f"log10 of the ratio to {self.controllers[0]}")
+        ax.set_title(f"{' vs '.join(self.controllers)}: each against {self.controllers[0]} (below 1: lower, better)", fontsize=9)
+        return fig
+
     # -- tables -------------------------------------------------------------
     def _rows(self):
         """``(scenario, metric, unit, {controller: value}, winners)`` for every table row."""
@@ -813,6 +1024,7 @@ class ComparisonResult:
         out.append(f"Scenarios: {files}." + (" Overrides: " + ", ".join(f"`{o}`" for o in self.overrides) + "."
                                                if self.overrides else ""))
         out.append("")
+        out += ["## Overview", "", self.overview_markdown(), "## Per scenario", ""]
         out.append("**Bold**: the better value (lower; for signed final errors, closer to zero), among runs whose "
                    f"status is ok; values within {TIE_TOLERANCE:.1%} of the best tie with it, and a row where all tie "
                    "has no bold. Values of a diverged or failed run cover the samples before it stopped.")
@@ -851,18 +1063,25 @@ class ComparisonResult:
             "better": {s: {m: list(self.better(s, m)) for m in self.metric_names(s) if better_direction(m)}
                        for s in self.scenarios},
             "verdict": {s: self.verdict(s) for s in self.scenarios},
+            "overview": {"headline": [{"label": label, "metric": m} for label, m in HEADLINE], "scenarios": self.overview(),
+                         "verdict": self.overview_verdict(), "text": self.overview_text()},
         }
         return json.dumps(_json_clean(doc), indent=2) + "\n"
 
-    def rich_tables(self):
-        """Per scenario, a :class:`rich.table.Table` (better value bold, marked ``*``) and the verdict line."""
+    def rich_tables(self, width=None):
+        """Per scenario, a :class:`rich.table.Table` (better value bold, marked ``*``) and the verdict line.
+
+        For a terminal of ``width`` columns: metric names are never wrapped;
+        where a scenario's table does not fit, its metrics are stacked (the
+        metric and its unit on a line, each controller's value below).
+        """
         out = []
         rows = self._rows()
         for s in self.scenarios:
             table = Table(title=escape(f"{s} -- {' vs '.join(self.controllers)}"),
                           caption=f"* better (where a direction is better; ok runs only; ties within {TIE_TOLERANCE:.1%})")
-            table.add_column("metric", overflow="fold")
-            table.add_column("unit")
+            table.add_column("metric", no_wrap=True)
+            table.add_column("unit", overflow="fold")
             for c in self.controllers:
                 table.add_column(escape(c), justify="right")
             for rs, m, unit, cells, winners in rows:
@@ -879,9 +1098,28 @@ class ComparisonResult:
                     else:
                         values.append(Text(text))
                 table.add_row(Text(m), Text(unit), *values)
+            if width is not None and _min_width(table) > width:
+                table = self._stacked(s, rows)
             out.append(table)
             out.append(Text(f"verdict ({s}): {self.verdict_text(s)}", style="bold"))
         return out
+
+    def _stacked(self, scenario, rows):
+        """A scenario's metrics one under the other: the metric (and its unit), then each controller's value."""
+        lines = Text()
+        lines.append(f"{scenario} -- {' vs '.join(self.controllers)}\n", style="bold")
+        for rs, m, unit, cells, winners in rows:
+            if rs != scenario or m.startswith("verdict: "):
+                continue
+            lines.append(m, style="bold")
+            lines.append(f" ({unit})\n" if unit and unit != "-" else "\n")
+            for c in self.controllers:
+                v = cells.get(c)
+                text = format_value(v) if m != "message" else (v or "")
+                won = c in winners
+                lines.append(f"  {c}: {text}" + (" *" if won else "") + "\n", style="bold green" if won else "")
+        lines.append(f"* better (where a direction is better; ok runs only; ties within {TIE_TOLERANCE:.1%})")
+        return lines
 
     # -- figures and files --------------------------------------------------
     def figure(self, scenario):
@@ -932,7 +1170,7 @@ class ComparisonResult:
         """The files :meth:`write` writes (figures first), as a dict of kind -> Path or list of Path."""
         out = Path(out_dir)
         stem = comparison_stem(self.controllers)
-        return {"figures": [out / f"{safe_name(s)}_{stem}.png" for s in self.scenarios],
+        return {"figures": [out / f"{safe_name(s)}_{stem}.png" for s in self.scenarios], "overview": out / f"{stem}_overview.png",
                 "csv": out / f"{stem}.csv", "md": out / f"{stem}.md", "json": out / f"{stem}.json"}
 
     def write(self, out_dir="results/compare", *, plot=True):
@@ -963,6 +1201,9 @@ class ComparisonResult:
             files[path.name] = hashlib.sha256(data).hexdigest()
 
         if plot:
+            buf = io.BytesIO()
+            self.overview_figure().savefig(buf, format="png", dpi=110, metadata={"Software": None})
+            put(p["overview"], buf.getvalue())
             for s, path in zip(self.scenarios, p["figures"]):
                 fig = self.figure(s)
                 buf = io.BytesIO()
