@@ -961,14 +961,19 @@ class ComparisonResult:
         ax = fig.subplots()
         cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.85")
         im = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, vmin=-1.0, vmax=1.0, aspect="auto")
-        for i in range(len(view)):
-            for j in range(len(cols)):
+        first = self.controllers[0]
+        for i, entry in enumerate(view):
+            for j, (_, _, c) in enumerate(cols):
                 if np.isfinite(data[i, j]):
-                    ax.text(j, i, f"{10 ** data[i, j]:.2g}", ha="center", va="center", fontsize=7)
+                    # (a ratio involving a run that stopped early covers the samples before its stop: marked)
+                    stopped = entry["status"][c] != "ok" or entry["status"][first] != "ok"
+                    ax.text(j, i, f"{10 ** data[i, j]:.2g}" + ("\u2020" if stopped else ""), ha="center", va="center", fontsize=7,
+                            color="white" if abs(data[i, j]) > 0.6 else "black")
         ax.set_xticks(range(len(cols)), [f"{label}\n{c}" for label, _, c in cols], rotation=60, ha="right", fontsize=7)
         ax.set_yticks(range(len(view)), [e["scenario"] for e in view], fontsize=7)
         fig.colorbar(im, ax=ax, label=f"log10 of the ratio to {self.controllers[0]}")
-        ax.set_title(f"{' vs '.join(self.controllers)}: each against {self.controllers[0]} (below 1: lower, better)", fontsize=9)
+        ax.set_title(f"{' vs '.join(self.controllers)}: each against {self.controllers[0]} (below 1: lower, better; "
+                     "\u2020: a run that diverged or failed)", fontsize=9)
         return fig
 
     # -- tables -------------------------------------------------------------
