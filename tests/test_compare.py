@@ -490,3 +490,76 @@ def test_the_overview_is_one_wide_table_where_it_fits():
     assert isinstance(wide[0], Table) and len(wide) == 2 and len(wide[0].columns) == 2 + 5 * 2
     narrow = res.rich_overview(width=80)
     assert len(narrow) == 1 + 5 + 1  # status and stability, one table per headline metric, the verdict
+
+
+# -- seeds and confidence ----------------------------------------------------------------------------------------------
+def _seeded(spread, gap, n=5):
+    """Two controllers on one noisy scenario over ``n`` seeds: ``b``'s tracking error is ``a``'s plus ``gap``, each seed
+    off the mean by up to ``spread``."""
+    from micbench.studies.compare import derived_seeds
+
+    offsets = np.linspace(-spread, spread, n)
+    runs = []
+    for c, base in (("a", 1.0), ("b", 1.0 + gap)):
+        seed_runs = tuple((seed, "ok", "", {"status": "ok", "rms_error_position": base + off, "control_effort": 5.0})
+                          for seed, off in zip(derived_seeds(7, n), offsets[::-1] if c == "b" else offsets))
+        runs.append(RunRecord(scenario="noisy", scenario_file="noisy.yaml", controller=c, status="ok", message="",
+                              metrics=dict(seed_runs[0][3]), seed_runs=seed_runs))
+    return ComparisonResult(controllers=("a", "b"), scenarios=("noisy",), scenario_files=("noisy.yaml",), overrides=(), runs=tuple(runs))
+
+
+def test_a_difference_inside_the_spread_across_seeds_is_no_difference():
+    res = _seeded(spread=0.2, gap=0.05)
+    assert res.n_seeds("noisy") == 5
+    assert res.better("noisy", "rms_error_position") == ()
+    assert res.no_difference("noisy", "rms_error_position") == "no difference at 5 seeds"
+    row = res.to_pandas().set_index("metric").loc["rms_error_position"]
+    assert row["better"] == "no difference at 5 seeds" and row["a"] == pytest.approx(1.0) and row["b"] == pytest.approx(1.05)
+    lo = res.to_pandas().set_index("metric").loc["rms_error_position (95% CI low)"]
+    mean, low, high = res.interval("noisy", "a", "rms_error_position")
+    assert lo["a"] == low < mean < high
+    # Student's t over the five values, by hand
+    vals = np.linspace(-0.2, 0.2, 5) + 1.0
+    half = 2.7764451051977987 * np.std(vals, ddof=1) / np.sqrt(5)  # t(0.975, 4)
+    assert (low, high) == pytest.approx((1.0 - half, 1.0 + half))
+    assert res.overview()[0]["metrics"]["rms_error_position"]["no_difference"] == "no difference at 5 seeds"
+    assert "no difference at 5 seeds" in res.overview_markdown()
+
+
+def test_a_difference_beyond_the_spread_across_seeds_is_a_win():
+    res = _seeded(spread=0.02, gap=0.5)
+    assert res.better("noisy", "rms_error_position") == ("a",)
+    assert res.no_difference("noisy", "rms_error_position") == ""
+    assert res.verdict("noisy")["tracks_best"] == ["a"]
+    assert res.better("noisy", "control_effort") == ()  # equal on every seed: intervals touch, no win
+
+
+def test_a_noisy_scenario_runs_several_seeds_and_a_noiseless_one_runs_once():
+    from micbench.studies.compare import derived_seeds
+
+    args = (["mic", "oic"], ["scenarios/sensor_noise.yaml", IMPACT])
+    kw = dict(overrides=["simulation.duration=0.3"], seeds=3)
+    one, two = compare(*args, jobs=1, **kw), compare(*args, jobs=2, **kw)
+    assert one.to_csv() == two.to_csv() and one.to_markdown() == two.to_markdown()  # whatever --jobs
+    assert one.n_seeds("sensor_noise") == 3 and one.n_seeds("impact") == 1
+    mic = one.run("sensor_noise", "mic")
+    assert [seed for seed, *_ in mic.seed_runs] == derived_seeds(0, 3) and derived_seeds(0, 3)[0] == 0
+    assert len({m["rms_error_position"] for _, _, _, m in mic.seed_runs}) == 3  # the seeds draw different noise
+    single = compare(*args, jobs=1, overrides=["simulation.duration=0.3"])  # the scenario's own seed: the first seed's run
+    physics = [{k: v for k, v in m.items() if k not in TIMING_METRICS} for m in (single.run("sensor_noise", "mic").metrics, mic.metrics)]
+    assert physics[0] == physics[1]
+    assert single.n_seeds("sensor_noise") == 1 and "seeds" not in set(single.to_pandas()["metric"])
+
+
+def test_a_scenario_sets_its_own_seed_count_and_the_command_line_overrides_it(tmp_path):
+    res = compare(["mic", "oic"], ["scenarios/sensor_noise.yaml"], overrides=["simulation.duration=0.1", "seeds=2"], jobs=1)
+    assert res.n_seeds("sensor_noise") == 2  # the scenario's `seeds`
+    assert compare(["mic"], ["scenarios/sensor_noise.yaml"], overrides=["simulation.duration=0.1", "seeds=2"], jobs=1,
+                   seeds=1).n_seeds("sensor_noise") == 1  # --seeds wins
+    p = _micbench("compare", "mic", "oic", "--scenario", "scenarios/sensor_noise.yaml", "--set", "simulation.duration=0.1",
+                  "--seeds", "2", "--jobs", "1", "--no-plot", "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    csv = pd.read_csv(tmp_path / "mic_vs_oic.csv", keep_default_na=False, dtype=str).set_index("metric")
+    assert csv.loc["seeds", "mic"] == "2" and "rms_error_position (95% CI low)" in csv.index
+    bad = _micbench("compare", "mic", "--scenario", IMPACT, "--seeds", "0", "--out", str(tmp_path / "x"))
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr

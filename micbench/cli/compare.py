@@ -24,6 +24,10 @@ def compare(
     out: str = typer.Option("results/compare", "--out", "-o", help="Output folder (it may hold other comparisons)."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip the figures (the overview heat map and the overlays)."),
     full: bool = typer.Option(False, "--full", help="Also print every scenario's table of every metric (the files always hold them)."),
+    seeds: Optional[int] = typer.Option(None, "--seeds", min=1, max=1000,
+                                        help="Seeds per noisy scenario (its own and ones derived from it): mean and 95% interval, "
+                                             "and a win only where the intervals separate. Default: each scenario's `seeds` "
+                                             "(1); a noiseless scenario runs once."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the written files."),
 ):
     """Compare controllers side by side over a set of scenarios.
@@ -68,7 +72,7 @@ def compare(
     with file_group(out, stem, last=f"{stem}.json") as group:
         shutil.rmtree(runs_dir, ignore_errors=True)
         bar = None
-        if not quiet and sys.stderr.isatty():
+        if not quiet and sys.stderr.isatty():  # (the bar counts every seed's run)
             from rich.console import Console as _Console
             from rich.markup import escape as _escape
             from rich.progress import Progress
@@ -83,7 +87,7 @@ def compare(
                 bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
 
         try:
-            result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress)
+            result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress, seeds=seeds)
         finally:
             if bar is not None:
                 bar.stop()
@@ -122,7 +126,7 @@ def summary(
 
     out = output_file(out)
     with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
-        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs)
+        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs, seeds=1)
         written = [out.parent / p.name for p in write_summary(result, tables / out.name)]
     for p in written:
         typer.echo(str(p))
@@ -178,7 +182,7 @@ def report(
             stem = comparison_stem(["ic", "oic", "mic"])
             group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json"))
             stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
-        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs)
+        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs, seeds=1)
         impact = None
         if with_impact:
             impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
@@ -225,7 +229,7 @@ def check(
     if set_ and not update:
         raise UsageError("--set: a check reruns the baseline's own overrides; give --set with --update")
     overrides = list(set_) if update else list((previous or {}).get("overrides", []))
-    result = run_compare(controllers, files, overrides=overrides, jobs=jobs)
+    result = run_compare(controllers, files, overrides=overrides, jobs=jobs, seeds=1)  # (the gate: each scenario's own seed)
     if update:
         write_baseline(baseline_from(result, previous=previous, overrides=overrides), baseline)
         typer.echo(f"wrote {baseline}: {len(result.runs)} runs")

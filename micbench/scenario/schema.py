@@ -67,6 +67,17 @@ from micbench.scenario.fields import (
 )
 from micbench.scenario.space import SPACES
 
+#: the most seeds a comparison runs one scenario with
+MAX_SEEDS = 1000
+
+
+def comparison_seeds(value):
+    """A seed count: an integer from 1 to :data:`MAX_SEEDS`."""
+    value = nonnegative_integer(value)
+    if not 1 <= value <= MAX_SEEDS:
+        raise _Invalid(f"must be an integer from 1 to {MAX_SEEDS}, got {value}")
+    return value
+
 __all__ = ["LinkSpec", "DHLinkSpec", "ArmSpec", "BaseSpec", "ObjectSpec", "SegmentSpec", "BushingSpec", "FlexibleSpec",
            "ObjectInitialSpec", "GraspSpec", "WallSpec", "TrajectorySpec", "ImpedanceSpec", "EstimatorSpec", "SensorSpec",
            "ModelErrorSpec", "SimulationSpec", "Scenario", "ORIENTATIONS"]
@@ -515,6 +526,8 @@ class Scenario:
     space: str = _f(choice("planar", "spatial"), default="planar", doc="planar (the default) or spatial: the space's sizes and rows")
     description: str = _f(text, default="", doc="what the scenario tests")
     seed: int = _f(nonnegative_integer, default=0, doc="random seed (noise, sampling); same seed, same numbers")
+    seeds: int = _f(comparison_seeds, default=1, doc="how many seeds micbench compare runs this scenario with where its sensors "
+                    "are noisy (this seed and ones derived from it; --seeds overrides); a noiseless scenario runs once")
     gravity: tuple = _f(sized("point"), default=SpaceDefault((0.0, 0.0), (0.0, 0.0, 0.0)), doc="gravity (microgravity by default)",
                         unit="m/s^2")
     walls: tuple = _f(list_of(WallSpec, 0, MAX_WALLS), default=(), doc="penalty walls")
@@ -555,6 +568,12 @@ class Scenario:
         """The URDF file of ``arm`` (an :class:`ArmSpec`), resolved against the scenario's folder."""
         p = Path(arm.urdf)
         return p if p.is_absolute() else Path(self.root) / p
+
+    @property
+    def stochastic(self):
+        """Whether a run's numbers depend on the seed: noise on the sensors (the only random draws of a run)."""
+        sn = self.sensors
+        return bool(any(sn.pose_noise) or any(sn.rate_noise) or sn.wrench_noise)
 
     def controller_model_scenario(self):
         """This scenario as the controllers believe it: the inertias scaled by ``model_error``."""

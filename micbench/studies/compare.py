@@ -70,6 +70,7 @@ from rich.markup import escape
 from rich.measure import Measurement
 from rich.table import Table
 from rich.text import Text
+from scipy import stats
 
 from micbench import __version__
 from micbench.analysis.metrics import METRICS, TIMING_METRICS, compute_metrics
@@ -82,6 +83,7 @@ from micbench.output.files import _json_clean, format_value, safe_component
 from micbench.output.folders import file_group
 from micbench.plant import make_plant
 from micbench.scenario.loading import load_scenario
+from micbench.scenario.schema import MAX_SEEDS
 from micbench.sim.loop import simulate
 
 __all__ = [
@@ -309,6 +311,26 @@ class RunRecord:
     wall_time: float = 0.0
     simulated_time: float = 0.0
     traceback: str = ""
+    #: with several seeds (a noisy scenario): every seed's ``(seed, status, message, metrics)``, the scenario's own seed
+    #: first (whose run this record is)
+    seed_runs: tuple = ()
+
+
+def derived_seeds(seed, n):
+    """The ``n`` seeds a comparison runs a noisy scenario with: its own ``seed`` first, then ones derived from it
+    (numpy's SeedSequence of (seed, k)), so the first run is the one a single-seed comparison makes."""
+    return [int(seed)] + [int(np.random.SeedSequence([int(seed), k]).generate_state(1)[0]) for k in range(1, n)]
+
+
+def seed_interval(values):
+    """Mean and 95 % confidence interval of the mean of ``values`` (Student's t, n - 1 degrees of freedom):
+    ``(mean, low, high)``; with one value the interval is that value."""
+    x = np.asarray(values, float)
+    mean = float(np.mean(x))
+    if len(x) < 2:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x)))
+    return mean, mean - half, mean + half
 
 
 def _failed(exc, where):
@@ -432,15 +454,17 @@ def _worker_spec(name, cls, entry_points):
     return f"{module}:{qual}", importable
 
 
-def _prepare(controllers, scenario_paths, overrides):
+def _prepare(controllers, scenario_paths, overrides, seeds=None):
     """Check every input before any run.
 
     Returns
     -------
     tuple
-        ``(controllers, labels, paths, samples, specs, importable)``: the
-        names, unique scenario labels, paths, sample counts, each
-        controller's spec for a worker and whether a worker can import it.
+        ``(controllers, labels, paths, samples, specs, importable, seed_lists)``:
+        the names, unique scenario labels, paths, sample counts, each
+        controller's spec for a worker, whether a worker can import it, and
+        each scenario's seeds (one unless it is noisy: ``seeds``, else the
+        scenario's own ``seeds``).
     """
     controllers = [str(c) for c in controllers]
     if not controllers:
@@ -461,7 +485,7 @@ def _prepare(controllers, scenario_paths, overrides):
     paths = [Path(p) for p in scenario_paths]
     if not paths:
         raise ScenarioError("no scenario files to compare on")
-    labels, samples, used = [], [], set()
+    labels, samples, used, seed_lists = [], [], set(), []
     for path in paths:
         scn = load_scenario(path, overrides)  # ScenarioError
         make_plant(scn, source=str(path)).check_initial_grasps(source=str(path))  # ScenarioError: grasps that do not close or reach
@@ -479,13 +503,15 @@ def _prepare(controllers, scenario_paths, overrides):
         used.add(safe_name(label))
         labels.append(label)
         samples.append(scn.simulation.samples)
-    return controllers, labels, paths, samples, specs, importable
+        n = (seeds if seeds is not None else scn.seeds) if scn.stochastic else 1
+        seed_lists.append(derived_seeds(scn.seed, n))
+    return controllers, labels, paths, samples, specs, importable, seed_lists
 
 
 # --------------------------------------------------------------------------
 # the comparison
 # --------------------------------------------------------------------------
-def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progress=None, scenario_dir="scenarios"):
+def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progress=None, scenario_dir="scenarios", seeds=None):
     """Run every controller on every scenario and collect the metrics.
 
     Parameters
@@ -504,6 +530,13 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
         Called as ``progress(record, done, total)`` after each finished run.
     scenario_dir : path-like
         Where the default scenario set is looked for.
+    seeds : int, optional
+        Seeds per noisy scenario (its sensors draw noise): the scenario's
+        own seed and ``seeds - 1`` derived from it (:func:`derived_seeds`).
+        Default: each scenario's ``seeds`` (1 unless it says otherwise). A
+        noiseless scenario runs once. With several seeds the tables give
+        each metric's mean and 95 % interval, and a controller is better
+        only where the intervals separate.
 
     Returns
     -------
@@ -538,9 +571,12 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
     overrides = tuple(overrides)
     if scenario_paths is None:
         scenario_paths = scenario_files(scenario_dir)
-    controllers, labels, paths, samples, specs, importable = _prepare(controllers, list(scenario_paths), overrides)
+    if seeds is not None and not 1 <= int(seeds) <= MAX_SEEDS:
+        raise ValueError(f"seeds must be from 1 to {MAX_SEEDS}, got {seeds}")
+    controllers, labels, paths, samples, specs, importable, seed_lists = _prepare(controllers, list(scenario_paths), overrides,
+                                                                                  None if seeds is None else int(seeds))
 
-    tasks = [(i, j) for i in range(len(paths)) for j in range(len(controllers))]
+    tasks = [(i, j, k) for i in range(len(paths)) for j in range(len(controllers)) for k in range(len(seed_lists[i]))]
     total = len(tasks)
     workers = min(jobs, total)
     if workers > 1:
@@ -552,26 +588,37 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
     results = {}
     start = time.perf_counter()
 
+    def seeded(i, k):  # (the scenario's own seed first: the run a single-seed comparison makes)
+        return overrides + ((f"seed={seed_lists[i][k]}",) if k else ())
+
     def finish(key, fields):
-        i, j = key
+        i, j, k = key
         rec = RunRecord(scenario=labels[i], scenario_file=str(paths[i]), controller=controllers[j], **fields)
         results[key] = rec
         if progress is not None:
             progress(rec, len(results), total)
 
     def payload(key):
-        i, j = key
+        i, j, k = key
         c = controllers[j]
-        return (str(paths[i]), overrides, specs[c], c if specs[c] != c else None)
+        return (str(paths[i]), seeded(i, k), specs[c], c if specs[c] != c else None)
 
     if workers <= 1:
         for key in tasks:
-            finish(key, _execute((str(paths[key[0]]), overrides, controllers[key[1]], None)))
+            finish(key, _execute((str(paths[key[0]]), seeded(key[0], key[2]), controllers[key[1]], None)))
     else:
         # longest runs first, so the pool finishes sooner; the results' order does not depend on it
         order = sorted(tasks, key=lambda key: -samples[key[0]])
         _run_pool(order, payload, finish, workers)
-    runs = tuple(results[key] for key in tasks)
+    runs = []
+    for i in range(len(paths)):
+        for j in range(len(controllers)):
+            rec = results[(i, j, 0)]
+            if len(seed_lists[i]) > 1:
+                rec.seed_runs = tuple((seed, results[(i, j, k)].status, results[(i, j, k)].message, results[(i, j, k)].metrics)
+                                      for k, seed in enumerate(seed_lists[i]))
+            runs.append(rec)
+    runs = tuple(runs)
     return ComparisonResult(controllers=tuple(controllers), scenarios=tuple(labels),
                             scenario_files=tuple(str(p) for p in paths), overrides=overrides, runs=runs,
                             jobs=workers, wall_time=time.perf_counter() - start)
@@ -690,6 +737,43 @@ class ComparisonResult:
     def _runs_of(self, scenario):
         return [self.run(scenario, c) for c in self.controllers]
 
+    # -- several seeds (a noisy scenario) -------------------------------------
+    def n_seeds(self, scenario):
+        """How many seeds each controller ran ``scenario`` with (1: one run)."""
+        return max(1, len(self._runs_of(scenario)[0].seed_runs))
+
+    def status_of(self, scenario, controller):
+        """The run's status; with several seeds "ok" when every seed's run is, else e.g. "diverged (2 of 5 seeds)"."""
+        r = self.run(scenario, controller)
+        if not r.seed_runs:
+            return r.status
+        bad = [st for _, st, _, _ in r.seed_runs if st != "ok"]
+        if not bad:
+            return "ok"
+        worst = "failed" if "failed" in bad else "diverged"
+        return f"{worst} ({len(bad)} of {len(r.seed_runs)} seeds)"
+
+    def seed_values(self, scenario, controller, metric):
+        """``metric`` over the seeds whose run is ok and gives a finite number (several seeds only)."""
+        return [float(m[metric]) for _, st, _, m in self.run(scenario, controller).seed_runs if st == "ok" and _number(m.get(metric))]
+
+    def interval(self, scenario, controller, metric):
+        """``(mean, low, high)`` of ``metric`` over the seeds (95 % Student's t interval of the mean), or None with one
+        seed or no finite value."""
+        if self.n_seeds(scenario) < 2:
+            return None
+        vals = self.seed_values(scenario, controller, metric)
+        return seed_interval(vals) if vals else None
+
+    def value(self, scenario, controller, metric):
+        """The value the tables show: the run's metric, or with several seeds the mean of a numeric one."""
+        r = self.run(scenario, controller)
+        v = r.metrics.get(metric)
+        if self.n_seeds(scenario) < 2 or not _number(v) and v is not None:
+            return v
+        ci = self.interval(scenario, controller, metric)
+        return ci[0] if ci else None
+
     def metric_names(self, scenario):
         """The table's metrics for a scenario: scalar metrics of its runs, first-seen order, no timing."""
         names = []
@@ -715,6 +799,8 @@ class ComparisonResult:
         direction = better_direction(metric)
         if direction is None:
             return ()
+        if self.n_seeds(scenario) > 1:
+            return self._better_over_seeds(scenario, metric, direction)
         vals = {}
         for r in self._runs_of(scenario):
             v = r.metrics.get(metric)
@@ -722,6 +808,32 @@ class ComparisonResult:
                 vals[r.controller] = _round(float(v))
         winners = _winners(vals, direction)
         return () if len(vals) < 2 or len(winners) == len(vals) else winners
+
+    def _better_over_seeds(self, scenario, metric, direction):
+        """With several seeds: the controller whose 95 % interval lies wholly on the better side of every other's (among
+        controllers whose every seed ran ok); none where the intervals overlap ("no difference at N seeds")."""
+        key = {"lower": lambda x: x, "higher": lambda x: -x, "closer_to_zero": abs}[direction]
+        spans = {}
+        for c in self.controllers:
+            if self.status_of(scenario, c) != "ok":
+                continue
+            vals = [key(v) for v in self.seed_values(scenario, c, metric)]
+            if len(vals) >= 2:
+                _, lo, hi = seed_interval(vals)
+                spans[c] = (lo, hi)
+        if len(spans) < 2:
+            return ()
+        winners = tuple(c for c, (lo, hi) in spans.items() if all(hi < lo2 for d, (lo2, _) in spans.items() if d != c))
+        return winners
+
+    def no_difference(self, scenario, metric):
+        """With several seeds, where two or more controllers compete on ``metric`` and their intervals overlap:
+        "no difference at N seeds"; else ""."""
+        n = self.n_seeds(scenario)
+        if n < 2 or better_direction(metric) is None or self.better(scenario, metric):
+            return ""
+        competing = [c for c in self.controllers if self.status_of(scenario, c) == "ok" and len(self.seed_values(scenario, c, metric)) >= 2]
+        return f"no difference at {n} seeds" if len(competing) >= 2 else ""
 
     def verdict(self, scenario):
         """The verdict on a scenario, from the metrics.
@@ -744,8 +856,19 @@ class ComparisonResult:
         """
         runs = self._runs_of(scenario)
         out = {}
+        seeded = self.n_seeds(scenario) > 1
         for row, metric in _VERDICTS:
             key = row.replace(" ", "_")
+            if seeded:  # several seeds: the intervals decide, over every seed's run
+                if metric is None:
+                    bad = ("failed",) if row == "failed" else ("diverged",)
+                    out[key] = [r.controller for r in runs
+                                if any(st in bad or (row == "unstable" and m.get("stable") == "unstable") for _, st, _, m in r.seed_runs)]
+                else:
+                    out[key] = list(self.better(scenario, metric))
+                    means = [self.value(scenario, c, metric) for c in out[key]]
+                    out[key + "_value"] = min(means) if means else None
+                continue
             if metric is None:
                 if row == "unstable":  # diverged, or the loop linearised at the run's end is unstable
                     out[key] = [r.controller for r in runs if r.status == "diverged" or r.metrics.get("stable") == "unstable"]
@@ -795,14 +918,17 @@ class ComparisonResult:
         out = []
         for s in self.scenarios:
             runs = {r.controller: r for r in self._runs_of(s)}
-            entry = {"scenario": s, "status": {c: runs[c].status for c in self.controllers},
+            entry = {"scenario": s, "seeds": self.n_seeds(s), "status": {c: self.status_of(s, c) for c in self.controllers},
                      "stable": {c: runs[c].metrics.get("stable") for c in self.controllers}, "metrics": {}}
             for _, m in HEADLINE:
-                values = {c: runs[c].metrics.get(m) for c in self.controllers}
+                values = {c: self.value(s, c, m) for c in self.controllers}
                 base = values[first]
                 ratios = {c: (float(values[c]) / float(base) if _number(values[c]) and _number(base) and base != 0 else None)
                           for c in self.controllers}
-                entry["metrics"][m] = {"values": values, "ratios": ratios, "winners": list(self.better(s, m))}
+                entry["metrics"][m] = {"values": values, "ratios": ratios, "winners": list(self.better(s, m)),
+                                       "no_difference": self.no_difference(s, m)}
+                if entry["seeds"] > 1:
+                    entry["metrics"][m]["intervals"] = {c: self.interval(s, c, m) for c in self.controllers}
             out.append(entry)
         return out
 
@@ -826,8 +952,8 @@ class ComparisonResult:
                 decided[m] += bool(winners)
                 for c in winners:
                     wins[m][c] += 1
-        failed = {c: [e["scenario"] for e in view if e["status"][c] == "failed"] for c in self.controllers}
-        unstable = {c: [e["scenario"] for e in view if e["status"][c] == "diverged" or e["stable"][c] == "unstable"]
+        failed = {c: [e["scenario"] for e in view if e["status"][c].startswith("failed")] for c in self.controllers}
+        unstable = {c: [e["scenario"] for e in view if e["status"][c].startswith("diverged") or e["stable"][c] == "unstable"]
                     for c in self.controllers}
         return {"wins": wins, "decided": decided, "failed": failed, "unstable": unstable}
 
@@ -851,6 +977,9 @@ class ComparisonResult:
         """A controller's overview cell: the value, and after the first controller its ratio to the first's."""
         cell = entry["metrics"][metric]
         text = format_value(cell["values"][c])
+        ci = cell.get("intervals", {}).get(c)
+        if ci is not None:
+            text += f" [{format_value(ci[1])}, {format_value(ci[2])}]"
         ratio = cell["ratios"][c]
         if c != self.controllers[0] and ratio is not None:
             text += f" ({ratio:.3g}x)"
@@ -868,12 +997,14 @@ class ComparisonResult:
                    " / ".join(str(entry["stable"][c]) if entry["stable"][c] is not None else "-" for c in self.controllers)]
             for _, m in HEADLINE:
                 row += [self._overview_cell(entry, m, c) for c in self.controllers]
-                row.append(", ".join(f"`{c}`" for c in entry["metrics"][m]["winners"]) or "-")
+                row.append(", ".join(f"`{c}`" for c in entry["metrics"][m]["winners"]) or entry["metrics"][m]["no_difference"] or "-")
             lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
         units = "; ".join(f"{label}: `{m}` ({metric_unit(m) or '-'})" for label, m in HEADLINE)
         return ("\n".join(lines) + "\n\n" + f"Status and stability list {' / '.join(f'`{c}`' for c in self.controllers)} in turn; "
                 f"ratios (in parentheses) are to `{first}`; \"better\" is the per-scenario tables' (ok runs only, ties within "
-                f"{TIE_TOLERANCE:.1%}). Metrics: {units}.\n\n**Verdict.** {self.overview_text()}\n")
+                f"{TIE_TOLERANCE:.1%}; with several seeds, the mean and its 95 % Student's t interval in brackets, and a "
+                f"controller is better only where its interval clears every other's). Metrics: {units}.\n\n"
+                f"**Verdict.** {self.overview_text()}\n")
 
     def rich_overview(self, width=None):
         """The overview for a terminal of ``width`` columns: one wide table where it fits, else a table of status and
@@ -985,11 +1116,20 @@ class ComparisonResult:
             names = self.metric_names(s)
             if "status" in names:
                 names.remove("status")
-            rows.append((s, "status", "", {r.controller: r.status for r in runs}, ()))
+            n = self.n_seeds(s)
+            rows.append((s, "status", "", {r.controller: self.status_of(s, r.controller) for r in runs}, ()))
             if any(r.status != "ok" for r in runs):
                 rows.append((s, "message", "", {r.controller: r.message for r in runs}, ()))
+            if n > 1:
+                rows.append((s, "seeds", "", {r.controller: n for r in runs}, ()))
             for m in names:
-                rows.append((s, m, metric_unit(m), {r.controller: r.metrics.get(m) for r in runs}, self.better(s, m)))
+                better = self.better(s, m)
+                rows.append((s, m, metric_unit(m), {r.controller: self.value(s, r.controller, m) for r in runs},
+                             better or ((self.no_difference(s, m),) if self.no_difference(s, m) else ())))
+                if n > 1 and any(self.interval(s, c, m) for c in self.controllers):
+                    for side, k in (("low", 1), ("high", 2)):
+                        cells = {c: (self.interval(s, c, m) or (None, None, None))[k] for c in self.controllers}
+                        rows.append((s, f"{m} (95% CI {side})", metric_unit(m), cells, ()))
             v = self.verdict(s)
             for row, metric in _VERDICTS:
                 key = row.replace(" ", "_")
