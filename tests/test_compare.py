@@ -524,6 +524,7 @@ def test_a_difference_inside_the_spread_across_seeds_is_no_difference():
     assert (low, high) == pytest.approx((1.0 - half, 1.0 + half))
     assert res.overview()[0]["metrics"]["rms_error_position"]["no_difference"] == "no difference at 5 seeds"
     assert "no difference at 5 seeds" in res.overview_markdown()
+    assert "| `rms_error_position` (no difference at 5 seeds) |" in res.to_markdown()  # the per-scenario table says so too
 
 
 def test_a_difference_beyond_the_spread_across_seeds_is_a_win():

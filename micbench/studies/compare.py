@@ -1181,6 +1181,9 @@ class ComparisonResult:
                 if rs != s or m.startswith("verdict: "):
                     continue
                 rec = {"metric": f"`{m}`" if m not in ("status", "message") else m, "unit": unit}
+                undecided = [w for w in winners if w.startswith("no difference at ")]  # (several seeds, overlapping intervals)
+                if undecided:
+                    rec["metric"] += f" ({undecided[0]})"
                 for c in self.controllers:
                     v = cells.get(c)
                     text = format_value(v).replace("|", "\\|")
@@ -1242,7 +1245,8 @@ class ComparisonResult:
                         values.append(Text(text, style="bold red"))
                     else:
                         values.append(Text(text))
-                table.add_row(Text(m), Text(unit), *values)
+                undecided = [w for w in winners if w.startswith("no difference at ")]
+                table.add_row(Text(m + (f" ({undecided[0]})" if undecided else "")), Text(unit), *values)
             if width is not None and _min_width(table) > width:
                 table = self._stacked(s, rows)
             out.append(table)
@@ -1257,7 +1261,8 @@ class ComparisonResult:
             if rs != scenario or m.startswith("verdict: "):
                 continue
             lines.append(m, style="bold")
-            lines.append(f" ({unit})\n" if unit and unit != "-" else "\n")
+            lines.append(f" ({unit})" if unit and unit != "-" else "")
+            lines.append("".join(f" ({w})" for w in winners if w.startswith("no difference at ")) + "\n")
             for c in self.controllers:
                 v = cells.get(c)
                 text = format_value(v) if m != "message" else (v or "")
