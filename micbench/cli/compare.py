@@ -105,7 +105,7 @@ def compare(
         console.print(item)
     n_fig = len(written) - 3
     console.print(escape(f"wrote {written[-3].with_suffix('')}.{{csv,md,json}}" + (f" and {n_fig} figure(s)" if n_fig else "")
-                  + f"  ({len(result.runs)} run(s) in {result.wall_time:.1f} s, {result.jobs} job(s))"))
+                  + f"  ({sum(max(1, len(r.seed_runs)) for r in result.runs)} run(s) in {result.wall_time:.1f} s, {result.jobs} job(s))"))
 
 
 @app.command()
