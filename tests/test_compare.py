@@ -564,3 +564,17 @@ def test_a_scenario_sets_its_own_seed_count_and_the_command_line_overrides_it(tm
     assert csv.loc["seeds", "mic"] == "2" and "rms_error_position (95% CI low)" in csv.index
     bad = _micbench("compare", "mic", "--scenario", IMPACT, "--seeds", "0", "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_real_controllers_over_seeds_tie_where_the_noise_hides_them_and_win_where_it_does_not():
+    # MIC and OIC on the noisy scenario: their tracking differs by less than its spread across seeds (no difference),
+    # their control effort by far more (OIC's lower); each verdict follows from the intervals themselves
+    res = compare(["mic", "oic"], ["scenarios/sensor_noise.yaml"], overrides=["simulation.duration=2.0"], seeds=4, jobs=1)
+    spans = {m: {c: res.interval("sensor_noise", c, m) for c in ("mic", "oic")} for m in ("rms_error_position", "control_effort")}
+    (_, lo_m, hi_m), (_, lo_o, hi_o) = spans["rms_error_position"]["mic"], spans["rms_error_position"]["oic"]
+    assert lo_m <= hi_o and lo_o <= hi_m  # overlapping intervals
+    assert res.better("sensor_noise", "rms_error_position") == ()
+    assert res.no_difference("sensor_noise", "rms_error_position") == "no difference at 4 seeds"
+    (_, lo_m, hi_m), (_, lo_o, hi_o) = spans["control_effort"]["mic"], spans["control_effort"]["oic"]
+    assert hi_o < lo_m  # separated: OIC's effort is lower on every reading of the noise
+    assert res.better("sensor_noise", "control_effort") == ("oic",)
