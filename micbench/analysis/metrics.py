@@ -15,6 +15,8 @@ from typing import Callable
 
 import numpy as np
 
+from micbench.sim.records import impedance_residuals
+
 __all__ = ["Metric", "METRICS", "compute_metrics", "metrics_markdown", "HEADLINE_METRICS", "IMPACT_WINDOW"]
 
 #: window after first contact for the post-impact estimate error (s)
@@ -229,9 +231,14 @@ def _contact_force_error(r):
         return {"contact_force_error_rms": None}
     M_d, K_d, K_p = _impedance(r)
     axes = [c for c in ("x", "y", "z") if f"fc_{c}" in s and f"err_{c}" in s]
-    error = [M_d[k] * s[f"dderr_{c}"][i:] + K_d[k] * s[f"derr_{c}"][i:] + K_p[k] * s[f"err_{c}"][i:] + s[f"fc_{c}"][i:]
-             for k, c in enumerate(axes)]
-    return {"contact_force_error_rms": _rms(np.sqrt(sum(e * e for e in error)))}
+    k = len(axes)
+
+    def rows(prefix):  # (the position rows of one error signal, from first contact)
+        return np.column_stack([s[f"{prefix}{c}"][i:] for c in axes])
+
+    # the impedance residual (the record's one implementation) of the position rows: |f_c - f_c,target|
+    residual = impedance_residuals(M_d[:k], K_d[:k], K_p[:k], rows("err_"), rows("derr_"), rows("dderr_"), rows("fc_"))
+    return {"contact_force_error_rms": _rms(residual)}
 
 
 @_metric("constraint_drift_max", "m (rad for rigid-grasp angles)", "max over samples of the norm of the exact grasps' violation")

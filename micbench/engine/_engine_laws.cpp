@@ -6,6 +6,48 @@
 
 namespace micbench_engine {
 
+// --- what the built-in laws share in both spaces (controllers/base.py) -----------------------------------------------
+
+// Controller.solve_task: J_C^-1 rhs with the Hadamard-ratio singularity test (|det J| against the product of its row norms)
+VectorXd task_solve(const std::string & name, double t, const MatrixXd & J, const VectorXd & rhs) {
+  LUSolve s(J);
+  double norms = J.rowwise().norm().prod();
+  if (!(s.abs_det >= 1e-6 * norms))
+    throw NumericalFailure(name + ": J_C is singular at t = " + fmt3(t) + " s (an arm is at a kinematic singularity)");
+  return s.lu.solve(rhs);
+}
+
+// free_floating_command: the generalised-Jacobian law on an unactuated base of ``nb`` coordinates (q's first)
+VectorXd free_floating_command(const std::string & name, double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J,
+                               const VectorXd & Jdv, const VectorXd & a_task, const VectorXd & wrench, int nb) {
+  const int n = static_cast<int>(H.rows()), nj = n - nb;
+  MatrixXd rhs_b(nb, nj + 1 + J.rows());
+  rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
+  LUSolve hb(H.topLeftCorner(nb, nb));
+  hb.require_regular();
+  MatrixXd Hb_inv_Hbm = hb.lu.solve(rhs_b);
+  MatrixXd Hbm_part = Hb_inv_Hbm.leftCols(nj);
+  VectorXd Cb_part = Hb_inv_Hbm.col(nj);
+  MatrixXd Jb_part = Hb_inv_Hbm.rightCols(J.rows());
+  MatrixXd H_star = H.bottomRightCorner(nj, nj) - H.block(nb, 0, nj, nb) * Hbm_part;
+  VectorXd C_star = C.tail(nj) - H.block(nb, 0, nj, nb) * Cb_part;
+  MatrixXd J_b = J.leftCols(nb);
+  MatrixXd J_star = J.rightCols(nj) - J_b * Hbm_part;
+  VectorXd base_bias = J_b * (Cb_part + Jb_part * wrench);
+  VectorXd qdd_m = task_solve(name, t, J_star, a_task - Jdv + base_bias);
+  return H_star * qdd_m + C_star + J_star.transpose() * wrench;
+}
+
+// the grasps' F_e stacked in arm order (Measurement.grasp_forces concatenated)
+VectorXd stacked(const std::vector<VectorXd> & grasp_forces) {
+  int k_total = 0;
+  for (const auto & f : grasp_forces) k_total += static_cast<int>(f.size());
+  VectorXd Fe(k_total);
+  int off = 0;
+  for (const auto & f : grasp_forces) { Fe.segment(off, f.size()) = f; off += static_cast<int>(f.size()); }
+  return Fe;
+}
+
 // --- estimators (controllers/estimators.py) --------------------------------------------------
 
 struct Estimator {
@@ -110,13 +152,7 @@ struct Controller {
   }
 
   // J_C^-1 rhs with the Hadamard-ratio singularity test of Controller.solve_task
-  VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const {
-    LUSolve s(J);
-    double norms = J.rowwise().norm().prod();
-    if (!(s.abs_det >= 1e-6 * norms))
-      throw NumericalFailure(name + ": J_C is singular at t = " + fmt3(t) + " s (an arm is at a kinematic singularity)");
-    return s.lu.solve(rhs);
-  }
+  VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const { return task_solve(name, t, J, rhs); }
 
   VectorXd command(double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J, const VectorXd & Jdv,
                    const VectorXd & a_task, const VectorXd & wrench) const {
@@ -125,23 +161,7 @@ struct Controller {
       if (base_actuated || n_base == 0) return Q;
       return Q.tail(Q.size() - n_base);
     }
-    // free_floating_command: the generalised-Jacobian law on an unactuated base
-    const int n = static_cast<int>(H.rows()), nb = 3, nj = n - 3;
-    MatrixXd rhs_b(nb, nj + 1 + J.rows());
-    rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
-    LUSolve hb(H.topLeftCorner(nb, nb));
-    hb.require_regular();
-    MatrixXd Hb_inv_Hbm = hb.lu.solve(rhs_b);
-    MatrixXd Hbm_part = Hb_inv_Hbm.leftCols(nj);
-    VectorXd Cb_part = Hb_inv_Hbm.col(nj);
-    MatrixXd Jb_part = Hb_inv_Hbm.rightCols(J.rows());
-    MatrixXd H_star = H.bottomRightCorner(nj, nj) - H.block(nb, 0, nj, nb) * Hbm_part;
-    VectorXd C_star = C.tail(nj) - H.block(nb, 0, nj, nb) * Cb_part;
-    MatrixXd J_b = J.leftCols(nb);
-    MatrixXd J_star = J.rightCols(nj) - J_b * Hbm_part;
-    VectorXd base_bias = J_b * (Cb_part + Jb_part * wrench);
-    VectorXd qdd_m = solve_task(t, J_star, a_task - Jdv + base_bias);
-    return H_star * qdd_m + C_star + J_star.transpose() * wrench;
+    return free_floating_command(name, t, H, C, J, Jdv, a_task, wrench, 3);  // (the base's 3 coordinates first)
   }
 
   // one sample: the command (before limits) and the contact-force estimate; ``state`` in place
@@ -149,11 +169,7 @@ struct Controller {
                 const std::vector<VectorXd> & grasp_forces, const Vec3 & true_force, VectorXd & state,
                 const Vec3 & x_des, const Vec3 & xd_des, const Vec3 & xdd_des, const VectorXd & xt_des, const VectorXd & vt_des,
                 const VectorXd & at_des, Vec3 & Fc_hat) {
-    int k_total = 0;
-    for (const auto & f : grasp_forces) k_total += static_cast<int>(f.size());
-    VectorXd Fe(k_total);
-    int off = 0;
-    for (const auto & f : grasp_forces) { Fe.segment(off, f.size()) = f; off += static_cast<int>(f.size()); }
+    const VectorXd Fe = stacked(grasp_forces);
 
     Vec3 a_cmd = Vec3::Zero();
     VectorXd F_e_req;
@@ -437,13 +453,7 @@ struct Controller3 {
     return G;
   }
 
-  VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const {
-    LUSolve s(J);
-    double norms = J.rowwise().norm().prod();
-    if (!(s.abs_det >= 1e-6 * norms))
-      throw NumericalFailure(name + ": J_C is singular at t = " + fmt3(t) + " s (an arm is at a kinematic singularity)");
-    return s.lu.solve(rhs);
-  }
+  VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const { return task_solve(name, t, J, rhs); }
 
   // Controller.task_error
   VectorXd task_error(const VectorXd & x_des, const VectorXd & x) const {
@@ -587,34 +597,14 @@ struct Controller3 {
       out.tail(Q.size() - n_base) = Q.tail(Q.size() - n_base);
       return out;
     }
-    // free_floating_command: the generalised-Jacobian law on an unactuated base
-    const int n = static_cast<int>(H.rows()), nb = n_base, nj = n - nb;
-    MatrixXd rhs_b(nb, nj + 1 + J.rows());
-    rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
-    LUSolve hb(H.topLeftCorner(nb, nb));
-    hb.require_regular();
-    MatrixXd Hb_inv_Hbm = hb.lu.solve(rhs_b);
-    MatrixXd Hbm_part = Hb_inv_Hbm.leftCols(nj);
-    VectorXd Cb_part = Hb_inv_Hbm.col(nj);
-    MatrixXd Jb_part = Hb_inv_Hbm.rightCols(J.rows());
-    MatrixXd H_star = H.bottomRightCorner(nj, nj) - H.block(nb, 0, nj, nb) * Hbm_part;
-    VectorXd C_star = C.tail(nj) - H.block(nb, 0, nj, nb) * Cb_part;
-    MatrixXd J_b = J.leftCols(nb);
-    MatrixXd J_star = J.rightCols(nj) - J_b * Hbm_part;
-    VectorXd base_bias = J_b * (Cb_part + Jb_part * wrench);
-    VectorXd qdd_m = solve_task(t, J_star, a_task - Jdv + base_bias);
-    return H_star * qdd_m + C_star + J_star.transpose() * wrench;
+    return free_floating_command(name, t, H, C, J, Jdv, a_task, wrench, n_base);  // (the base's n_base coordinates first)
   }
 
   // one sample: the command (before limits) and the contact-force estimate; ``state`` in place
   VectorXd step(double t, const VectorXd & q, const VectorXd & v, const VectorXd & x, const VectorXd & xd,
                 const std::vector<VectorXd> & grasp_forces, const VectorXd & true_force, VectorXd & state,
                 const Vec6 & x_des, const Vec6 & xd_des, const Vec6 & xdd_des, VectorXd & Fc_hat) {
-    int k_total = 0;
-    for (const auto & f : grasp_forces) k_total += static_cast<int>(f.size());
-    VectorXd Fe(k_total);
-    int off = 0;
-    for (const auto & f : grasp_forces) { Fe.segment(off, f.size()) = f; off += static_cast<int>(f.size()); }
+    const VectorXd Fe = stacked(grasp_forces);
     const Vec3 delta = x.tail<3>(), delta_rate = xd.tail<3>();
     const Mat3 R = rpy_matrix(delta);
     const Vec3 omega = euler_rate_matrix(delta) * delta_rate;
