@@ -34,7 +34,9 @@ transform places the end-effector frame.
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import tempfile
 import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
@@ -42,10 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from micbench.errors import ScenarioError
+from micbench.errors import ScenarioError, one_line, shown
+from micbench.scenario.fields import checked, nonnegative, positive, principal_moments, real, vector
 from micbench.scenario.reading import read_text_file
 
-__all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "add_free_body", "Grasp", "grasp_rows", "grasp_violation",
+__all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "check_urdf_values", "add_free_body", "Grasp", "grasp_rows", "grasp_violation",
            "independent_rows", "constrained_acceleration", "rkmk4_step"]
 
 
@@ -153,8 +156,10 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     Raises
     ------
     ScenarioError
-        When the file cannot be parsed, has a joint that is not revolute, or
-        has no link ``ee_link``.
+        When the file cannot be parsed, has a value outside the scenario
+        fields' bounds (:func:`check_urdf_values`), draws any complaint from
+        the URDF parser, has a joint that is not revolute, or has no link
+        ``ee_link``.
     """
     # checked here first: UTF-8 XML whose root is <robot> (urdfdom would print its own parse errors, lines of them,
     # straight to the terminal before failing)
@@ -165,8 +170,10 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         raise ScenarioError(f"not a URDF file: not well-formed XML ({str(exc).splitlines()[0][:100]})", source=str(urdf_path)) from None
     if root.tag != "robot":
         raise ScenarioError(f"not a URDF file: its root element is <{root.tag[:40]}>, not <robot>", source=str(urdf_path))
+    check_urdf_values(root, source=str(urdf_path))
 
-    # urdfdom writes its diagnostics to the process's stderr: they are caught here, and the first becomes the reason
+    # urdfdom writes its diagnostics to the process's stderr: they are caught here, and any of them is the reason
+    # (it reports a value it cannot read and goes on without it: a link whose mass is "nan" would load massless)
     with tempfile.TemporaryFile() as caught:
         saved = os.dup(2)
         try:
@@ -181,9 +188,8 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
             os.close(saved)
         caught.seek(0)
         said = [line.strip() for line in caught.read().decode(errors="replace").splitlines() if line.strip()]
-    if error is not None:
-        detail = said[0].removeprefix("Error:").strip() if said else str(error).splitlines()[0]
-        raise ScenarioError(f"not a URDF Pinocchio can read ({detail[:120]})", source=str(urdf_path)) from None
+    if error is not None or said:
+        raise _parser_complaint(said, error, source=str(urdf_path))
     for j in range(1, arm.njoints):
         if arm.joints[j].shortname() not in ("JointModelRZ", "JointModelRX", "JointModelRY", "JointModelRevoluteUnaligned"):
             raise ScenarioError(f"joint {arm.names[j]!r} is {arm.joints[j].shortname()}; micbench arms are revolute chains",
@@ -198,6 +204,131 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     combined.gravity = model.gravity  # appendModel takes the URDF model's default (Earth) gravity
     joints = [combined.getJointId(arm.names[j]) for j in range(1, arm.njoints)]
     return combined, joints, combined.getFrameId(f"{prefix}_{ee_link}")
+
+
+#: the joint types whose <limit effort> is the torque limit of an arm's joint (a DH link's torque_limit)
+_MOVING = ("revolute", "continuous", "prismatic", "planar", "floating")
+
+
+def check_urdf_values(root, *, source):
+    """Every number of a URDF that reaches the dynamics, held to the bounds of the scenario field it stands for.
+
+    Read from the XML (``root``, the ``<robot>`` element) before the URDF
+    parser sees it, so that the error names the element:
+    ``robots/x.urdf: link 'forearm': inertial mass: must be a positive number (finite), got nan``.
+
+    - ``<inertial>``: ``<mass value>`` a positive number (a DH link's
+      ``mass``; a massless link leaves ``<inertial>`` out); ``<inertia>``'s six
+      entries finite, and its principal moments (the tensor's eigenvalues)
+      those of a DH link's ``inertia``: positive, each at most the sum of the
+      other two;
+    - every ``<origin>`` (a joint's, an inertial's, a visual's or a
+      collision's): ``xyz`` and ``rpy`` three finite numbers of size at most
+      ``MAX_MAGNITUDE`` (a DH link's lengths, angles and centre of mass);
+    - a joint's ``<axis xyz>``: three such numbers, not all zero;
+    - a joint's ``<limit>``: ``effort`` a positive number on a moving joint
+      (a DH link's ``torque_limit``), ``velocity`` a number >= 0, ``lower``
+      and ``upper`` finite; ``<dynamics damping friction>`` numbers >= 0.
+
+    Raises
+    ------
+    ScenarioError
+        One line: the file, the element (``link 'name'`` or ``joint 'name'``
+        and the attribute) and what is allowed.
+    """
+    for link in root.findall("link"):  # (the parser reads the <robot>'s own children only)
+        element = f"link {shown(link.get('name'), 60)}"
+        for part in link:
+            for origin in part.findall("origin"):
+                _check_origin(origin, source=source, field=f"{element}: {part.tag} origin")
+        for inertial in link.findall("inertial"):
+            mass = inertial.find("mass")
+            if mass is None:
+                raise ScenarioError('inertial: has no <mass value="..."/>; a massless link leaves <inertial> out',
+                                    source=source, field=element)
+            checked(positive, _attribute_number(mass, "value", source=source, field=f"{element}: inertial mass"),
+                    source=source, field=f"{element}: inertial mass")
+            inertia = inertial.find("inertia")
+            if inertia is None:
+                raise ScenarioError('inertial: has no <inertia ixx=... ixy=... ixz=... iyy=... iyz=... izz=.../>',
+                                    source=source, field=element)
+            entries = {}
+            for name in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                where = f"{element}: inertial inertia {name}"
+                entries[name] = checked(real, _attribute_number(inertia, name, source=source, field=where), source=source, field=where)
+            tensor = np.array([[entries["ixx"], entries["ixy"], entries["ixz"]],
+                               [entries["ixy"], entries["iyy"], entries["iyz"]],
+                               [entries["ixz"], entries["iyz"], entries["izz"]]])
+            # the principal moments are the eigenvalues of the (symmetric) tensor: a DH link's rule applies to them
+            moments = tuple(float(m) for m in np.linalg.eigvalsh(tensor))
+            checked(principal_moments, moments, source=source, field=f"{element}: inertial inertia's principal moments (eigenvalues)")
+    for joint in root.findall("joint"):
+        element = f"joint {shown(joint.get('name'), 60)}"
+        for origin in joint.findall("origin"):
+            _check_origin(origin, source=source, field=f"{element}: origin")
+        for axis in joint.findall("axis"):
+            where = f"{element}: axis xyz"
+            xyz = checked(vector(3), _attribute_numbers(axis, "xyz", source=source, field=where), source=source, field=where)
+            if math.sqrt(sum(c * c for c in xyz)) < 1e-12:
+                raise ScenarioError(f"must be a non-zero vector, got {list(xyz)}", source=source, field=where)
+        moving = joint.get("type") in _MOVING
+        for limit in joint.findall("limit"):
+            for name, parser in (("effort", positive if moving else nonnegative), ("velocity", nonnegative),
+                                 ("lower", real), ("upper", real)):
+                if limit.get(name) is not None:
+                    where = f"{element}: limit {name}"
+                    checked(parser, _attribute_number(limit, name, source=source, field=where), source=source, field=where)
+        for dynamics in joint.findall("dynamics"):
+            for name in ("damping", "friction"):
+                if dynamics.get(name) is not None:
+                    where = f"{element}: dynamics {name}"
+                    checked(nonnegative, _attribute_number(dynamics, name, source=source, field=where), source=source, field=where)
+
+
+def _check_origin(origin, *, source, field):
+    for name in ("xyz", "rpy"):
+        if origin.get(name) is not None:  # (either may be left out: zero)
+            checked(vector(3), _attribute_numbers(origin, name, source=source, field=f"{field} {name}"), source=source,
+                    field=f"{field} {name}")
+
+
+def _attribute_number(element, name, *, source, field):
+    """An XML attribute holding one number, as a float (a word that is not one is returned as it is, for the field's
+    parser to refuse by name)."""
+    raw = element.get(name)
+    if raw is None:
+        raise ScenarioError(f"is missing (<{element.tag} {name}=\"...\"/>)", source=source, field=field)
+    words = raw.split()
+    if len(words) != 1:
+        raise ScenarioError(f"must be one number, got {shown(raw, 40)}", source=source, field=field)
+    return _word_number(words[0])
+
+
+def _attribute_numbers(element, name, *, source, field):
+    """An XML attribute holding numbers separated by spaces, as a list of floats (a word that is not a number kept)."""
+    return [_word_number(w) for w in element.get(name, "").split()]
+
+
+def _word_number(word):
+    try:
+        return float(word)
+    except ValueError:
+        return word
+
+
+#: the URDF parser's way of naming the element it complains about: "... for Link [forearm]", "joint [elbow]: ..."
+_NAMED_ELEMENT = re.compile(r"\b(link|joint)\s*\[([^\]]*)\]", re.IGNORECASE)
+
+
+def _parser_complaint(said, error, *, source):
+    """The URDF parser's diagnostics (``said``, lines of its stderr) or its exception as one :class:`ScenarioError`,
+    naming the element where the parser does."""
+    lines = [line.removeprefix("Error:").removeprefix("Warning:").strip() for line in said if not line.startswith("at line ")]
+    lines = [line for line in lines if line]
+    detail = lines[0] if lines else str(error).splitlines()[0] if error is not None and str(error).strip() else "no reason given"
+    named = next((m for line in lines for m in [_NAMED_ELEMENT.search(line)] if m), None)
+    element = f"{named.group(1).lower()} {shown(named.group(2), 60)}" if named else None
+    return ScenarioError(f"the URDF parser (urdfdom) complains: {one_line(detail, 160)}", source=source, field=element)
 
 
 # --------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ __all__ = ["build_spec", "MAX_MAGNITUDE", "MIN_POSITIVE", "MAX_INTEGER", "MAX_FI
            "MAX_SAMPLES", "MAX_HISTORY", "real", "positive", "nonnegative", "integer", "nonnegative_integer", "text",
            "path_component", "choice", "vector", "optional", "nested", "list_of", "mapping", "check_segments",
            "check_trajectory_family", "check_grasp_assignment", "check_histories", "current_space", "building_space", "sized",
-           "points", "SpaceDefault"]
+           "points", "SpaceDefault", "principal_moments", "checked", "cross_checked"]
 
 
 class _Invalid(Exception):
@@ -132,6 +133,34 @@ def path_component(value):
         raise _Invalid("must be 1 to 100 letters, digits, '.', '_' or '-', not starting with '.' or '-' (it names the "
                        f"results folder), got {shown(value)}")
     return value
+
+
+def principal_moments(value):
+    """Three principal moments of inertia about a body's centre of mass (kg m^2): each a positive number, and each at
+    most the sum of the other two (the triangle inequality), as a physical body's are.
+
+    The one rule for every rotational inertia micbench reads in 3-D: a DH link's, the base's, the object's and its
+    segments' ``inertia``, and the principal moments of a URDF link's ``<inertia>`` tensor.
+    """
+    moments = vector(3, positive)(value)
+    a, b, c = moments
+    tol = 1e-12 * (a + b + c)
+    if a > b + c + tol or b > a + c + tol or c > a + b + tol:
+        raise _Invalid(f"principal moments must satisfy the triangle inequality (each at most the sum of the other two) "
+                       f"to be a physical body, got {list(moments)}")
+    return moments
+
+
+def checked(parser, value, *, source, field=None):
+    """``parser(value)``, or a one-line :class:`ScenarioError` naming ``source`` and ``field``.
+
+    Applies a scenario field's rule (one of this module's parsers, with its bounds) to a value read from elsewhere:
+    a model file's mass, inertia or origin is held to the same bounds as the scenario field it stands for.
+    """
+    try:
+        return parser(value)
+    except _Invalid as exc:
+        raise ScenarioError(str(exc), source=source, field=field) from None
 
 
 def choice(*options):
@@ -328,6 +357,29 @@ def _build(cls, data):
         raise
     except _Invalid as exc:  # a cross-field check in __post_init__
         raise _FieldInvalid(getattr(exc, "path", "?"), str(exc)) from None
+    except ScenarioError as exc:  # the same, made public by cross_checked: the path is added to by the caller's
+        raise _FieldInvalid(exc.field or "?", exc.reason) from None
+
+
+def cross_checked(cls):
+    """Class decorator of a schema dataclass: its ``__post_init__``'s cross-field checks raise a public error.
+
+    Built from YAML (:func:`build_spec`) the check's complaint gets the file and the dotted field path; built
+    directly or changed with :func:`dataclasses.replace` it is a one-line :class:`ScenarioError` naming the class and
+    the field (``SimulationSpec: duration: must be at least one control period ...``), never this module's private
+    exception. (``dataclasses.replace`` runs these checks, not the fields' parsers.)
+    """
+    check = cls.__post_init__
+
+    @functools.wraps(check)
+    def __post_init__(self):
+        try:
+            check(self)
+        except _Invalid as exc:
+            raise ScenarioError(str(exc), source=cls.__name__, field=getattr(exc, "path", None)) from None
+
+    cls.__post_init__ = __post_init__
+    return cls
 
 
 def _similar(a, b):
