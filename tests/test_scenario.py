@@ -272,3 +272,98 @@ def test_the_fast_yaml_parser_reads_every_scenario_as_safe_load_does():
     for f in files:
         text = open(f).read()
         assert yaml.load(text, Loader=yaml.CSafeLoader) == yaml.safe_load(text), f
+
+
+# --------------------------------------------------------------------------
+# aliases are copied apart (issue 22, item 7)
+# --------------------------------------------------------------------------
+ALIASED = "scenarios/spatial/spatial_free_motion.yaml"  # arm 2's `dh: *six_dof_arm` is arm 1's list
+
+
+def test_the_shipped_3d_file_shares_arm_1s_links_through_an_alias():
+    text = open(ALIASED).read()
+    assert "dh: &six_dof_arm" in text and "dh: *six_dof_arm" in text
+    scn = load_scenario(ALIASED)
+    assert scn.arms[0].dh == scn.arms[1].dh and len(scn.arms[1].dh) == 6  # the alias is read as arm 1's links
+
+
+@pytest.mark.parametrize("arm, other", [(0, 1), (1, 0)])
+def test_an_override_through_an_alias_changes_only_the_path_it_names(arm, other):
+    before = load_scenario(ALIASED)
+    after = load_scenario(ALIASED, [f"arms.{arm}.dh.0.mass=9", f"arms.{arm}.dh.5.com=[0.0, 0.0, 0.07]"])
+    assert after.arms[arm].dh[0].mass == 9.0 and after.arms[arm].dh[5].com == (0.0, 0.0, 0.07)
+    assert after.arms[other].dh == before.arms[other].dh  # the other arm keeps the file's links
+    assert after.arms[other].dh[0].mass == 8.0 and after.arms[other].dh[5].com == (0.0, 0.0, 0.06)
+
+
+def test_a_file_read_once_gives_every_load_its_own_tree():
+    from micbench.scenario.loading import ScenarioFile
+
+    source = ScenarioFile(ALIASED)
+    assert source.data["arms"][0]["dh"] is not source.data["arms"][1]["dh"]
+    assert source.load(["arms.1.dh.0.mass=9"]).arms[0].dh[0].mass == 8.0
+    assert source.load().arms[1].dh[0].mass == 8.0  # an override of one load leaves the file's tree alone
+
+
+def test_aliases_of_mappings_and_scalars_are_copied_apart_and_the_value_bound_still_holds():
+    from micbench.scenario.reading import read_yaml
+
+    data = read_yaml("a: &m {x: [1, 2], y: {z: 3}}\nb: *m\nc: [*m, *m]\n", source="t")
+    nodes = [data["a"], data["b"], *data["c"]]
+    assert all(n == {"x": [1, 2], "y": {"z": 3}} for n in nodes)
+    assert len({id(n) for n in nodes}) == 4 and len({id(n["x"]) for n in nodes}) == 4 and len({id(n["y"]) for n in nodes}) == 4
+    assert list(data) == ["a", "b", "c"] and list(data["b"]) == ["x", "y"]  # key order kept
+    # an alias of its own ancestor, with its entries before it: refused by the bound, not copied for ever
+    with pytest.raises(ScenarioError, match="more than 100000 values"):
+        read_yaml("a: &a [" + "1, " * 1000 + "*a]", source="t")
+
+
+# --------------------------------------------------------------------------
+# the wrong type given to the API, and dataclasses.replace (issue 22, item 10)
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("path, hint", [(None, "got None"), ({"name": "x"}, "scenario_from_dict"), (3, "got int 3"),
+                                        (["scenarios/impact.yaml"], "got list"), (b"scenarios/impact.yaml", "decode bytes"),
+                                        (3.5, "got float")])
+def test_load_scenario_given_something_that_is_not_a_path_says_what_it_takes(path, hint):
+    exc = load_error(path)
+    assert_one_line(exc, "load_scenario: path: takes a path to a scenario YAML file (str or os.PathLike)", hint)
+
+
+def test_load_scenario_takes_a_path_like_and_its_overrides_as_a_list_of_strings(impact_path):
+    import pathlib
+
+    assert load_scenario(pathlib.Path(impact_path)).name == "impact"
+    assert load_scenario(str(impact_path), ("object.mass=4",)).object.mass == 4.0
+    assert load_scenario(impact_path, None) == load_scenario(impact_path)
+    for overrides, fragment in (("object.mass=4", "got one str"), (4, "got int 4"), ([4], "overrides entry 0"),
+                                ({"object.mass": 4}, "got a dict")):
+        assert_one_line(load_error(impact_path, overrides), "load_scenario: overrides", fragment)
+
+
+def test_scenario_from_dict_given_a_path_points_to_load_scenario(impact_path):
+    with pytest.raises(ScenarioError, match=r"scenario_from_dict: data: takes a mapping .*load_scenario\(path\)"):
+        scenario_from_dict(str(impact_path))
+
+
+def test_dataclasses_replace_raises_a_public_error_naming_the_class_and_the_field(impact_path):
+    import dataclasses
+
+    from micbench.scenario import fields
+
+    scn = load_scenario(impact_path)
+    cases = [(lambda: dataclasses.replace(scn.simulation, duration=-1.0), "SimulationSpec: duration: must be at least one control"),
+             (lambda: dataclasses.replace(scn.simulation, step=0.0003), "SimulationSpec: step: must divide the control period"),
+             (lambda: dataclasses.replace(scn, grasps=scn.grasps[:1]), "Scenario: grasps: every arm must hold a grasp point"),
+             (lambda: dataclasses.replace(scn.arms[0], q0=(0.1,)), "ArmSpec: q0: must have one angle per link (2)"),
+             (lambda: dataclasses.replace(scn.estimator, type="low_pass"), "EstimatorSpec: cutoff: is required"),
+             (lambda: dataclasses.replace(scn.walls[0], normal=(0.0, 0.0)), "WallSpec: normal: must be a non-zero vector"),
+             (lambda: dataclasses.replace(scn.trajectory, final=None), "TrajectorySpec: final: is required")]
+    for change, message in cases:
+        with pytest.raises(ScenarioError) as info:
+            change()
+        assert type(info.value) is ScenarioError and not isinstance(info.value, fields._Invalid)
+        assert_one_line(info.value, message)
+    # the same checks, reached from YAML, still name the file and the dotted path
+    assert_one_line(load_error(impact_path, ["simulation.duration=0.0001"]), "simulation.duration: must be at least one control")
+    # a valid replace still works
+    assert dataclasses.replace(scn.simulation, duration=2.0).samples == 2000

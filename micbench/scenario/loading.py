@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from pathlib import Path
 
@@ -26,6 +27,9 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", root=".") -> Scena
     ScenarioError
         With ``source`` and the dotted field path, on any invalid entry.
     """
+    if isinstance(data, (str, bytes, os.PathLike)):
+        raise ScenarioError(f"takes a mapping of scenario fields, got a path ({shown(data)}); for a YAML file use "
+                            "load_scenario(path)", source="scenario_from_dict", field="data")
     space = data.get("space", "planar") if isinstance(data, dict) else "planar"
     if space not in SPACES:
         raise ScenarioError(f"must be planar or spatial, got {shown(space)}", source=source, field="space")
@@ -39,10 +43,10 @@ def load_scenario(path, overrides=()) -> Scenario:
 
     Parameters
     ----------
-    path : str or Path
-        The YAML file.
+    path : str or os.PathLike
+        The YAML file (a mapping of fields is built by :func:`scenario_from_dict`).
     overrides : sequence of str
-        ``"key.path=value"`` items, applied in order after the file.
+        ``"key.path=value"`` items, applied in order after the file (None: none).
 
     Returns
     -------
@@ -51,9 +55,49 @@ def load_scenario(path, overrides=()) -> Scenario:
     Raises
     ------
     ScenarioError
-        One line naming the file, the field and what is allowed.
+        One line naming the file, the field and what is allowed; also for a
+        ``path`` that is not a path (None, a mapping, a number) or
+        ``overrides`` that are not a list of strings, saying what it takes.
     """
     return ScenarioFile(path).load(overrides)
+
+
+def _file_path(path):
+    """``path`` as a :class:`Path`, or a one-line error saying what :func:`load_scenario` takes."""
+    if isinstance(path, os.PathLike):
+        path = os.fspath(path)
+    if isinstance(path, str):
+        return Path(path)
+    hint = ("; for a mapping of fields use micbench.scenario.scenario_from_dict(data)" if isinstance(path, dict)
+            else "; decode bytes to str" if isinstance(path, bytes) else "")
+    raise ScenarioError(f"takes a path to a scenario YAML file (str or os.PathLike), got {_kind(path)}{hint}",
+                        source="load_scenario", field="path")
+
+
+def _kind(value):
+    return "None" if value is None else f"{type(value).__name__} {shown(value, 40)}"
+
+
+def _override_list(overrides):
+    """``overrides`` as a list of strings, or a one-line error saying what they must be."""
+    if overrides is None:
+        return []
+    if isinstance(overrides, (str, bytes)):
+        raise ScenarioError(f"must be a list of 'key.path=value' strings, got one {_kind(overrides)}; wrap it in a list",
+                            source="load_scenario", field="overrides")
+    if isinstance(overrides, dict):
+        raise ScenarioError(f"must be a list of 'key.path=value' strings, got a dict {shown(overrides, 40)}; write each entry "
+                            "as 'key.path=value'", source="load_scenario", field="overrides")
+    try:
+        items = list(overrides)
+    except TypeError:
+        raise ScenarioError(f"must be a list of 'key.path=value' strings, got {_kind(overrides)}",
+                            source="load_scenario", field="overrides") from None
+    for i, item in enumerate(items):
+        if not isinstance(item, str):
+            raise ScenarioError(f"must be a 'key.path=value' string, got {_kind(item)}",
+                                source="load_scenario", field=f"overrides entry {i}")
+    return items
 
 
 class ScenarioFile:
@@ -69,7 +113,7 @@ class ScenarioFile:
     """
 
     def __init__(self, path):
-        self.path = Path(path)
+        self.path = _file_path(path)
         self.source = str(self.path)
         self.text = read_text_file(self.path)
         data = read_yaml(self.text, source=self.source)
@@ -81,6 +125,7 @@ class ScenarioFile:
 
     def load(self, overrides=()) -> Scenario:
         """The scenario with ``key=value`` overrides applied in order (see :func:`load_scenario`)."""
+        overrides = _override_list(overrides)
         data = apply_overrides(self.data, overrides)
         overridden = [parse_override(o)[0] for o in overrides]
         source = f"{self.source} (with --set)" if overrides else self.source

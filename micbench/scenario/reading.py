@@ -2,7 +2,9 @@
 
 :func:`read_yaml` gives the values of ``yaml.safe_load`` and refuses, with a
 one-line :class:`~micbench.errors.ScenarioError` naming the line, duplicate
-keys, nesting deeper than ``MAX_DEPTH`` and more than ``MAX_VALUES`` values.
+keys, nesting deeper than ``MAX_DEPTH`` and more than ``MAX_VALUES`` values;
+every mapping and list it returns is its own object (aliases are copied apart), so
+changing one place of the tree never changes another.
 """
 
 from __future__ import annotations
@@ -84,6 +86,9 @@ def read_yaml(text_, *, source, field=None):
     lines), nesting deeper than ``MAX_DEPTH``, more than ``MAX_VALUES`` values
     (aliases expanded: no "billion laughs") and text longer than
     ``MAX_FILE_BYTES``. Errors name the line: ``source: line 12: ...``.
+
+    An alias (``*name``) becomes a copy of its anchor's value, not the same
+    object: an override or a sweep through one place changes that place only.
     """
     global _LOADER
     if _LOADER is None:
@@ -125,17 +130,34 @@ def read_yaml(text_, *, source, field=None):
         raise error(f"not valid YAML: {exc}") from None
     except RecursionError:  # (the depth bound above keeps this out of reach; belt and braces)
         raise error(f"is nested deeper than {MAX_DEPTH} levels of mappings and lists") from None
-    count, stack = 0, [data]
+    return _copied_apart(data, error)
+
+
+def _copied_apart(data, error):
+    """``data`` with every mapping and list its own object, counting the values on the way (at most ``MAX_VALUES``).
+
+    PyYAML gives an alias (``*six_dof_arm``) the anchor's own Python object, so an override of one place that shares
+    it would change every place. The copy is made node by node, iteratively, and a node's entries are counted before
+    they are queued: an alias of an alias ("billion laughs") or of its own ancestor is refused before it takes time
+    or memory.
+    """
+    holder = [None]
+    count, stack = 1, [(data, holder, 0)]
     while stack:
-        node = stack.pop()
-        count += 1
-        if count > MAX_VALUES:
-            raise error(f"holds more than {MAX_VALUES} values (aliases expanded)")
+        node, parent, key = stack.pop()
+        if isinstance(node, (dict, list)):
+            count += len(node)
+            if count > MAX_VALUES:
+                raise error(f"holds more than {MAX_VALUES} values (aliases expanded)")
         if isinstance(node, dict):
-            stack.extend(node.values())
+            fresh = parent[key] = dict.fromkeys(node)  # (the keys, in order: scalars, never shared mutably)
+            stack.extend((value, fresh, k) for k, value in node.items())
         elif isinstance(node, list):
-            stack.extend(node)
-    return data
+            fresh = parent[key] = [None] * len(node)
+            stack.extend((value, fresh, i) for i, value in enumerate(node))
+        else:  # a scalar (or a !!set of them)
+            parent[key] = node
+    return holder[0]
 
 
 def line_of(text, field_path):

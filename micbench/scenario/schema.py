@@ -49,6 +49,7 @@ from micbench.scenario.fields import (
     check_segments,
     check_trajectory_family,
     choice,
+    cross_checked,
     current_space,
     integer,
     list_of,
@@ -60,6 +61,7 @@ from micbench.scenario.fields import (
     path_component,
     points,
     positive,
+    principal_moments,
     real,
     sized,
     text,
@@ -93,13 +95,7 @@ def _inertia(value):
     satisfy the triangle inequality (each at most the sum of the other two), as a physical body's must."""
     if current_space().name == "planar":
         return positive(value)
-    moments = vector(3, positive)(value)
-    a, b, c = moments
-    tol = 1e-12 * (a + b + c)
-    if a > b + c + tol or b > a + c + tol or c > a + b + tol:
-        raise _Invalid(f"principal moments must satisfy the triangle inequality (each at most the sum of the other two) "
-                       f"to be a physical body, got {list(moments)}")
-    return moments
+    return principal_moments(value)
 
 
 # --------------------------------------------------------------------------
@@ -134,6 +130,7 @@ class DHLinkSpec:
     theta0: float = _f(real, default=0.0, doc="joint angle offset theta_i at q_i = 0", unit="rad")
 
 
+@cross_checked
 @dataclass(frozen=True)
 class ArmSpec:
     """An arm: a chain of revolute joints mounted on the base (a planar chain, DH parameters or a URDF file)."""
@@ -188,6 +185,7 @@ class BaseSpec:
                                     doc="free_flying: the pose the controllers hold (default: the initial pose)", unit="m, rad")
 
 
+@cross_checked
 @dataclass(frozen=True)
 class ObjectInitialSpec:
     """Where the object starts: attached at a grasp, or at an explicit pose."""
@@ -238,6 +236,7 @@ class BushingSpec:
                         unit="N s/m, N m s/rad")
 
 
+@cross_checked
 @dataclass(frozen=True)
 class FlexibleSpec:
     """A flexible object: rigid segments joined by bushings; the controllers keep the rigid model."""
@@ -273,6 +272,7 @@ def _composite(flex):
     return m, c, tensor
 
 
+@cross_checked
 @dataclass(frozen=True)
 class ObjectSpec:
     """The held object: a rigid body with grasp points in its own frame (origin at its CM), or flexible."""
@@ -321,6 +321,7 @@ def _rest_offset(value):
     return value if value == "initial" else sized("point")(value)
 
 
+@cross_checked
 @dataclass(frozen=True)
 class GraspSpec:
     """How an arm's end-effector holds a grasp point."""
@@ -355,6 +356,7 @@ class GraspSpec:
                     raise _invalid(name, f"applies to rcc grasps only, not {self.type}")
 
 
+@cross_checked
 @dataclass(frozen=True)
 class WallSpec:
     """A unilateral penalty wall: a line (planar) or a plane (spatial) through a point, its normal into free space."""
@@ -375,6 +377,7 @@ class WallSpec:
             raise _invalid("contact_points", "must list at least one object point")
 
 
+@cross_checked
 @dataclass(frozen=True)
 class TrajectorySpec:
     """Desired object motion, each coordinate of the pose.
@@ -409,6 +412,7 @@ class ImpedanceSpec:
                               "angular-velocity errors, singularity-free; in the plane the two are one angle")
 
 
+@cross_checked
 @dataclass(frozen=True)
 class EstimatorSpec:
     """The contact-force estimator (Eq. 13-14)."""
@@ -462,6 +466,7 @@ class ModelErrorSpec:
         return (self.object_mass, self.object_inertia, self.link_mass, self.link_inertia) == (1.0, 1.0, 1.0, 1.0)
 
 
+@cross_checked
 @dataclass(frozen=True)
 class SimulationSpec:
     """Sampling, integration and stop conditions."""
@@ -505,6 +510,7 @@ class SimulationSpec:
         return int(round(self.duration * self.control_rate))
 
 
+@cross_checked
 @dataclass(frozen=True)
 class Scenario:
     """One experiment, every number explicit, in the plane or in 3-D (``space``).
