@@ -1,6 +1,7 @@
 """micbench check: the regression gate against a baseline, and micbench report's tables."""
 
 import copy
+import dataclasses
 import json
 
 import pytest
@@ -51,6 +52,25 @@ def test_status_and_missing_metrics_are_regressions(result):
     assert verdicts == ["regression: changed", "regression: metric missing"]
 
 
+def test_a_baseline_run_no_longer_produced_is_a_regression(result):
+    """A scenario or a controller of the baseline that the fresh comparison lacks fails the check (it used to pass)."""
+    base = baseline_from(result)
+    base["runs"]["gone_scenario/mic"] = {"status": "ok", "rms_error_position": 0.1}  # a scenario file since removed
+    base["runs"]["impact/gone_controller"] = {"status": "diverged"}                  # a controller no longer run
+    gate = check_against(base, result)
+    assert [(r[0], r[1], r[2], r[-1]) for r in gate.rows] == [("gone_scenario/mic", "(run)", "ok", "regression: run missing"),
+                                                              ("impact/gone_controller", "(run)", "diverged", "regression: run missing")]
+    assert len(gate.regressions) == 2 and "2 regression(s)" in gate.summary_line()
+    # every run of the fresh comparison missing: each baseline run is a regression, none passes for want of a comparison
+    empty = dataclasses.replace(result, runs=())
+    assert {r[0] for r in check_against(baseline_from(result), empty).regressions} == set(baseline_from(result)["runs"])
+    # --quick expects the baseline's quick scenarios only: a removed quick scenario still counts, the others do not
+    base["quick"] = ["impact", "gone_scenario"]
+    assert [r[0] for r in check_against(base, result, quick=True).regressions] == ["gone_scenario/mic", "impact/gone_controller"]
+    base["quick"] = ["impact"]
+    assert [r[0] for r in check_against(base, result, quick=True).regressions] == ["impact/gone_controller"]
+
+
 def test_baseline_file_round_trip_and_errors(result, tmp_path):
     path = tmp_path / "baseline.json"
     write_baseline(baseline_from(result), path)
@@ -83,6 +103,16 @@ def test_check_command_gates_and_updates(tmp_path, capsys):
         main(["check", str(path), "--quick", "-j", "2"])
     assert exc.value.code == 1
     assert "final_error_x" in capsys.readouterr().out
+    # a quick check expects the quick scenarios' runs only; a run the check no longer produces fails it
+    data["runs"]["impact/mic"]["final_error_x"] -= 0.01
+    data["runs"]["impact/retired_law"] = {"status": "ok"}
+    data["runs"]["sensor_noise/mic"] = {"status": "ok"}  # not a quick scenario: not expected by --quick
+    path.write_text(json.dumps(data))
+    with pytest.raises(SystemExit) as exc:
+        main(["check", str(path), "--quick", "-j", "2"])
+    out = capsys.readouterr().out
+    assert exc.value.code == 1 and "| impact/retired_law | (run) | ok | - | - | - | regression: run missing |" in out
+    assert "sensor_noise/mic" not in out and "1 regression(s)" in out
 
 
 def test_report_tables_are_deterministic(result, tmp_path):

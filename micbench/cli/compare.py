@@ -69,7 +69,7 @@ def compare(
                                                   "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
 
     # claimed (locked, checked writable) before any run; the previous comparison's saved runs give way to this one's
-    with file_group(out, stem, last=f"{stem}.json") as group:
+    with file_group(out, stem, last=f"{stem}.json", kind="comparison") as group:
         shutil.rmtree(runs_dir, ignore_errors=True)
         bar = None
         if not quiet and sys.stderr.isatty():  # (the bar counts every seed's run)
@@ -180,7 +180,7 @@ def report(
         with_impact = scenarios == Path("scenarios")
         if figures:
             stem = comparison_stem(["ic", "oic", "mic"])
-            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json"))
+            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json", kind="comparison"))
             stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
         result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs, seeds=1)
         impact = None
@@ -211,8 +211,9 @@ def check(
     Runs ic, oic and mic on the baseline's scenarios, prints what moved (old,
     new, change, limit) with each metric's tolerance from the baseline file,
     and exits 1 on a regression: a status or verdict that changed, a metric
-    that disappeared, or one that moved beyond its limit in the worse
-    direction (or either way, if it has no better direction). --update
+    that disappeared, one that moved beyond its limit in the worse
+    direction (or either way, if it has no better direction), or a run of
+    the baseline that is no longer produced. --update
     writes the baseline instead.
     """
     with held():  # (an interrupt during these imports is delivered once they are done)
@@ -234,7 +235,7 @@ def check(
         write_baseline(baseline_from(result, previous=previous, overrides=overrides), baseline)
         typer.echo(f"wrote {baseline}: {len(result.runs)} runs")
         return
-    gate = check_against(previous, result)
+    gate = check_against(previous, result, quick=quick)
     text = gate.to_markdown()
     typer.echo(text, nl=False)
     if out is not None:

@@ -14,7 +14,8 @@ A metric moved when |new - old| > abs + rel |old|. A move counts as a
 regression unless the metric has a better direction (``compare.BETTER``) and
 moved that way, which is reported as an improvement to take into the baseline
 with ``--update``. A changed status or verdict, or a metric that disappeared,
-is a regression. Per-metric tolerances are matched by exact name, else by the
+is a regression, and so is a run of the baseline that the fresh comparison no
+longer produces. Per-metric tolerances are matched by exact name, else by the
 longest ``prefix*`` key.
 """
 
@@ -153,9 +154,30 @@ def _cell(v):
     return "-" if v is None else str(v)
 
 
-def check_against(baseline, result):
-    """Compare ``result`` (a ComparisonResult) with ``baseline`` (a dict). Returns a :class:`GateResult`."""
+def check_against(baseline, result, *, quick=False):
+    """Compare ``result`` (a ComparisonResult) with ``baseline`` (a dict). Returns a :class:`GateResult`.
+
+    Parameters
+    ----------
+    baseline : dict
+    result : ComparisonResult
+    quick : bool
+        The check ran the baseline's quick scenario set only (``--quick``):
+        the baseline's other runs are not expected.
+
+    Every run the baseline holds and the check expects but ``result`` does
+    not (a scenario file removed, a controller no longer run) is a
+    regression, ``"regression: run missing"``: a check that produces less
+    must not pass for want of anything to compare.
+    """
     gate = GateResult()
+    produced = {f"{r.scenario}/{r.controller}" for r in result.runs}
+    quick_set = set(baseline.get("quick", QUICK_SCENARIOS))
+    for key, old_run in baseline["runs"].items():
+        scenario = key.partition("/")[0]  # (scenario names are one path component: no '/')
+        if key not in produced and not (quick and scenario not in quick_set):
+            status = old_run.get("status") if isinstance(old_run, dict) else None
+            gate.rows.append((key, "(run)", status, None, None, None, "regression: run missing"))
     for r in result.runs:
         key = f"{r.scenario}/{r.controller}"
         old_run = baseline["runs"].get(key)
