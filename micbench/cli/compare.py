@@ -69,7 +69,7 @@ def compare(
                                                   "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
 
     # claimed (locked, checked writable) before any run; the previous comparison's saved runs give way to this one's
-    with file_group(out, stem, last=f"{stem}.json", kind="comparison") as group:
+    with file_group(out, stem, last=f"{stem}.json") as group:
         shutil.rmtree(runs_dir, ignore_errors=True)
         bar = None
         if not quiet and sys.stderr.isatty():  # (the bar counts every seed's run)
@@ -180,7 +180,7 @@ def report(
         with_impact = scenarios == Path("scenarios")
         if figures:
             stem = comparison_stem(["ic", "oic", "mic"])
-            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json", kind="comparison"))
+            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json"))
             stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
         result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs, seeds=1)
         impact = None
