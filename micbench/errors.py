@@ -1,7 +1,7 @@
 """Exceptions raised by micbench, each with a message that says what to do next."""
 
 __all__ = ["MicbenchError", "ScenarioError", "RegistrationError", "ControllerError", "NumericalError", "EngineError",
-           "OutputError", "PluginError", "shown", "one_line", "MAX_MESSAGE"]
+           "OutputError", "PluginError", "MemoryBudgetError", "shown", "one_line", "MAX_MESSAGE"]
 
 #: the longest error message micbench prints (characters): a message that quotes a value stays one readable line
 MAX_MESSAGE = 400
@@ -84,4 +84,12 @@ class PluginError(MicbenchError, RuntimeError):
 
     The run could not be done (exit code 4); a name that does not resolve is a
     :class:`RegistrationError` (bad input) instead.
+    """
+
+
+class MemoryBudgetError(ScenarioError):
+    """A run whose time series would not fit in the memory budget (``max_memory``, ``--max-memory``).
+
+    Raised before the run starts, with the estimate and the bound; the
+    message says which fields make the run long and how to raise the budget.
     """

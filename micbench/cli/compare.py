@@ -29,6 +29,13 @@ def compare(
                                              "and a win only where the intervals separate. Default: each scenario's `seeds` "
                                              "(1); a noiseless scenario runs once."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the written files."),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit", min=0.001, metavar="SECONDS",
+                                               help="A run still going after this many seconds of wall time is ended and is a "
+                                                    "failed row (default: 120 s + 20 s per simulated second)."),
+    no_time_limit: bool = typer.Option(False, "--no-time-limit", help="No wall-time limit on a run."),
+    max_memory: float = typer.Option(4.0, "--max-memory", min=0.001, metavar="GIB",
+                                     help="Refuse (exit 2), before any run, a scenario whose run would need more memory "
+                                          "than this (GiB) for its time series."),
 ):
     """Compare controllers side by side over a set of scenarios.
 
@@ -69,32 +76,39 @@ def compare(
                                                   "message": rec.message, "metrics": rec.metrics}), indent=1) + "\n")
 
     # claimed (locked, checked writable) before any run; the previous comparison's saved runs give way to this one's
-    with file_group(out, stem, last=f"{stem}.json") as group:
+    with file_group(out, stem, last=f"{stem}.json", kind="comparison") as group:
         shutil.rmtree(runs_dir, ignore_errors=True)
-        bar = None
-        if not quiet and sys.stderr.isatty():  # (the bar counts every seed's run)
-            from rich.console import Console as _Console
-            from rich.markup import escape as _escape
-            from rich.progress import Progress
-
-            bar = Progress(console=_Console(stderr=True), transient=True)
-            task = bar.add_task("compare", total=len(paths) * len(controllers))
-            bar.start()
+        bar = []
 
         def progress(rec, done, total):
             save(rec)
-            if bar is not None:
-                bar.update(task, completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
+            if quiet or not sys.stderr.isatty():
+                return
+            from rich.markup import escape as _escape
+
+            if not bar:  # (the bar counts every seed's run; started once the inputs are checked in a child, unforked)
+                from rich.console import Console as _Console
+                from rich.progress import Progress
+
+                bar.append(Progress(console=_Console(stderr=True), transient=True))
+                bar.append(bar[0].add_task("compare", total=total))
+                bar[0].start()
+            bar[0].update(bar[1], completed=done, total=total, description=_escape(f"{rec.scenario} / {rec.controller}"))
 
         try:
-            result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress, seeds=seeds)
+            result = run_compare(controllers, paths, overrides=set_, jobs=jobs, progress=progress, seeds=seeds, isolate=True,
+                                 time_limit=None if no_time_limit else (time_limit or "default"),
+                                 max_memory=int(max_memory * 2**30))
         finally:
-            if bar is not None:
-                bar.stop()
+            if bar:
+                bar[0].stop()
         written = [out / n for n in result.write_files(group, plot=not no_plot)]
+    notes = [f"note: {r.scenario} / {r.controller}: {r.left_running}" for r in result.runs if r.left_running]
     if quiet:
         for p in written:
             typer.echo(str(p))
+        for note in notes:
+            typer.echo(f"micbench: {note}", err=True)
         return
     from rich.console import Console
     from rich.markup import escape
@@ -103,6 +117,8 @@ def compare(
     items = (result.rich_tables(width=console.width) if full else []) + result.rich_overview(width=console.width)
     for item in items:
         console.print(item)
+    for note in notes:
+        console.print(escape(note))
     n_fig = len(written) - 3
     console.print(escape(f"wrote {written[-3].with_suffix('')}.{{csv,md,json}}" + (f" and {n_fig} figure(s)" if n_fig else "")
                   + f"  ({sum(max(1, len(r.seed_runs)) for r in result.runs)} run(s) in {result.wall_time:.1f} s, {result.jobs} job(s))"))
@@ -126,7 +142,7 @@ def summary(
 
     out = output_file(out)
     with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
-        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs, seeds=1)
+        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs, seeds=1, isolate=True)
         written = [out.parent / p.name for p in write_summary(result, tables / out.name)]
     for p in written:
         typer.echo(str(p))
@@ -180,9 +196,9 @@ def report(
         with_impact = scenarios == Path("scenarios")
         if figures:
             stem = comparison_stem(["ic", "oic", "mic"])
-            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json"))
+            group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json", kind="comparison"))
             stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
-        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs, seeds=1)
+        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs, seeds=1, isolate=True)
         impact = None
         if with_impact:
             impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
@@ -230,7 +246,8 @@ def check(
     if set_ and not update:
         raise UsageError("--set: a check reruns the baseline's own overrides; give --set with --update")
     overrides = list(set_) if update else list((previous or {}).get("overrides", []))
-    result = run_compare(controllers, files, overrides=overrides, jobs=jobs, seeds=1)  # (the gate: each scenario's own seed)
+    # (the gate: each scenario's own seed)
+    result = run_compare(controllers, files, overrides=overrides, jobs=jobs, seeds=1, isolate=True)
     if update:
         write_baseline(baseline_from(result, previous=previous, overrides=overrides), baseline)
         typer.echo(f"wrote {baseline}: {len(result.runs)} runs")

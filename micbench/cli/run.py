@@ -19,12 +19,18 @@ def run(
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
                                    help="Override a scenario field (repeatable), e.g. --set object.mass=6; values are YAML."),
     out: Optional[str] = typer.Option(None, "--out", "-o", help="Output folder (default: results/SCENARIO/CONTROLLER/): new, "
-                                      "empty or holding a previous run, which the new one replaces whole."),
+                                      "empty or holding exactly one earlier run, which the new one replaces whole; a folder "
+                                      "holding anything else is refused and left as it is."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip figure.png (faster)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
-    engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it can run the scenario "
-                               "(planar scenarios, built-in controllers), else the Python loop; "
-                               "compiled or python to insist on one. manifest.json records which ran."),
+    engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it can run the scenario, else "
+                               "the Python loop; compiled or python to insist on one. manifest.json records which ran."),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit", min=0.001, metavar="SECONDS",
+                                               help="End the run as failed (exit 4) if it has not finished after this many "
+                                                    "seconds of wall time (default: no limit; Ctrl-C always ends it)."),
+    max_memory: float = typer.Option(4.0, "--max-memory", min=0.001, metavar="GIB",
+                                     help="Refuse (exit 2), before it starts, a run whose time series would need more "
+                                          "memory than this (GiB), or than the machine has available."),
 ):
     """Run one scenario with one controller.
 
@@ -33,39 +39,67 @@ def run(
     A run that diverges is a result: its files are written up to that time,
     the status and time are in them, and the exit code is 3 (4 if the run
     could not be done at all, e.g. a controller that cannot act on this
-    plant); bad input exits with code 2.
+    plant); bad input exits with code 2. The controller runs in a process
+    of its own: a plug-in that ends its process, hangs past --time-limit or
+    leaves threads or processes behind cannot fake a result (exit 4; what
+    it left running is ended, and the run says so).
     """
     with held():  # (an interrupt during these imports is delivered once they are done)
         from micbench.analysis.metrics import compute_metrics
         from micbench.output.files import default_out_dir, format_value, write_run_files
-        from micbench.output.folders import output_path, run_folder
+        from micbench.output.folders import output_path, run_folder, run_problems
         from micbench.scenario.loading import load_scenario
         from micbench.sim.loop import simulate
+        from micbench.studies.isolation import RunAborted, describe_leftovers, leftovers, run_isolated
 
     scn = load_scenario(scenario, set_)
     out_dir = output_path(out) if out is not None else default_out_dir(scn.name, controller)
-    # the folder is claimed (locked, checked writable) before the simulation, and the run swapped in whole after it
+    # the folder is claimed (locked, checked) before the simulation, and the run swapped in whole after it, once its
+    # files are verified against the manifest the child wrote
     with run_folder(out_dir) as stage:
-        progress = None
-        if not quiet and sys.stderr.isatty():
-            from rich.progress import Progress
+        bar = [None]
 
-            bar = Progress(transient=True)
-            task = bar.add_task(f"{scn.name} / {controller}", total=scn.simulation.samples + 1)
-            bar.start()
-            progress = lambda k, n: bar.update(task, completed=k)  # noqa: E731
+        def progress(k, n):
+            if quiet or not sys.stderr.isatty():
+                return
+            if bar[0] is None:  # (started in this process once the child runs: no thread of it is forked)
+                from rich.console import Console as _Console
+                from rich.progress import Progress
+
+                bar[0] = Progress(console=_Console(stderr=True), transient=True)
+                bar.append(bar[0].add_task(f"{scn.name} / {controller}", total=n))
+                bar[0].start()
+            bar[0].update(bar[1], completed=k)
+
+        def work(report):  # (in the child process)
+            result = simulate(scn, controller, progress=report, source=str(scenario), engine=engine,
+                              max_memory=int(max_memory * 2**30))
+            left = describe_leftovers(leftovers())
+            if left:
+                result.extras["left_running"] = f"the controller left {left} running when the run ended; micbench ended them"
+            metrics = compute_metrics(result)
+            write_run_files(result, stage, metrics=metrics, plot=not no_plot, scenario_path=scenario)
+            return {"status": result.status, "message": result.message, "controller": result.controller, "metrics": metrics,
+                    "real_time_factor": result.real_time_factor, "warnings": list(result.extras.get("warnings", [])),
+                    "left_running": result.extras.get("left_running", "")}
+
         try:
-            result = simulate(scn, controller, progress=progress, source=str(scenario), engine=engine)
+            summary, _ = run_isolated(work, time_limit=time_limit, progress=progress, adopt_orphans=True,
+                                      what=f"the run of {scn.name} with {controller}")
         finally:
-            if progress is not None:
-                bar.stop()
-        metrics = compute_metrics(result)
-        write_run_files(result, stage, metrics=metrics, plot=not no_plot, scenario_path=scenario)
-    code = {"ok": EXIT_OK, "diverged": EXIT_DIVERGED}.get(result.status, EXIT_FAILED)
+            if bar[0] is not None:
+                bar[0].stop()
+        problems = run_problems(stage)
+        if problems or not (stage / "manifest.json").exists():
+            raise RunAborted(f"the run's files are not those its manifest lists ({'; '.join(problems) or 'no manifest.json'}): "
+                             "something wrote into the run's folder behind micbench; nothing is kept")
+    code = {"ok": EXIT_OK, "diverged": EXIT_DIVERGED}.get(summary["status"], EXIT_FAILED)
     if quiet:
         typer.echo(str(out_dir))
+        if summary["left_running"]:
+            typer.echo(f"micbench: note: {summary['left_running']}", err=True)
         if code:
-            typer.echo(f"micbench: {result.message}", err=True)
+            typer.echo(f"micbench: {summary['message']}", err=True)
             raise typer.Exit(code)
         return
     from rich.console import Console
@@ -78,7 +112,8 @@ def run(
     for m in METRICS:
         for part in m.name.split(" / "):
             units[part.split("<")[0].rstrip("_")] = m.unit
-    table = Table(title=f"{scn.name} -- {result.controller}", show_lines=False)
+    metrics = summary["metrics"]
+    table = Table(title=f"{scn.name} -- {summary['controller']}", show_lines=False)
     table.add_column("metric")
     table.add_column("value", justify="right")
     for k, v in metrics.items():
@@ -91,10 +126,12 @@ def run(
         table.add_row(k, format_value(v))
     console = Console()
     console.print(table)
-    if result.status != "ok":
-        console.print(f"[bold red]{escape(result.message)}[/]")
-    elif result.extras.get("warnings"):
-        console.print(escape(f"note: numpy warned during the run: {'; '.join(result.extras['warnings'][:3])}"))
-    console.print(f"wrote {out_dir}/  ({result.real_time_factor:.1f}x real time)")
+    if summary["status"] != "ok":
+        console.print(f"[bold red]{escape(summary['message'])}[/]")
+    elif summary["warnings"]:
+        console.print(escape(f"note: numpy warned during the run: {'; '.join(summary['warnings'][:3])}"))
+    if summary["left_running"]:
+        console.print(escape(f"note: {summary['left_running']}"))
+    console.print(f"wrote {out_dir}/  ({summary['real_time_factor']:.1f}x real time)")
     if code:
         raise typer.Exit(code)

@@ -7,8 +7,11 @@ name is first looked up (entry-point group ``micbench.controllers``).
 import traceback
 
 from micbench.controllers.registry import (
+    BUILTIN_CONTROLLERS,
     ENTRY_POINT_GROUP,
     PLUGIN_PATTERN,
+    builtin_base,
+    controller_label,
     controller_names,
     describe_controllers,
     did_you_mean,
@@ -19,8 +22,8 @@ from micbench.controllers.registry import (
 from micbench.errors import ControllerError, MicbenchError, PluginError, ScenarioError, one_line, shown
 from micbench.interrupts import plugin_raised
 
-__all__ = ["ENTRY_POINT_GROUP", "controller_names", "describe_controllers", "get_controller", "register", "unregister", "make_controller",
-           "controller_form", "check_controller_sections"]
+__all__ = ["BUILTIN_CONTROLLERS", "ENTRY_POINT_GROUP", "builtin_base", "controller_label", "controller_names", "describe_controllers",
+           "get_controller", "register", "unregister", "make_controller", "controller_form", "check_controller_sections"]
 
 
 def make_controller(name, scenario, **kwargs):

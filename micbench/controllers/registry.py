@@ -21,7 +21,7 @@ from micbench.errors import PluginError, RegistrationError, one_line, shown
 from micbench.interrupts import plugin_raised
 
 __all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP",
-           "NAME_PATTERN", "PLUGIN_PATTERN", "did_you_mean"]
+           "NAME_PATTERN", "PLUGIN_PATTERN", "BUILTIN_CONTROLLERS", "did_you_mean", "controller_label", "builtin_base"]
 
 #: a registered name: it names result folders (results/<scenario>/<name>/), so one safe path component
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,99}$")
@@ -29,14 +29,22 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9._-]{0,99}$")
 PLUGIN_PATTERN = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
 
 ENTRY_POINT_GROUP = "micbench.controllers"
+#: the names micbench's own controllers hold, reserved: no other class may register under them (a plug-in that
+#: did would make the "mic" column its own law, or MIC's, depending on which process imported it first)
+BUILTIN_CONTROLLERS = {
+    "ic": "micbench.controllers.ic:ImpedanceController",
+    "oic": "micbench.controllers.oic:ObjectImpedanceController",
+    "mic": "micbench.controllers.mic:MultipleImpedanceController",
+}
 _REGISTRY: dict[str, type] = {}
 _ENTRY_POINTS: dict[str, metadata.EntryPoint] | None = None
 
 
 def _entry_points():
     global _ENTRY_POINTS
-    if _ENTRY_POINTS is None:
-        _ENTRY_POINTS = {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    if _ENTRY_POINTS is None:  # (another package's entry point under a built-in's name is not taken)
+        _ENTRY_POINTS = {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)
+                         if ep.name not in BUILTIN_CONTROLLERS or ep.value == BUILTIN_CONTROLLERS[ep.name]}
     return _ENTRY_POINTS
 
 
@@ -55,6 +63,10 @@ def register(name):
 
     def deco(cls):
         _check_controller_class(cls, name)
+        reserved = BUILTIN_CONTROLLERS.get(name)
+        if reserved is not None and f"{cls.__module__}:{cls.__qualname__}" != reserved:
+            raise RegistrationError(f"controller name {name!r} is reserved for micbench's built-in {reserved}; register "
+                                    f"{cls.__module__}:{cls.__qualname__} under a name of its own")
         existing = _REGISTRY.get(name)
         if existing is not None and existing is not cls and (existing.__module__, existing.__qualname__) != (cls.__module__, cls.__qualname__):
             raise RegistrationError(
@@ -101,6 +113,9 @@ def get_controller(name):
         obj = _import_attribute(module, attr, name)
         _check_controller_class(obj, name)
         return obj
+    if name not in _REGISTRY and name in BUILTIN_CONTROLLERS:  # (micbench's own, whatever another package declares)
+        module, _, attr = BUILTIN_CONTROLLERS[name].partition(":")
+        _REGISTRY.setdefault(name, getattr(importlib.import_module(module), attr))
     if name not in _REGISTRY:
         ep = _entry_points().get(name)
         if ep is None:
@@ -116,6 +131,36 @@ def get_controller(name):
         _check_controller_class(cls, name)
         _REGISTRY.setdefault(name, cls)
     return _REGISTRY[name]
+
+
+def controller_label(controller):
+    """The name that labels a controller (a class or an instance) in results, manifests and messages.
+
+    Its registered name where the class itself holds it (``"mic"``), else
+    ``"module:Class"``: a subclass of a built-in inherits the built-in's
+    ``name`` attribute, but it is not the built-in and is never labelled as one.
+    """
+    cls = controller if isinstance(controller, type) else type(controller)
+    own = vars(cls).get("name")
+    if isinstance(own, str) and own and _REGISTRY.get(own) is cls:
+        return own
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def builtin_base(controller):
+    """``"module:Class"`` of the built-in controller (ic, oic, mic) that ``controller``'s class derives from, or ``""``.
+
+    ``""`` also for a built-in itself.
+    """
+    cls = controller if isinstance(controller, type) else type(controller)
+    builtins = set(BUILTIN_CONTROLLERS.values())
+    if f"{cls.__module__}:{cls.__qualname__}" in builtins:
+        return ""
+    for base in cls.__mro__[1:]:
+        spec = f"{base.__module__}:{base.__qualname__}"
+        if spec in builtins:
+            return spec
+    return ""
 
 
 def did_you_mean(name, known):

@@ -177,11 +177,15 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
 
     manifest = {
         "micbench_version": __version__,
+        "kind": "run",
         "scenario": result.scenario.name,
         "scenario_file": str(scenario_path) if scenario_path else None,
         "scenario_sha256": result.scenario.content_hash(),
         "seed": result.scenario.seed,
         "controller": result.controller,
+        # the class that ran ("module:Class") and the built-in it derives from, if any: a subclass of mic is not mic
+        "controller_class": result.extras.get("controller_class", ""),
+        "controller_base": result.extras.get("controller_base", ""),
         "status": result.status,
         "message": result.message,
         "simulated_time": result.simulated_time,
@@ -194,6 +198,8 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
         "engine_note": result.extras.get("engine_note", ""),
         # floating-point warnings numpy raised during the run (each once): a hint where a run that stopped went wrong
         "warnings": list(result.extras.get("warnings", [])),
+        # threads or processes the controller left running when the run ended (micbench ended them), or ""
+        "left_running": result.extras.get("left_running", ""),
         "python": platform.python_version(),
         "numpy": numpy.__version__,
         "pinocchio": pinocchio.__version__,

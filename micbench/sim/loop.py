@@ -24,24 +24,89 @@ Its status is "failed" when the controller cannot act on the plant at all
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
 
 import numpy as np
 
-from micbench.controllers.base import Measurement
+from micbench.controllers import builtin_base, controller_label
+from micbench.controllers.base import Controller, Measurement
 from micbench.engine import compiled as compiled_engine
-from micbench.errors import ControllerError, EngineError, NumericalError, one_line
+from micbench.errors import ControllerError, EngineError, MemoryBudgetError, NumericalError, one_line, shown
 from micbench.plant.plant import Plant
+from micbench.scenario.schema import Scenario
 from micbench.sim.records import make_record
 from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
-from micbench.sim.steps import control_law, controller_for_run, divergence, guarded, guarded_sample, integrate_sample, sense
+from micbench.sim.steps import UnbuiltController, control_law, controller_for_run, divergence, guarded, guarded_sample, integrate_sample, sense
 
-__all__ = ["simulate"]
+__all__ = ["simulate", "memory_estimate", "memory_bound", "check_memory", "DEFAULT_MAX_MEMORY", "PEAK_BYTES_PER_VALUE"]
+
+#: the memory budget of one run's time series unless the caller gives one (bytes; ``--max-memory``)
+DEFAULT_MAX_MEMORY = 4 * 2**30
+#: bytes a run holds at its peak per value of its time series: the record (float64), the compiled engine's arrays,
+#: the columns the record hands on, the metrics' temporaries and the CSV's text; measured on the longest runs
+#: (tests/test_robustness_limits.py holds the estimate above the peak a run reaches)
+PEAK_BYTES_PER_VALUE = 64
 
 
-def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None, engine="auto"):
+def memory_estimate(scenario, *, plant=None):
+    """The peak memory a run of ``scenario`` needs for its time series, in bytes (an upper estimate).
+
+    Samples times the values each sample records (every column, and in 3-D
+    each body's impedance terms) times :data:`PEAK_BYTES_PER_VALUE`.
+    """
+    plant = plant if plant is not None else Plant(scenario)
+    per_sample = make_record(scenario, plant, 0).values_per_sample
+    return (scenario.simulation.samples + 1) * per_sample * PEAK_BYTES_PER_VALUE
+
+
+def memory_bound(max_memory=DEFAULT_MAX_MEMORY):
+    """``(bytes, why)``: the most a run may take, the smallest of ``max_memory``, the memory the machine has available
+    now (``MemAvailable``) and the address space left under ``ulimit -v`` (``RLIMIT_AS``); ``why`` names which."""
+    bounds = [(float("inf") if max_memory is None else float(max_memory), "the memory budget (--max-memory)")]
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            info = dict(line.split(":", 1) for line in fh if ":" in line)
+        bounds.append((int(info["MemAvailable"].split()[0]) * 1024, "the memory this machine has available now"))
+    except (OSError, KeyError, ValueError):
+        pass
+    try:
+        import resource  # noqa: PLC0415 (POSIX only)
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            with open("/proc/self/status", encoding="ascii") as fh:
+                size = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmSize:"))
+            bounds.append((max(soft - size, 0), "the address space ulimit -v leaves this process"))
+    except (ImportError, OSError, StopIteration, ValueError):
+        pass
+    return min(bounds)
+
+
+def check_memory(scenario, max_memory=DEFAULT_MAX_MEMORY, *, plant=None, source=None):
+    """Refuse a run of ``scenario`` whose :func:`memory_estimate` exceeds :func:`memory_bound` (``max_memory`` bytes).
+
+    Raises
+    ------
+    MemoryBudgetError
+        With the estimate, the bound and what to change.
+    """
+    plant = plant if plant is not None else Plant(scenario, source=source)
+    need = memory_estimate(scenario, plant=plant)
+    bound, why = memory_bound(max_memory)
+    if need > bound:
+        sim = scenario.simulation
+        raise MemoryBudgetError(
+            f"a run of {sim.samples + 1} samples ({sim.duration:g} s at {sim.control_rate:g} Hz) needs about "
+            f"{need / 2**30:.2f} GiB for its time series, more than {why}, {bound / 2**30:.2f} GiB; shorten "
+            "simulation.duration, lower simulation.control_rate, or raise --max-memory (max_memory=)",
+            source=source or scenario.name, field="simulation.duration")
+
+
+def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None, engine="auto",
+             max_memory=DEFAULT_MAX_MEMORY):
     """Run one scenario with one controller.
 
     Parameters
@@ -62,6 +127,11 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         everything; ``"auto"`` the compiled one where it can. The result's
         ``extras["engine"]`` says which loop ran, ``extras["control_law"]``
         whether the law ran in C++ ("compiled") or in Python.
+    max_memory : int or None
+        The memory budget of the run's time series, bytes (default
+        :data:`DEFAULT_MAX_MEMORY`, 4 GiB; None: only the machine's
+        limits). A run whose :func:`memory_estimate` exceeds
+        :func:`memory_bound` is refused before it starts.
 
     Returns
     -------
@@ -69,6 +139,10 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
 
     Raises
     ------
+    MemoryBudgetError
+        The run's time series would not fit (the estimate and the bound in the message).
+    TypeError
+        ``scenario`` is not a :class:`~micbench.scenario.schema.Scenario`, or ``controller`` not a name.
     EngineError
         An unknown ``engine``, or ``engine="compiled"`` where the compiled
         engine cannot run the scenario or is not built (the message says why).
@@ -82,7 +156,8 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
-        result = _simulate(scenario, controller, controller_obj=controller_obj, progress=progress, source=source, engine=engine)
+        result = _simulate(scenario, controller, controller_obj=controller_obj, progress=progress, source=source, engine=engine,
+                           max_memory=max_memory)
     seen = []
     for w in caught:
         text = f"{w.category.__name__}: {w.message}"
@@ -97,14 +172,27 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     return result
 
 
-def _simulate(scenario, controller, *, controller_obj, progress, source, engine):
+def _simulate(scenario, controller, *, controller_obj, progress, source, engine, max_memory):
+    if not isinstance(scenario, Scenario):
+        hint = " (load a file with micbench.load_scenario(path))" if isinstance(scenario, (str, os.PathLike)) else ""
+        raise TypeError(f"simulate: scenario must be a micbench Scenario, got {type(scenario).__name__} {shown(scenario)}{hint}")
+    if controller_obj is None and not isinstance(controller, str):
+        raise TypeError(f"simulate: controller must be a registered name ('mic') or a 'module:Class' string, got "
+                        f"{type(controller).__name__} {shown(controller)} (or pass a built controller as controller_obj=)")
+    if controller_obj is not None and not isinstance(controller_obj, Controller):
+        raise TypeError(f"simulate: controller_obj must be a built micbench Controller, got {type(controller_obj).__name__}")
     if engine not in ("auto", "compiled", "python"):
         raise EngineError(f"engine must be one of auto, compiled, python, got {engine!r}")
     plant = Plant(scenario, source=source)
     plant.check_initial_grasps(source=source)
+    check_memory(scenario, max_memory, plant=plant, source=source)
     ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)
     sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
-    name = getattr(ctrl, "name", controller)
+    # the label of results and messages: the name asked for, or the class that runs (a subclass of a built-in is not it)
+    name = controller if controller_obj is None else controller_label(ctrl)
+    cls = type(ctrl)
+    identity = {} if isinstance(ctrl, UnbuiltController) else {"controller_class": f"{cls.__module__}:{cls.__qualname__}",
+                                                      "controller_base": builtin_base(cls)}
     sim = scenario.simulation
     N = sim.samples
     n = N + 1
@@ -130,7 +218,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
                        np.array(compiled["final_q"]), np.array(compiled["final_v"]), None if state is None else np.array(state),
                        np.array(compiled["sensor_state"]) if "sensor_state" in compiled else None, np.array(compiled["u_held"]),
                        record, engine="compiled", control_law=compiled["control_law"], engine_note=engine_note,
-                       engine_timing=timing, **({"traceback": compiled["traceback"]} if compiled.get("traceback") else {}))
+                       engine_timing=timing, **identity, **({"traceback": compiled["traceback"]} if compiled.get("traceback") else {}))
 
     q, v = plant.initial_state()
     u_held = np.zeros(plant.nu)  # before t = 0 nothing is commanded
@@ -168,7 +256,7 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine)
     return _result(scenario, plant, name, status, message, signals, wall_time, k_done, q, v,
                    None if state_in is None else np.array(state_in),
                    sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None, u_held, record,
-                   engine="python", control_law="python", engine_note=engine_note,
+                   engine="python", control_law="python", engine_note=engine_note, **identity,
                    **({"traceback": failure_trace} if failure_trace else {}))
 
 

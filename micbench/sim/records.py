@@ -104,6 +104,7 @@ class PlanarRecord:
         columns += [f"contact{w + 1}_{kk + 1}_{c}" for w, wall in enumerate(plant.walls)
                     for kk in range(len(wall.contact_points)) for c in ("x", "y")]
         self.columns = columns
+        self.values_per_sample = len(columns)  # (what a sample holds in memory: memory_estimate)
         self._n = n
         self.rows = None  # (allocated at the first sample: the compiled engine's records arrive whole, see from_engine)
         self._res = slice(len(self.logged), len(self.logged) + 1 + n_arms + int(self.base_moves))
@@ -238,6 +239,7 @@ class SpatialRecord:
         self._res = slice(self.columns.index("imp_res_object"), self.columns.index("imp_res_object") + n_bodies)
         # each body's (e, ed, edd, F) in the representation's coordinates, per sample, for impedance_residuals
         self._res_terms = np.full((n, n_bodies, 4, 6), np.nan)
+        self.values_per_sample = len(self.columns) + n_bodies * 4 * 6  # (the row and the residual terms: memory_estimate)
         imp = scenario.impedance
         self.M_d, self.K_d, self.K_p = (np.asarray(a, float) for a in (imp.M_d, imp.K_d, imp.K_p))
         self.orientation = orientation_of(scenario)

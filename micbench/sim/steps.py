@@ -15,14 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from micbench.controllers import make_controller
+from micbench.controllers import controller_label, make_controller
 from micbench.controllers.base import Measurement
 from micbench.errors import ControllerError, NumericalError, PluginError, one_line
 from micbench.interrupts import plugin_raised
 from micbench.plant.model import ObjectModel, RobotModel
 
 __all__ = ["sense", "control_sample", "control_law", "guarded", "guarded_sample", "integrate_sample", "divergence", "ControlSample", "build_controller",
-           "controller_for_run"]
+           "controller_for_run", "UnbuiltController"]
 
 
 def _rk_step(plant, q, v, u, h, k1, method):
@@ -114,24 +114,38 @@ def control_law(ctrl, t, measurement, state, nu, pose_size):
     :func:`_checked_info`. The Python loop and the compiled plant (for a law
     the compiled engine does not mirror) both call this.
     """
+    # the controller reads its own copy: what it writes into the arrays it is given never reaches the record, the
+    # sensors' delay line or the plant (the compiled engine hands it fresh arrays too, so both engines agree)
+    measurement = _private_copy(measurement)
     if state is None:
         state = ctrl.initial_state(measurement)
     u_cmd, state, info = ctrl.step(t, measurement, state)
     u_cmd = np.asarray(u_cmd, float)
     if u_cmd.shape != (nu,):
-        name = getattr(ctrl, "name", type(ctrl).__name__)
+        name = _label(ctrl)
         raise ControllerError(f"{name} returned a command of shape {u_cmd.shape} (expected ({nu},))")
     if not np.isfinite(u_cmd).all():
-        name = getattr(ctrl, "name", type(ctrl).__name__)
+        name = _label(ctrl)
         raise NumericalError(f"{name} returned a non-finite command (a singular matrix in its model?)")
     return u_cmd, state, _checked_info(ctrl, info, pose_size)
+
+
+def _label(ctrl):
+    """The controller's label in a message: its registered name, else ``module:Class`` (never a built-in's it inherits)."""
+    return ctrl.name if isinstance(ctrl, UnbuiltController) else controller_label(ctrl)
+
+
+def _private_copy(m):
+    """A :class:`Measurement` whose arrays are copies of ``m``'s (a controller may write into what it is given)."""
+    return Measurement(m.t, m.q.copy(), m.v.copy(), m.x.copy(), m.xd.copy(), tuple(f.copy() for f in m.grasp_forces),
+                       m.true_contact_force.copy())
 
 
 def _checked_info(ctrl, info, size):
     """The controller's ``info`` with a ``contact_force_estimate`` of the pose's size: a law without an estimate may
     leave it out or give NaN of any size (one written for both spaces need not size it)."""
     if not isinstance(info, dict):
-        raise ControllerError(f"{getattr(ctrl, 'name', type(ctrl).__name__)} returned info of type {type(info).__name__} (expected a dict)")
+        raise ControllerError(f"{_label(ctrl)} returned info of type {type(info).__name__} (expected a dict)")
     estimate = info.get("contact_force_estimate")
     if type(estimate) is np.ndarray and estimate.shape == (size,):  # (the built-in laws': checked at no cost)
         return info
@@ -142,7 +156,7 @@ def _checked_info(ctrl, info, size):
         if estimate.size and np.isnan(estimate).all():
             estimate = None
         else:
-            raise ControllerError(f"{getattr(ctrl, 'name', type(ctrl).__name__)} returned a contact_force_estimate of shape "
+            raise ControllerError(f"{_label(ctrl)} returned a contact_force_estimate of shape "
                                   f"{estimate.shape} (expected ({size},), or NaN where it has none)")
     return {**info, "contact_force_estimate": np.full(size, np.nan)}
 
@@ -175,10 +189,10 @@ def guarded(ctrl, t, call, *args):
 
 
 def _is_builtin(ctrl):
-    return type(ctrl).__module__.split(".")[0] == "micbench" and not isinstance(ctrl, _Unbuilt)
+    return type(ctrl).__module__.split(".")[0] == "micbench" and not isinstance(ctrl, UnbuiltController)
 
 
-class _Unbuilt:
+class UnbuiltController:
     """Stands in for a plug-in whose own code raised while it was built: its run fails at the first sample, with the reason."""
 
     uses_estimator = False
@@ -199,7 +213,7 @@ def controller_for_run(scenario, controller, *, source=None):
     try:
         return build_controller(scenario, controller, source=source)
     except PluginError as exc:
-        return _Unbuilt(controller, str(exc), getattr(exc, "traceback", ""))
+        return UnbuiltController(controller, str(exc), getattr(exc, "traceback", ""))
 
 
 def divergence(sim, k, q, v, constraint_error):

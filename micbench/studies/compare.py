@@ -41,22 +41,14 @@ overrides and controllers give byte-identical files, whatever ``jobs``.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import ctypes
 import hashlib
 import io
 import json
 import math
-import multiprocessing
 import os
-import signal
-import sys
-import threading
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -78,13 +70,13 @@ from micbench.analysis.stability import ClosedLoop, linearize, stability_report
 from micbench.controllers import controller_names, get_controller, make_controller, register
 from micbench.controllers.registry import ENTRY_POINT_GROUP
 from micbench.errors import RegistrationError, ScenarioError
-from micbench.interrupts import held
 from micbench.output.files import _json_clean, format_value, safe_component
 from micbench.output.folders import file_group
 from micbench.plant import make_plant
 from micbench.scenario.loading import load_scenario
 from micbench.scenario.schema import MAX_SEEDS
-from micbench.sim.loop import simulate
+from micbench.sim.loop import DEFAULT_MAX_MEMORY, check_memory, simulate
+from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
 
 __all__ = [
     "comparison_stem",
@@ -311,6 +303,8 @@ class RunRecord:
     wall_time: float = 0.0
     simulated_time: float = 0.0
     traceback: str = ""
+    #: threads or processes the controller left running when its run ended (they were ended), or ""
+    left_running: str = ""
     #: with several seeds (a noisy scenario): every seed's ``(seed, status, message, metrics)``, the scenario's own seed
     #: first (whose run this record is)
     seed_runs: tuple = ()
@@ -344,19 +338,19 @@ def _failed(exc, where):
 def _execute(task):
     """Run one (scenario, controller) task; never raises an ``Exception``.
 
-    ``task`` is ``(scenario_path, overrides, controller_spec, register_as)``:
+    ``task`` is ``(scenario_path, overrides, controller_spec, register_as, max_memory)``:
     a name registered only in the parent process arrives as ``module:Class``
     with the name to register it under here. Returns the fields of a
     :class:`RunRecord` after ``scenario``, ``scenario_file`` and ``controller``.
     """
-    path, overrides, spec, register_as = task
+    path, overrides, spec, register_as, max_memory = task
     try:
         if register_as:
             if register_as not in controller_names():
                 register(register_as)(get_controller(spec))
             spec = register_as
         scn = load_scenario(path, overrides)
-        res = simulate(scn, spec, source=str(path))
+        res = simulate(scn, spec, source=str(path), max_memory=max_memory)
     except Exception as exc:  # noqa: BLE001 -- one bad run must not end the comparison
         return _failed(exc, "the run")
     try:
@@ -383,61 +377,6 @@ def _stability_metrics(res, spec):
         return {"stable": f"not analysed: {str(exc).splitlines()[0][:60]}", "spectral_radius": None}
 
 
-def _init_worker(sys_path, parent_pid=None):
-    """Worker initialiser: the parent's import path; Ctrl-C is the parent's to handle; the worker dies with its parent.
-
-    A parent killed with SIGTERM or SIGKILL cannot stop its workers itself:
-    on Linux the kernel sends each SIGKILL when the parent goes
-    (``PR_SET_PDEATHSIG``); elsewhere a watchdog thread ends the worker once
-    its parent is gone. No orphan keeps computing.
-    """
-    sys.path[:] = sys_path
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (it started ignoring it: _spawning)
-    _die_with_parent(parent_pid)
-
-
-@contextlib.contextmanager
-def _spawning():
-    """Start the pool's workers (they start as tasks are submitted) ignoring SIGINT from their first instruction.
-
-    A Ctrl-C reaches the whole process group; a worker still in
-    multiprocessing's bootstrap would raise it there, as a traceback on the
-    terminal, before :func:`_init_worker` could ignore it. An ignored signal
-    stays ignored across the spawn's exec (a handler would not), so SIGINT
-    is ignored here while the workers start, and held (blocked) meanwhile,
-    so that a Ctrl-C arriving then is delivered to the parent just after
-    (Linux keeps a blocked signal pending even while it is ignored).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    with held():
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            yield
-        finally:
-            signal.signal(signal.SIGINT, previous)
-
-
-def _die_with_parent(parent_pid):
-    try:
-        PR_SET_PDEATHSIG = 1
-        if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
-            raise OSError("prctl")
-        watch = False
-    except (OSError, AttributeError):
-        watch = True
-    if parent_pid is not None and os.getppid() != parent_pid:  # the parent died before the kernel was told
-        os._exit(1)
-    if watch and parent_pid is not None:
-        def watchdog():
-            while os.getppid() == parent_pid:
-                time.sleep(0.5)
-            os._exit(1)
-
-        threading.Thread(target=watchdog, daemon=True, name="micbench-parent-watchdog").start()
-
-
 # --------------------------------------------------------------------------
 # validation, before any run
 # --------------------------------------------------------------------------
@@ -454,17 +393,17 @@ def _worker_spec(name, cls, entry_points):
     return f"{module}:{qual}", importable
 
 
-def _prepare(controllers, scenario_paths, overrides, seeds=None):
+def _prepare(controllers, scenario_paths, overrides, seeds=None, max_memory=DEFAULT_MAX_MEMORY):
     """Check every input before any run.
 
     Returns
     -------
     tuple
-        ``(controllers, labels, paths, samples, specs, importable, seed_lists)``:
+        ``(controllers, labels, paths, samples, specs, importable, seed_lists, durations)``:
         the names, unique scenario labels, paths, sample counts, each
-        controller's spec for a worker, whether a worker can import it, and
+        controller's spec for a worker, whether a worker can import it,
         each scenario's seeds (one unless it is noisy: ``seeds``, else the
-        scenario's own ``seeds``).
+        scenario's own ``seeds``) and simulated durations.
     """
     controllers = [str(c) for c in controllers]
     if not controllers:
@@ -485,10 +424,12 @@ def _prepare(controllers, scenario_paths, overrides, seeds=None):
     paths = [Path(p) for p in scenario_paths]
     if not paths:
         raise ScenarioError("no scenario files to compare on")
-    labels, samples, used, seed_lists = [], [], set(), []
+    labels, samples, used, seed_lists, durations = [], [], set(), [], []
     for path in paths:
         scn = load_scenario(path, overrides)  # ScenarioError
-        make_plant(scn, source=str(path)).check_initial_grasps(source=str(path))  # ScenarioError: grasps that do not close or reach
+        plant = make_plant(scn, source=str(path))
+        plant.check_initial_grasps(source=str(path))  # ScenarioError: grasps that do not close or reach
+        check_memory(scn, max_memory, plant=plant, source=str(path))  # MemoryBudgetError: a run that would not fit
         for c in controllers:
             try:
                 make_controller(c, scn, source=str(path))
@@ -503,15 +444,17 @@ def _prepare(controllers, scenario_paths, overrides, seeds=None):
         used.add(safe_name(label))
         labels.append(label)
         samples.append(scn.simulation.samples)
+        durations.append(scn.simulation.duration)
         n = (seeds if seeds is not None else scn.seeds) if scn.stochastic else 1
         seed_lists.append(derived_seeds(scn.seed, n))
-    return controllers, labels, paths, samples, specs, importable, seed_lists
+    return controllers, labels, paths, samples, specs, importable, seed_lists, durations
 
 
 # --------------------------------------------------------------------------
 # the comparison
 # --------------------------------------------------------------------------
-def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progress=None, scenario_dir="scenarios", seeds=None):
+def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progress=None, scenario_dir="scenarios", seeds=None,
+            isolate=False, time_limit="default", max_memory=DEFAULT_MAX_MEMORY):
     """Run every controller on every scenario and collect the metrics.
 
     Parameters
@@ -537,6 +480,21 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
         noiseless scenario runs once. With several seeds the tables give
         each metric's mean and 95 % interval, and a controller is better
         only where the intervals separate.
+    isolate : bool
+        Run every run in a worker process even with one job (the command
+        line does): a plug-in that ends its process, hangs or leaves threads
+        behind then fails its own run and nothing else. With ``jobs=1`` and
+        ``isolate=False`` the runs happen in this process, one after the
+        other (a controller defined in ``__main__`` or a notebook can run).
+    time_limit : float, None or "default"
+        The wall-time limit of each run in a worker process, in seconds:
+        a run past it is ended and becomes a failed record. ``"default"``:
+        :func:`~micbench.studies.isolation.default_time_limit` of the
+        scenario's duration (120 s + 20 s per simulated second); None: none.
+        Runs in this process have none.
+    max_memory : int or None
+        Each run's memory budget (bytes; :func:`micbench.sim.loop.check_memory`),
+        checked for every scenario before any run starts.
 
     Returns
     -------
@@ -551,17 +509,17 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
 
     Notes
     -----
-    Workers are started with the ``spawn`` method (Pinocchio and forked
-    threads do not mix) and get this process's ``sys.path``, so a
-    ``"module:Class"`` controller importable here is importable there. A
-    controller registered only in this process (``@register`` in a script)
-    is sent to the workers as ``module:Class``; one defined in ``__main__``
-    or inside a function can only run with ``jobs=1``. If a worker process
-    dies (e.g. a crash in compiled code), the runs it took down are run again,
-    each in a process of its own, and only the one that kills its process
-    becomes a ``failed`` record. As with any ``spawn`` pool, a script that
-    calls this with ``jobs > 1`` must do so under
-    ``if __name__ == "__main__":``.
+    Workers (:class:`~micbench.studies.isolation.WorkerPool`) are started
+    with the ``spawn`` method (Pinocchio and forked threads do not mix) and
+    get this process's ``sys.path``, so a ``"module:Class"`` controller
+    importable here is importable there. A controller registered only in
+    this process (``@register`` in a script) is sent to the workers as
+    ``module:Class``; one defined in ``__main__`` or inside a function can
+    only run with ``jobs=1`` and ``isolate=False``. A worker that dies (a
+    crash in compiled code, ``os._exit``) or overruns ``time_limit`` fails
+    the run it was running, and only that one; a fresh worker takes the
+    rest. As with any ``spawn`` pool, a script that calls this with
+    ``jobs > 1`` must do so under ``if __name__ == "__main__":``.
     """
     if jobs is None:
         jobs = os.cpu_count() or 1
@@ -573,18 +531,22 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
         scenario_paths = scenario_files(scenario_dir)
     if seeds is not None and not 1 <= int(seeds) <= MAX_SEEDS:
         raise ValueError(f"seeds must be from 1 to {MAX_SEEDS}, got {seeds}")
-    controllers, labels, paths, samples, specs, importable, seed_lists = _prepare(controllers, list(scenario_paths), overrides,
-                                                                                  None if seeds is None else int(seeds))
+    inputs = (controllers, list(scenario_paths), overrides, None if seeds is None else int(seeds), max_memory)
+    if isolate:  # (checking builds every controller: a plug-in's own code runs in a child, as its runs do in workers)
+        prepared, _ = run_isolated(lambda report: _prepare(*inputs), what="checking the comparison's controllers and scenarios")
+    else:
+        prepared = _prepare(*inputs)
+    controllers, labels, paths, samples, specs, importable, seed_lists, durations = prepared
 
     tasks = [(i, j, k) for i in range(len(paths)) for j in range(len(controllers)) for k in range(len(seed_lists[i]))]
     total = len(tasks)
     workers = min(jobs, total)
-    if workers > 1:
+    if workers > 1 or isolate:
         stuck = [c for c in controllers if not importable[c]]
         if stuck:
             raise RegistrationError(
                 f"controller {stuck[0]!r} ({specs[stuck[0]]}) cannot be imported by worker processes; "
-                "define it in an importable module or use jobs=1")
+                "define it in an importable module or use jobs=1 with isolate=False")
     results = {}
     start = time.perf_counter()
 
@@ -601,15 +563,16 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
     def payload(key):
         i, j, k = key
         c = controllers[j]
-        return (str(paths[i]), seeded(i, k), specs[c], c if specs[c] != c else None)
+        return (str(paths[i]), seeded(i, k), specs[c], c if specs[c] != c else None, max_memory)
 
-    if workers <= 1:
+    if workers <= 1 and not isolate:
         for key in tasks:
-            finish(key, _execute((str(paths[key[0]]), seeded(key[0], key[2]), controllers[key[1]], None)))
+            finish(key, _execute((str(paths[key[0]]), seeded(key[0], key[2]), controllers[key[1]], None, max_memory)))
     else:
         # longest runs first, so the pool finishes sooner; the results' order does not depend on it
         order = sorted(tasks, key=lambda key: -samples[key[0]])
-        _run_pool(order, payload, finish, workers)
+        limit = (lambda key: default_time_limit(durations[key[0]])) if time_limit == "default" else (lambda key: time_limit)
+        WorkerPool(_execute, workers, time_limit=limit).run(order, payload, finish)
     runs = []
     for i in range(len(paths)):
         for j in range(len(controllers)):
@@ -622,77 +585,6 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
     return ComparisonResult(controllers=tuple(controllers), scenarios=tuple(labels),
                             scenario_files=tuple(str(p) for p in paths), overrides=overrides, runs=runs,
                             jobs=workers, wall_time=time.perf_counter() - start)
-
-
-_DIED = ("the worker process died while running it (a crash in compiled code, os._exit, out of memory?); "
-         "rerun it with jobs=1 (--jobs 1) to see the error")
-
-
-def _terminate(pool):
-    """Stop a pool now: terminate its worker processes (ours only), drop queued work."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        proc.terminate()
-    pool.shutdown(wait=False, cancel_futures=True)
-
-
-def _run_pool(order, payload, finish, workers, *, target=None):
-    """Run ``order``'s tasks on ``workers`` spawned processes, calling ``finish(key, fields)`` for each.
-
-    A worker that dies breaks the whole pool (every unfinished future fails),
-    so the tasks it took down are run again, each in a process of its own:
-    only the one that kills its process becomes a "worker died" failure.
-    ``target`` is the function each task runs (default :func:`_execute`).
-    """
-    ctx = multiprocessing.get_context("spawn")
-    sys_path = [os.path.abspath(p) if p == "" or not os.path.isabs(p) else p for p in sys.path]
-
-    def new_pool(n):
-        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(sys_path, os.getpid()))
-
-    def outcome(fut, alone):
-        try:
-            return fut.result()
-        except BrokenProcessPool as exc:
-            if not alone:
-                return None  # retried alone below
-            return _failed(exc, "the run") | {"message": f"failed: {_DIED}"}
-        except Exception as exc:  # noqa: BLE001 -- e.g. a result that does not pickle
-            return _failed(exc, "the worker process")
-
-    target = _execute if target is None else target
-    broken = []
-    pool = new_pool(workers)
-    try:
-        with _spawning():
-            pending = {pool.submit(target, payload(key)): key for key in order}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                key = pending.pop(fut)
-                fields = outcome(fut, alone=False)
-                if fields is None:
-                    broken.append(key)
-                else:
-                    finish(key, fields)
-    except BaseException:
-        _terminate(pool)
-        raise
-    pool.shutdown(wait=True)
-
-    for i in range(0, len(broken), workers):
-        chunk = broken[i:i + workers]
-        pools = [new_pool(1) for _ in chunk]
-        try:
-            with _spawning():
-                futures = [p.submit(target, payload(key)) for p, key in zip(pools, chunk)]
-            for key, fut in zip(chunk, futures):
-                finish(key, outcome(fut, alone=True))
-        except BaseException:
-            for p in pools:
-                _terminate(p)
-            raise
-        for p in pools:
-            p.shutdown(wait=True)
 
 
 # --------------------------------------------------------------------------
@@ -1207,7 +1099,8 @@ class ComparisonResult:
             "runs": [{"scenario": r.scenario, "scenario_file": r.scenario_file, "controller": r.controller,
                       "status": r.status, "message": r.message, "simulated_time": r.simulated_time,
                       "wall_time": r.wall_time, "metrics": r.metrics,
-                      **({"traceback": r.traceback} if r.traceback else {})} for r in self.runs],
+                      **({"traceback": r.traceback} if r.traceback else {}),
+                      **({"left_running": r.left_running} if r.left_running else {})} for r in self.runs],
             "better": {s: {m: list(self.better(s, m)) for m in self.metric_names(s) if better_direction(m)}
                        for s in self.scenarios},
             "verdict": {s: self.verdict(s) for s in self.scenarios},
@@ -1337,7 +1230,7 @@ class ComparisonResult:
         list of Path
         """
         stem = comparison_stem(self.controllers)
-        with file_group(out_dir, stem, last=f"{stem}.json") as group:
+        with file_group(out_dir, stem, last=f"{stem}.json", kind="comparison") as group:
             names = self.write_files(group, plot=plot)
         return [Path(out_dir) / n for n in names]
 
