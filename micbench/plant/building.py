@@ -45,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from micbench.errors import ScenarioError, one_line, shown
-from micbench.scenario.fields import checked, nonnegative, positive, principal_moments, real, vector
+from micbench.scenario.fields import MAX_MODEL_BYTES, checked, nonnegative, positive, principal_moments, real, vector
 from micbench.scenario.reading import read_text_file
 
 __all__ = ["new_model", "DHLink", "dh_transform", "add_dh_arm", "add_urdf_arm", "check_urdf_values", "add_free_body", "Grasp", "grasp_rows", "grasp_violation",
@@ -163,7 +163,7 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     """
     # checked here first: UTF-8 XML whose root is <robot> (urdfdom would print its own parse errors, lines of them,
     # straight to the terminal before failing)
-    text = read_text_file(urdf_path, what="URDF file", max_bytes=10_000_000)
+    text = read_text_file(urdf_path, what="URDF file", max_bytes=MAX_MODEL_BYTES)
     try:
         root = ElementTree.fromstring(text)
     except (ElementTree.ParseError, ValueError, RecursionError) as exc:

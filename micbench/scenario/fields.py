@@ -23,7 +23,7 @@ from typing import Callable
 from micbench.errors import ScenarioError, one_line, shown
 from micbench.scenario.space import PLANAR
 
-__all__ = ["build_spec", "MAX_MAGNITUDE", "MIN_POSITIVE", "MAX_INTEGER", "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_VALUES", "MAX_LIST",
+__all__ = ["build_spec", "MAX_MAGNITUDE", "MIN_POSITIVE", "MAX_INTEGER", "MAX_FILE_BYTES", "MAX_MODEL_BYTES", "MAX_DEPTH", "MAX_VALUES", "MAX_LIST",
            "MAX_TEXT", "MAX_ARMS", "MAX_LINKS", "MAX_POINTS", "MAX_WALLS", "NAME_PATTERN", "MAX_CONTROL_RATE", "MAX_SUBSTEPS",
            "MAX_SAMPLES", "MAX_HISTORY", "real", "positive", "nonnegative", "integer", "nonnegative_integer", "text",
            "path_component", "choice", "vector", "optional", "nested", "list_of", "mapping", "check_segments",
@@ -47,6 +47,7 @@ MIN_POSITIVE = 1e-12
 MAX_INTEGER = 2**63 - 1
 #: bounds on the input's size, so that no file or override makes a run take minutes or memory before it fails
 MAX_FILE_BYTES = 1_000_000  # a scenario file (the shipped ones are about 3 kB)
+MAX_MODEL_BYTES = 10_000_000  # a model file a scenario names (a URDF; the shipped ones are about 4 kB)
 MAX_DEPTH = 32  # nesting of mappings and lists
 MAX_VALUES = 100_000  # values in the whole tree, aliases expanded
 MAX_LIST = 1000  # entries of any list not bounded more tightly below

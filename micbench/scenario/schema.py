@@ -27,14 +27,18 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from micbench.errors import ScenarioError
 from micbench.scenario.fields import (
     MAX_ARMS,
     MAX_CONTROL_RATE,
     MAX_LINKS,
+    MAX_MODEL_BYTES,
     MAX_POINTS,
     MAX_SAMPLES,
     MAX_SUBSTEPS,
@@ -600,6 +604,67 @@ class Scenario:
         return data
 
     def content_hash(self) -> str:
-        """SHA-256 of the canonical, fully resolved scenario (after overrides)."""
+        """SHA-256 of the canonical, fully resolved scenario (after overrides): its values, not the files it names.
+
+        A URDF arm enters by its path as written; the file's contents are
+        :meth:`input_files`' (a run's inputs are both: the manifest records
+        each). So the hash needs no file system, is the same wherever the
+        scenario is loaded from, and cannot fail.
+        """
         blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
+
+    def input_files(self) -> dict:
+        """Every file a run of this scenario reads besides the scenario's own: ``{path: SHA-256 of its bytes}``.
+
+        Today these are the URDF files of the URDF arms, each once, in arm
+        order, keyed by the path the plant opens (:meth:`urdf_path`: resolved
+        against ``root``, the scenario file's folder). With
+        :meth:`content_hash` they identify a run's input by content: a sweep
+        point computed before a URDF file was edited is not taken as done.
+
+        Returns
+        -------
+        dict of str to str
+            Hex digests; empty for a scenario of DH or planar arms only.
+
+        Raises
+        ------
+        ScenarioError
+            Naming ``arms.<i>.urdf``: a file that is missing, not a regular
+            file, larger than ``MAX_MODEL_BYTES`` or unreadable.
+        """
+        files = {}
+        for i, arm in enumerate(self.arms):
+            if arm.urdf is None:
+                continue
+            path = self.urdf_path(arm)
+            if str(path) not in files:
+                files[str(path)] = _file_digest(path, source=self.name, field=f"arms.{i}.urdf")
+        return files
+
+
+def _file_digest(path, *, source, field):
+    """The SHA-256 hex digest of a model file's bytes, or a one-line :class:`ScenarioError` naming the field."""
+    digest = hashlib.sha256()
+    try:
+        info = os.stat(path)
+        if stat.S_ISDIR(info.st_mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(info.st_mode):  # (looked at before opening: opening a FIFO waits for a writer, a device never ends)
+            raise ScenarioError(f"{str(path)!r} is not a regular file", source=source, field=field)
+        if info.st_size > MAX_MODEL_BYTES:
+            raise ScenarioError(f"{str(path)!r} is larger than {MAX_MODEL_BYTES} bytes; a model file this large is not one "
+                                "micbench reads", source=source, field=field)
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    except FileNotFoundError:
+        raise ScenarioError(f"URDF file {str(path)!r} not found (paths are relative to the scenario file)", source=source,
+                            field=field) from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{str(path)!r} is a folder, not a URDF file", source=source, field=field) from None
+    except OSError as exc:
+        raise ScenarioError(f"URDF file {str(path)!r} cannot be read ({exc.strerror or type(exc).__name__})", source=source,
+                            field=field) from None
+    return digest.hexdigest()

@@ -12,6 +12,12 @@ each point's numbers come from its own seeded scenario, and the table is
 sorted by point index. Wall-time metrics are left out of the table for that
 reason.
 
+A point's file records what it was computed from: the fingerprint (the
+scenario's values, the controller, the point's overrides) and the digest of
+the files the scenario reads (:meth:`~micbench.scenario.schema.Scenario.input_files`:
+its URDF files, by content). ``resume=True`` refuses a folder of another
+sweep, and runs again a point whose files have changed since.
+
 Random draws: ``key=uniform(a,b)``, ``normal(mean,std)``,
 ``loguniform(a,b)`` or ``choice(v1,v2,...)``; ``key[n]=...`` broadcasts each
 value to an n-vector, as in :func:`micbench.stability.parse_sweep`. Draws come
@@ -42,7 +48,7 @@ from micbench.scenario.overrides import grid_points, override_template, parse_sw
 from micbench.sim.loop import simulate
 from micbench.studies.compare import _run_pool
 
-__all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS"]
+__all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS", "DASK_CONNECT_TIMEOUT"]
 
 EXECUTORS = ("local", "dask")
 
@@ -171,8 +177,25 @@ def sweep_points(grid=(), random=(), *, samples=0, seed=0, max_points=MAX_POINTS
 
 
 def _fingerprint(scenario_hash, controller, overrides):
+    """Which sweep a point belongs to: the scenario's values, the controller and the point's overrides.
+
+    A finished point with another fingerprint is another sweep's (refused on
+    ``--resume``); one with this fingerprint but other :func:`_inputs_digest`
+    was computed from files that have changed since (recomputed).
+    """
     text = json.dumps([scenario_hash, controller, list(overrides)])
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _inputs_digest(input_files):
+    """The contents of the files a point's scenario reads (:meth:`Scenario.input_files`), or None when it reads none.
+
+    The digests only, sorted: the same files give the same digest wherever
+    the scenario is loaded from (its paths as written are in the fingerprint).
+    """
+    if not input_files:
+        return None
+    return hashlib.sha256(json.dumps(sorted(input_files.values())).encode()).hexdigest()[:16]
 
 
 def _run_point(task):
@@ -201,6 +224,9 @@ class SweepResult:
     planned: int
     folder: Path
     interrupted: bool = False
+    #: finished points found on ``--resume`` that were run again, because a file their scenario reads (a URDF) had
+    #: changed since they were computed
+    recomputed: int = 0
 
     def to_pandas(self):
         return pd.DataFrame(self.rows)
@@ -262,6 +288,7 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
     get_controller(controller)  # RegistrationError on an unknown controller or a non-controller
     point_dir = folder / "points"
     plan = []
+    inputs_of = {}  # the files' digest by the paths they are read at (every point reads the same files, as a rule)
     for i, (values, sets) in enumerate(points):
         full = list(overrides) + list(sets)
         scn = source.load(full)  # every point's input checked before the first run ...
@@ -271,7 +298,10 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
             pass  # (a controller that cannot act on this plant: a result of the run, its row says "failed")
         except ScenarioError as exc:
             raise ScenarioError(exc.reason, source=f"{exc.source}, point {i} ({one_line(', '.join(sets), 120)})", field=exc.field) from None
-        plan.append((i, values, full, _fingerprint(base.content_hash(), controller, full)))
+        urdfs = tuple(str(scn.urdf_path(a)) for a in scn.arms if a.urdf is not None)
+        if urdfs not in inputs_of:
+            inputs_of[urdfs] = _inputs_digest(scn.input_files())
+        plan.append((i, values, full, _fingerprint(base.content_hash(), controller, full), inputs_of[urdfs]))
         if checking is not None and (i % 100 == 99 or i == len(points) - 1):
             checking(i + 1, len(points))
 
@@ -280,12 +310,16 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
     if existing and not resume:
         raise ScenarioError(f"holds {len(existing)} finished points of a sweep; add --resume to continue it or give "
                             "another --out", source=str(folder))
+    stale = 0
     for path in existing:
         rec = _read_point(path)
         i = rec["point"]
         if i >= len(plan) or rec.get("fingerprint") != plan[i][3]:
             raise ScenarioError(f"{path.name} belongs to a different sweep (other keys, values, scenario or controller); "
                                 "give another --out", source=str(folder))
+        if rec.get("inputs") != plan[i][4]:  # the same point, computed before a file it reads (a URDF) was changed: run again
+            stale += 1
+            continue
         finished[i] = rec["row"]
 
     todo = [p for p in plan if p[0] not in finished]
@@ -297,15 +331,15 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
         values = plan[i][1]
         full_row = {"point": i, **values, **{k: v for k, v in row.items() if k != "point"}}
         atomic_write_text(point_dir / f"{i:06d}.json",
-                          json.dumps({"point": i, "fingerprint": plan[i][3], "overrides": plan[i][2], "row": full_row},
-                                     default=_json_default) + "\n")
+                          json.dumps({"point": i, "fingerprint": plan[i][3], "inputs": plan[i][4], "overrides": plan[i][2],
+                                      "row": full_row}, default=_json_default) + "\n")
         finished[i] = full_row
         if progress is not None:
             progress(len(finished), total)
 
     if progress is not None:
         progress(len(finished), total)
-    tasks = {i: (i, str(scenario_path), full, controller) for i, _, full, _ in todo}
+    tasks = {i: (i, str(scenario_path), full, controller) for i, _, full, *_ in todo}
     try:
         if executor == "dask":
             _run_dask(tasks, finish, scheduler)
@@ -319,7 +353,7 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
         raise
     rows = [finished[i] for i in sorted(finished)]
     _write_table(folder, rows)
-    return SweepResult(rows, total, folder)
+    return SweepResult(rows, total, folder, recomputed=stale)
 
 
 def _read_point(path):
@@ -342,14 +376,63 @@ def _json_default(value):
     raise TypeError(f"not JSON: {type(value).__name__}")
 
 
+#: seconds a sweep waits for the Dask scheduler (``--scheduler``) to answer before it gives up with one line (exit 2);
+#: the --scheduler help of ``micbench sweep`` states it
+DASK_CONNECT_TIMEOUT = 10.0
+
+
+def _reach_scheduler(address, timeout=None):
+    """Connect to the scheduler and close again, within ``timeout`` seconds; a one-line :class:`ScenarioError` if not.
+
+    Done on a connection of its own, in a thread with its own event loop
+    (a caller's loop, as in a notebook, is left alone), before any
+    ``Client`` exists: a ``Client`` that fails to start retries for up to a
+    minute by default, ends in a traceback and complains again when it is
+    collected. Anything the attempt raises (a refused or unroutable address,
+    a malformed one, an unknown scheme, a peer that is not a scheduler) is
+    the address's fault.
+    """
+    import asyncio  # noqa: PLC0415 (only with the dask executor)
+    from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+
+    from distributed.comm import connect  # noqa: PLC0415 (optional: pip install micbench[dask])
+
+    timeout = DASK_CONNECT_TIMEOUT if timeout is None else timeout
+
+    async def probe():
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout + 1.0)
+        await comm.close()
+
+    with ThreadPoolExecutor(1, thread_name_prefix="micbench-dask-probe") as pool:
+        try:
+            pool.submit(asyncio.run, probe()).result()
+        except (Exception, asyncio.TimeoutError) as exc:  # noqa: BLE001 -- whatever the attempt raised, the address failed
+            reason = (one_line(exc, 160) if str(exc).strip() else f"no answer in {timeout:g} s" if isinstance(exc, TimeoutError)
+                      else type(exc).__name__)
+            raise ScenarioError(f"cannot reach a Dask scheduler at {shown(address, 80)} ({reason}); it is given {timeout:g} s "
+                                "to answer: check the address and that the scheduler is running", source="--scheduler") from None
+
+
 def _run_dask(tasks, finish, scheduler):
-    """The same points on a Dask cluster (``pip install 'micbench[dask]'``)."""
+    """The same points on a Dask cluster (``pip install 'micbench[dask]'``).
+
+    Raises
+    ------
+    ScenarioError
+        ``--scheduler``: no scheduler answered at the address within
+        ``DASK_CONNECT_TIMEOUT`` seconds (one line, exit 2).
+    """
     try:
         from distributed import Client, as_completed  # noqa: PLC0415 (optional: pip install micbench[dask])
     except ImportError:
         raise ScenarioError("the dask executor needs the optional extra: pip install 'micbench[dask]'",
                             source="--executor") from None
-    client = Client(scheduler, set_as_default=False)
+    _reach_scheduler(scheduler)
+    try:
+        client = Client(scheduler, set_as_default=False, timeout=DASK_CONNECT_TIMEOUT)
+    except Exception as exc:  # noqa: BLE001 -- it answered the probe but would not take a client (a version mismatch)
+        raise ScenarioError(f"the Dask scheduler at {shown(scheduler, 80)} answered but refused a client ({one_line(exc, 160)})",
+                            source="--scheduler") from None
     try:
         futures = {client.submit(_run_point, task, pure=False): i for i, task in tasks.items()}
         try:
