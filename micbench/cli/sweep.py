@@ -30,8 +30,12 @@ def sweep(
                                      help="Refuse, before any run, a sweep whose table would take more memory than this "
                                           "(GiB; about 16 KiB a point)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted sweep: skip its finished points."),
-    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Local worker processes (default: the CPU count; 1: in this process)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Local worker processes (default: the CPU count)."),
     executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench[dask]')."),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit", min=0.001, metavar="SECONDS",
+                                               help="A point still running after this many seconds of wall time is ended and "
+                                                    "fails (default: 120 s + 20 s per simulated second)."),
+    no_time_limit: bool = typer.Option(False, "--no-time-limit", help="No wall-time limit on a point."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="The Dask scheduler's address, e.g. tcp://10.0.0.5:8786; a scheduler that does not "
                                                  "answer within 10 s is an error (exit 2)."),
@@ -65,6 +69,7 @@ def sweep(
             bar.update(task, description="sweep", completed=done)
 
         result = run_sweep(scenario, controller, points, folder, overrides=set_, resume=resume, executor=executor,
-                           jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=progress, checking=checking)
+                           jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=progress, checking=checking,
+                           isolate=True, time_limit=None if no_time_limit else (time_limit or "default"))
     bad = sum(r.get("status") != "ok" for r in result.rows)
     typer.echo(f"{len(result.rows)} points ({bad} not ok) -> {folder / 'sweep.csv'}, {folder / 'sweep.parquet'}")
