@@ -59,17 +59,25 @@ def sweep(
     points = sweep_points(grid, random, samples=samples, seed=seed, max_points=max_points,
                           max_table_bytes=int(max_memory * 1024**3))
     folder = output_path(out) if out is not None else Path("results") / "sweep" / f"{scn.name}_{safe_component(controller)}"
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True) as bar:
-        task = bar.add_task("checking points", total=len(points))
+    # the bar starts at its first update: the points are checked in a forked child, which must not inherit its thread
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True)
+    task = bar.add_task("checking points", total=len(points))
 
-        def checking(done, total):
-            bar.update(task, completed=done)
+    def checking(done, total):
+        if not bar.live.is_started:
+            bar.start()
+        bar.update(task, completed=done)
 
-        def progress(done, total):
-            bar.update(task, description="sweep", completed=done)
+    def progress(done, total):
+        if not bar.live.is_started:
+            bar.start()
+        bar.update(task, description="sweep", completed=done)
 
+    try:
         result = run_sweep(scenario, controller, points, folder, overrides=set_, resume=resume, executor=executor,
                            jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=progress, checking=checking,
                            isolate=True, time_limit=None if no_time_limit else (time_limit or "default"))
+    finally:
+        bar.stop()
     bad = sum(r.get("status") != "ok" for r in result.rows)
     typer.echo(f"{len(result.rows)} points ({bad} not ok) -> {folder / 'sweep.csv'}, {folder / 'sweep.parquet'}")

@@ -333,15 +333,24 @@ def foreign_entries(folder, kind):
                                                                              or ".old-" in e.name))]
     if kind == "comparison":
         docs = _comparison_docs(folder)
-        listed = {n for files in docs.values() for n in files} | set(docs)
-        bad = []
+        digests = {}
+        for files in docs.values():
+            for n, d in files.items():
+                digests.setdefault(n, set()).add(d)
+        bad, changed = [], []
         for e in entries:
             if e.name == "runs" and e.is_dir() and not e.is_symlink():
                 bad += [f"runs/{p.relative_to(e)}" for p in e.rglob("*")
                         if not (p.is_dir() and p.parent == e or p.is_file() and p.suffix in (".json", ".tmp") and p.parent.parent == e)]
-            elif e.name not in listed or e.is_symlink() or not e.is_file():
+            elif e.name in docs:
+                continue
+            elif e.name not in digests or e.is_symlink() or not e.is_file():
                 bad.append(f"{e.name} ({_entry_kind(e)})")
-        return [f"{_names(bad)} {'is' if len(bad) == 1 else 'are'} not a micbench comparison's"] if bad else []
+            elif file_sha256(e) not in digests[e.name]:
+                changed.append(e.name)
+        return ([f"{_names(bad)} {'is' if len(bad) == 1 else 'are'} not a micbench comparison's"] if bad else []) + (
+            [f"{_names(changed)} {'was' if len(changed) == 1 else 'were'} changed since micbench wrote {'it' if len(changed) == 1 else 'them'}"]
+            if changed else [])
     if kind == "sweep":
         bad = []
         for e in entries:

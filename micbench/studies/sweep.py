@@ -46,7 +46,7 @@ from micbench.output.folders import claim_folder
 from micbench.scenario.loading import ScenarioFile, load_scenario
 from micbench.scenario.overrides import grid_points, override_template, parse_sweep_count
 from micbench.sim.loop import simulate
-from micbench.studies.compare import _run_pool
+from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
 
 __all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS", "DASK_CONNECT_TIMEOUT"]
 
@@ -241,7 +241,7 @@ def _write_table(folder, rows):
 
 
 def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=False, executor="local", jobs=1,
-              scheduler=None, progress=None, checking=None):
+              scheduler=None, progress=None, checking=None, isolate=False, time_limit="default"):
     """Run ``points`` (from :func:`sweep_points`) and write the table.
 
     Parameters
@@ -258,7 +258,7 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         Skip points already finished in ``out`` (same sweep only).
     executor : {"local", "dask"}
     jobs : int
-        Local worker processes (1: in this process).
+        Local worker processes (1: in this process, unless ``isolate``).
     scheduler : str
         The Dask scheduler's address (``executor="dask"``).
     progress : callable, optional
@@ -266,6 +266,14 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
     checking : callable, optional
         ``checking(done, total)`` while every point's scenario and controller
         configuration is checked, before the first run.
+    isolate : bool
+        Run the points in worker processes even with one job (the command
+        line does), so that a plug-in that ends its process or hangs fails
+        its point alone.
+    time_limit : float, None or "default"
+        The wall-time limit of a point in a worker process (seconds; a point
+        past it is ended and fails). ``"default"``: 120 s + 20 s per
+        simulated second (:func:`~micbench.studies.isolation.default_time_limit`).
 
     Returns
     -------
@@ -273,25 +281,25 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         ``interrupted`` is never True here: Ctrl-C writes the table of the
         finished points and re-raises ``KeyboardInterrupt``.
     """
-    with claim_folder(out, what=str(out)):  # locked and checked writable before the first point is even checked
+    with claim_folder(out, what=str(out), kind="sweep"):  # locked and checked writable before the first point is even checked
         return _run_sweep(scenario_path, controller, points, Path(out), overrides=overrides, resume=resume, executor=executor,
-                          jobs=jobs, scheduler=scheduler, progress=progress, checking=checking)
+                          jobs=jobs, scheduler=scheduler, progress=progress, checking=checking, isolate=isolate,
+                          time_limit=time_limit)
 
 
-def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, executor, jobs, scheduler, progress, checking):
-    if executor not in EXECUTORS:
-        raise ScenarioError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", source="--executor")
-    if executor == "dask" and not scheduler:
-        raise ScenarioError("the dask executor needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)", source="--scheduler")
+def _plan(scenario_path, controller, points, overrides, checking):
+    """Every point's ``(index, values, overrides, fingerprint, inputs digest)`` and simulated duration, each point's
+    scenario and controller configuration checked (ScenarioError, RegistrationError) before the first run."""
     source = ScenarioFile(scenario_path)
     base = source.load(overrides)  # ScenarioError on bad input, before any run
     get_controller(controller)  # RegistrationError on an unknown controller or a non-controller
-    point_dir = folder / "points"
     plan = []
+    durations = {}  # (each point's simulated duration: its default wall-time limit)
     inputs_of = {}  # the files' digest by the paths they are read at (every point reads the same files, as a rule)
     for i, (values, sets) in enumerate(points):
         full = list(overrides) + list(sets)
         scn = source.load(full)  # every point's input checked before the first run ...
+        durations[i] = scn.simulation.duration
         try:  # ... and its controller's configuration (gains, impedance, grasps) as the controller reads it
             make_controller(controller, scn, source=str(scenario_path))
         except ControllerError:
@@ -304,6 +312,22 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
         plan.append((i, values, full, _fingerprint(base.content_hash(), controller, full), inputs_of[urdfs]))
         if checking is not None and (i % 100 == 99 or i == len(points) - 1):
             checking(i + 1, len(points))
+    return plan, durations
+
+
+def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, executor, jobs, scheduler, progress, checking,
+               isolate=False, time_limit="default"):
+    if executor not in EXECUTORS:
+        raise ScenarioError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", source="--executor")
+    if executor == "dask" and not scheduler:
+        raise ScenarioError("the dask executor needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)", source="--scheduler")
+    point_dir = folder / "points"
+    inputs = (scenario_path, controller, points, overrides)
+    if isolate:  # (checking builds the controller for every point: a plug-in's own code runs in a child, as its runs do)
+        (plan, durations), _ = run_isolated(lambda report: _plan(*inputs, report if checking is not None else None),
+                                            progress=checking, what="checking the sweep's points")
+    else:
+        plan, durations = _plan(*inputs, checking)
 
     finished = {}
     existing = sorted(point_dir.glob("*.json")) if point_dir.exists() else []
@@ -343,11 +367,12 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
     try:
         if executor == "dask":
             _run_dask(tasks, finish, scheduler)
-        elif jobs <= 1:
+        elif jobs <= 1 and not isolate:
             for i, task in tasks.items():
                 finish(i, _run_point(task))
         else:
-            _run_pool(list(tasks), tasks.__getitem__, finish, jobs, target=_run_point)
+            limit = (lambda i: default_time_limit(durations[i])) if time_limit == "default" else (lambda i: time_limit)
+            WorkerPool(_run_point, jobs, time_limit=limit).run(list(tasks), tasks.__getitem__, finish)
     except KeyboardInterrupt:
         _write_table(folder, [finished[i] for i in sorted(finished)])
         raise
