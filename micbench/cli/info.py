@@ -66,8 +66,10 @@ def check_controller(
         from rich.table import Table
 
         from micbench.studies.conformance import check_controller as run_checks
+        from micbench.studies.isolation import run_isolated
 
-    checks = run_checks(controller, str(scenario))
+    # (in a child: a plug-in that ends its process cannot pass the checks by exiting 0)
+    checks, _ = run_isolated(lambda report: run_checks(controller, str(scenario)), what=f"the conformance checks of {controller}")
     table = Table(title=f"check-controller {controller}")
     table.add_column("check")
     table.add_column("result")

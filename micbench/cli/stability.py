@@ -51,7 +51,7 @@ def stability(
     verdict changes.
     """
     with held():  # (an interrupt during these imports is delivered once they are done)
-        from micbench.analysis.stability import closed_loop, linearize, stability_report
+        import micbench.analysis.stability  # noqa: F401 (imported here, before the fork: the child need not)
         from micbench.output.folders import output_path
         from micbench.scenario.loading import load_scenario
 
@@ -75,7 +75,10 @@ def stability(
         return
     if scenario is None:
         raise UsageError("give a scenario file (e.g. scenarios/impact.yaml), or --model two-mass")
+    from micbench.studies.isolation import run_isolated
+
     scn = load_scenario(scenario, set_)
+    # the controller's code runs in a child (run_isolated), which prints and writes; this process claims and commits
     if sweep:
         from micbench.analysis.stability import stability_sweep
         from micbench.output.files import safe_component
@@ -83,12 +86,25 @@ def stability(
 
         folder = out or Path("results") / "stability" / f"{scn.name}_{safe_component(controller)}"
         with file_group(folder, "sweep") as group:  # claimed before the sweep's runs
-            table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
-            typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
-            written = _write_sweep(table, sweep, group)
+
+            def sweep_work(report):
+                table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
+                typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
+                return _write_sweep(table, sweep, group), list(group.remove)
+
+            written, group.remove = run_isolated(sweep_work, what=f"the stability sweep of {scn.name} with {controller}")[0]
         typer.echo("wrote " + ", ".join(str(p) for p in written))
         return
-    from micbench.analysis.stability import equilibrium, saturated_actuators
+
+    def work(report):
+        _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles)
+
+    run_isolated(work, what=f"the stability analysis of {scn.name} with {controller}")
+
+
+def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles):
+    """The linearised loop at one operating point, printed (in the child :func:`run_isolated` makes)."""
+    from micbench.analysis.stability import closed_loop, equilibrium, linearize, saturated_actuators, stability_report
 
     loop = closed_loop(scn, controller, at=at, source=str(scenario))
     if at_equilibrium:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import multiprocessing
 import os
 import pickle
@@ -171,6 +172,8 @@ def _kill_group(pid, sig=signal.SIGKILL):
 
 def _error_message(exc):
     """What the parent needs to raise ``exc`` again: a micbench error by its class, anything else as an internal error."""
+    if isinstance(exc, BrokenPipeError) or isinstance(exc.__context__, BrokenPipeError):  # (rich ends a closed pipe with exit 1)
+        return ("pipe", "BrokenPipeError", "", None)
     if isinstance(exc, MicbenchError):
         cls = next(c for c in type(exc).__mro__ if c.__module__ == "micbench.errors")
         return ("error", cls.__name__, str(exc), {k: v for k, v in vars(exc).items() if isinstance(v, (str, int, float, type(None)))})
@@ -180,6 +183,8 @@ def _error_message(exc):
 
 def _raise_again(message):
     kind, name, text, extra = message
+    if kind == "pipe":  # (the child's output went to a closed pipe: this process reports it as its own)
+        raise BrokenPipeError(errno.EPIPE, os.strerror(errno.EPIPE))
     if kind == "error":
         cls = getattr(errors, name, MicbenchError)
         exc = cls.__new__(cls)
