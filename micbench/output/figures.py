@@ -1,9 +1,31 @@
-"""Figures (matplotlib, Agg backend). Functions return a Figure; nothing is shown."""
+"""Figures (matplotlib, Agg backend). Functions return a Figure; nothing is shown.
+
+Each Figure is built with an Agg canvas of its own: pyplot is never
+imported and the process's backend is never changed (``matplotlib.use``
+would close every pyplot figure of a caller's session), so no display and no
+interactive backend is needed. An ``MPLBACKEND`` that matplotlib does not
+know (which fails its import) is set aside while this module imports it.
+"""
 
 from __future__ import annotations
 
-import matplotlib
+import os
+import sys
+
+try:
+    import matplotlib  # noqa: F401 (alone and first: an MPLBACKEND that matplotlib does not know fails this import)
+except ValueError:  # (an unknown MPLBACKEND, which matplotlib's import validates; these figures never use it)
+    if not os.environ.get("MPLBACKEND"):
+        raise
+    for _name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:  # (the failed import's half)
+        del sys.modules[_name]
+    _backend = os.environ.pop("MPLBACKEND")
+    try:
+        import matplotlib  # noqa: F401
+    finally:
+        os.environ["MPLBACKEND"] = _backend
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = ["plot_result", "plot_stability_map", "decimate"]
@@ -56,8 +78,6 @@ def plot_result(result):
     -------
     matplotlib.figure.Figure
     """
-    matplotlib.use("Agg")
-
     s = result.signals
     t = s["t"]
 
@@ -67,6 +87,7 @@ def plot_result(result):
     # fixed margins, not the constrained layout: the panels and their labels are always the same, and the layout's
     # passes over every tick label took half the figure's time
     fig = Figure(figsize=(11, 10))
+    FigureCanvasAgg(fig)
     fig.subplots_adjust(left=0.06, right=0.98, bottom=0.05, top=0.94, wspace=0.18, hspace=0.22)
     axes = fig.subplots(3, 2, sharex=True)
     spatial = "err_z" in s
@@ -114,13 +135,12 @@ def plot_stability_map(table, keys, *, value="spectral_radius"):
     ``value`` is ``spectral_radius`` (sampled loops: boundary at 1) or
     ``spectral_abscissa`` (continuous, 1/s: boundary at 0).
     """
-    matplotlib.use("Agg")
-
     x, y = keys
     level = 1.0 if value == "spectral_radius" else 0.0
     piv = table.pivot(index=y, columns=x, values=value)
     values = np.where(np.isfinite(piv.values), piv.values, np.nan)
     fig = Figure(figsize=(7, 5.5), layout="constrained")
+    FigureCanvasAgg(fig)
     ax = fig.subplots()
     mesh = ax.pcolormesh(piv.columns.values, piv.index.values, values, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=value.replace("_", " ") + (" (1/s)" if level == 0 else ""))
