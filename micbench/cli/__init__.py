@@ -110,8 +110,11 @@ def main(argv=None):
     except Exception as exc:  # noqa: BLE001 -- a bug: one line, not a traceback, unless --debug
         if OPTIONS["debug"]:
             raise
-        if _link_loop(exc) is not None:  # (pathlib's resolve() reports a link loop as a RuntimeError, until Python 3.13)
-            _say(f"micbench: error: {_os_error(_link_loop(exc))}")
+        fault = _link_loop(exc) or _child_os_error(exc)
+        if fault is not None:
+            if _closed_pipe(fault):
+                _exit(state, EXIT_BROKEN_PIPE)
+            _say(f"micbench: error: {_os_error(fault)}")
             _exit(state, EXIT_BAD_INPUT)
         text = str(exc).strip().splitlines()
         _say(f"micbench: internal error: {type(exc).__name__}: {one_line(text[0] if text else '')} "
@@ -256,11 +259,11 @@ def _os_error(exc):
         if exc.filename2 is not None:
             where = f"{where} -> {one_line(os.fsdecode(exc.filename2), 200)}"
     else:
-        where = "a file or folder micbench uses"
-    if code == "ENOENT" and _cwd_gone():
-        return f"{where}: {cause}; the working folder was removed: cd into a folder that exists and run again"
+        where = None
     advice = _ADVICE.get(code, "check the path and the file system, then run again")
-    return f"{where}: {cause}; {advice}"
+    if code == "ENOENT" and _cwd_gone():
+        advice = "the working folder was removed: cd into a folder that exists and run again"
+    return f"{where}: {cause}; {advice}" if where is not None else f"{cause} (the system named no file); {advice}"
 
 
 def _file_in_traceback(exc):
@@ -291,6 +294,30 @@ def _link_loop(exc):
     if type(exc) is RuntimeError and isinstance(cause, OSError) and cause.errno == errno.ELOOP and str(exc).startswith("Symlink loop"):
         return cause
     return None
+
+
+def _child_os_error(exc):
+    """The ``OSError`` a forked child's work met (``micbench.studies.isolation.ChildError``, which carries its type's name
+    and message only), made again from ``"FileNotFoundError: [Errno 2] No such file or directory: 'x'"``; else None."""
+    import ast
+    import builtins
+    import re
+
+    if type(exc).__name__ != "ChildError":
+        return None
+    found = re.fullmatch(r"(\w+): \[Errno (\d+)\] (.*)", str(exc))
+    if found is None or not isinstance(getattr(builtins, found[1], None), type) or not issubclass(getattr(builtins, found[1]), OSError):
+        return None
+    strerror, names = found[3], []
+    named = re.fullmatch(r"(.*?): ('(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\")(?: -> ('(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\"))?", strerror)
+    if named is not None:
+        try:
+            names = [ast.literal_eval(n) for n in named.groups()[1:] if n is not None]
+            strerror = named[1]
+        except (ValueError, SyntaxError):
+            names = []
+    names += [None, None]
+    return OSError(int(found[2]), strerror, names[0], None, names[1])
 
 
 def _cwd_gone():
