@@ -73,7 +73,7 @@ def main(argv=None):
     _streams(state)
     _environment(state)
     try:
-        code = app(args=argv, standalone_mode=False)
+        code = app(args=argv, prog_name="micbench", standalone_mode=False)
     except MicbenchError as exc:
         if OPTIONS["debug"]:
             import traceback
@@ -386,7 +386,10 @@ def _ascii_fallback(exc):
     """The codec error handler of micbench's streams: each character the encoding lacks as its stand-in (else "?")."""
     if not isinstance(exc, UnicodeEncodeError):
         raise exc
-    return "".join(_stand_in(c, _STREAM_ASCII) for c in exc.object[exc.start:exc.end]), exc.end
+    c = exc.object[exc.start]
+    if "\udc80" <= c <= "\udcff":  # (a byte the C locale's surrogateescape carried in, e.g. from a file name: as it was)
+        return bytes([ord(c) - 0xDC00]), exc.start + 1
+    return _stand_in(c, _STREAM_ASCII), exc.start + 1
 
 
 def _stand_in(c, table):
@@ -452,7 +455,7 @@ def _streams(state):
         stream = getattr(sys, name)
         if stream is None or isinstance(stream, _Stream):
             continue
-        if getattr(stream, "errors", None) in ("strict", "backslashreplace", "replace") and hasattr(stream, "reconfigure"):
+        if getattr(stream, "errors", None) in ("strict", "backslashreplace", "replace", "surrogateescape") and hasattr(stream, "reconfigure"):
             try:
                 previous = stream.errors
                 stream.reconfigure(errors=_ERRORS)
