@@ -17,7 +17,7 @@ import sys
 from importlib import metadata
 
 from micbench.controllers.base import Controller
-from micbench.errors import PluginError, RegistrationError, one_line, shown
+from micbench.errors import MicbenchError, PluginError, RegistrationError, one_line, shown
 from micbench.interrupts import plugin_raised
 
 __all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP",
@@ -179,6 +179,8 @@ def _import_attribute(module, attr, name):
         if missing == module or module.startswith(missing + "."):
             raise RegistrationError(f"cannot load controller {name!r}: no module named {missing!r}") from None
         raise PluginError(f"controller {name!r}: importing {module} failed: {type(exc).__name__}: {one_line(exc, 200)}") from None
+    except MicbenchError:
+        raise  # (e.g. a plug-in registering itself under a reserved name: the message says what to do)
     except BaseException as exc:
         if not plugin_raised(exc):
             raise  # a real Ctrl-C

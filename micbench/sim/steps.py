@@ -114,12 +114,11 @@ def control_law(ctrl, t, measurement, state, nu, pose_size):
     :func:`_checked_info`. The Python loop and the compiled plant (for a law
     the compiled engine does not mirror) both call this.
     """
-    # the controller reads its own copy: what it writes into the arrays it is given never reaches the record, the
-    # sensors' delay line or the plant (the compiled engine hands it fresh arrays too, so both engines agree)
-    measurement = _private_copy(measurement)
+    # each call reads its own copy: what the controller writes into the arrays it is given never reaches the record,
+    # the sensors' delay line, the plant or its next call (both engines hand it the same copies)
     if state is None:
-        state = ctrl.initial_state(measurement)
-    u_cmd, state, info = ctrl.step(t, measurement, state)
+        state = ctrl.initial_state(_private_copy(measurement))
+    u_cmd, state, info = ctrl.step(t, _private_copy(measurement), state)
     u_cmd = np.asarray(u_cmd, float)
     if u_cmd.shape != (nu,):
         name = _label(ctrl)
