@@ -46,13 +46,14 @@ def run(
     """
     with held():  # (an interrupt during these imports is delivered once they are done)
         from micbench.analysis.metrics import compute_metrics
-        from micbench.output.files import default_out_dir, format_value, write_run_files
+        from micbench.output.files import default_out_dir, format_value, input_files_of, write_run_files
         from micbench.output.folders import output_path, run_folder, run_problems
         from micbench.scenario.loading import load_scenario
         from micbench.sim.loop import simulate
         from micbench.studies.isolation import RunAborted, describe_leftovers, leftovers, run_isolated
 
     scn = load_scenario(scenario, set_)
+    inputs = input_files_of(scn, scenario)  # (the files' digests as the run starts: the manifest records what it read)
     out_dir = output_path(out) if out is not None else default_out_dir(scn.name, controller)
     # the folder is claimed (locked, checked) before the simulation, and the run swapped in whole after it, once its
     # files are verified against the manifest the child wrote
@@ -74,6 +75,7 @@ def run(
         def work(report):  # (in the child process)
             result = simulate(scn, controller, progress=report, source=str(scenario), engine=engine,
                               max_memory=int(max_memory * 2**30))
+            result.extras["input_files"] = inputs
             left = describe_leftovers(leftovers())
             if left:
                 result.extras["left_running"] = f"the controller left {left} running when the run ended; micbench ended them"

@@ -27,8 +27,8 @@ def sweep(
     max_points: int = typer.Option(100_000, "--max-points", min=1,
                                    help="Refuse, before any run, a sweep of more points than this."),
     max_memory: float = typer.Option(2.0, "--max-memory", min=0.001, metavar="GIB",
-                                     help="Refuse, before any run, a sweep whose table would take more memory than this "
-                                          "(GiB; about 16 KiB a point)."),
+                                     help="Refuse, before any run, a sweep whose table, or any of whose runs' time series, "
+                                          "would take more memory than this (GiB; the table about 16 KiB a point)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted sweep: skip its finished points."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Local worker processes (default: the CPU count)."),
     executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench[dask]')."),
@@ -76,7 +76,8 @@ def sweep(
     try:
         result = run_sweep(scenario, controller, points, folder, overrides=set_, resume=resume, executor=executor,
                            jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, progress=progress, checking=checking,
-                           isolate=True, time_limit=None if no_time_limit else (time_limit or "default"))
+                           isolate=True, time_limit=None if no_time_limit else (time_limit or "default"),
+                           max_memory=int(max_memory * 1024**3))
     finally:
         bar.stop()
     bad = sum(r.get("status") != "ok" for r in result.rows)

@@ -29,7 +29,7 @@ from micbench.errors import OutputError
 from micbench.output.folders import run_folder
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "write_run_files", "format_value", "format_rows", "default_out_dir",
-           "safe_component"]
+           "safe_component", "input_files_of"]
 
 
 def atomic_write_bytes(path, data: bytes):
@@ -135,6 +135,17 @@ def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
     return [Path(out_dir) / n for n in names]
 
 
+def input_files_of(scenario, scenario_path=None):
+    """``{path: SHA-256}`` of the scenario file (where given and readable) and of every model file the scenario reads."""
+    files = {}
+    if scenario_path is not None:
+        try:
+            files[str(scenario_path)] = hashlib.sha256(Path(scenario_path).read_bytes()).hexdigest()
+        except OSError:
+            pass
+    return {**files, **scenario.input_files()}
+
+
 def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=None):
     """Write a run's files into ``folder`` (a staging folder of :func:`micbench.folders.run_folder`); their names.
 
@@ -181,6 +192,9 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
         "scenario": result.scenario.name,
         "scenario_file": str(scenario_path) if scenario_path else None,
         "scenario_sha256": result.scenario.content_hash(),
+        # every file the run read, by content: the scenario file as it was read and its model files (URDF), each
+        # digest taken when the run started where the caller recorded them (result.extras["input_files"])
+        "input_files": result.extras.get("input_files") or input_files_of(result.scenario, scenario_path),
         "seed": result.scenario.seed,
         "controller": result.controller,
         # the class that ran ("module:Class") and the built-in it derives from, if any: a subclass of mic is not mic

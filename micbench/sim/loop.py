@@ -31,7 +31,7 @@ import warnings
 import numpy as np
 
 from micbench.controllers import builtin_base, controller_label
-from micbench.controllers.base import Controller, Measurement
+from micbench.controllers.base import Measurement
 from micbench.engine import compiled as compiled_engine
 from micbench.errors import ControllerError, EngineError, MemoryBudgetError, NumericalError, one_line, shown
 from micbench.plant.plant import Plant
@@ -179,8 +179,9 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine,
     if controller_obj is None and not isinstance(controller, str):
         raise TypeError(f"simulate: controller must be a registered name ('mic') or a 'module:Class' string, got "
                         f"{type(controller).__name__} {shown(controller)} (or pass a built controller as controller_obj=)")
-    if controller_obj is not None and not isinstance(controller_obj, Controller):
-        raise TypeError(f"simulate: controller_obj must be a built micbench Controller, got {type(controller_obj).__name__}")
+    if controller_obj is not None and not all(callable(getattr(controller_obj, m, None)) for m in ("initial_state", "step")):
+        raise TypeError(f"simulate: controller_obj must be a built controller (initial_state and step, as "
+                        f"micbench.controllers.base.Controller has them), got {type(controller_obj).__name__}")
     if engine not in ("auto", "compiled", "python"):
         raise EngineError(f"engine must be one of auto, compiled, python, got {engine!r}")
     plant = Plant(scenario, source=source)

@@ -45,7 +45,7 @@ from micbench.output.files import atomic_write_bytes, atomic_write_text
 from micbench.output.folders import claim_folder
 from micbench.scenario.loading import ScenarioFile, load_scenario
 from micbench.scenario.overrides import grid_points, override_template, parse_sweep_count
-from micbench.sim.loop import simulate
+from micbench.sim.loop import DEFAULT_MAX_MEMORY, check_memory, simulate
 from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
 
 __all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS", "DASK_CONNECT_TIMEOUT"]
@@ -199,11 +199,11 @@ def _inputs_digest(input_files):
 
 
 def _run_point(task):
-    """One point: ``(index, scenario_path, overrides, controller)`` -> its row (never raises an ``Exception``)."""
-    index, path, overrides, controller = task
+    """One point: ``(index, scenario_path, overrides, controller, max_memory)`` -> its row (never raises an ``Exception``)."""
+    index, path, overrides, controller, max_memory = task
     row = {"point": index}
     try:
-        res = simulate(load_scenario(path, overrides), controller, source=str(path))
+        res = simulate(load_scenario(path, overrides), controller, source=str(path), max_memory=max_memory)
         metrics = compute_metrics(res)
     except Exception as exc:  # noqa: BLE001 -- one bad point must not end the sweep
         text = str(exc).strip().splitlines()
@@ -241,7 +241,7 @@ def _write_table(folder, rows):
 
 
 def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=False, executor="local", jobs=1,
-              scheduler=None, progress=None, checking=None, isolate=False, time_limit="default"):
+              scheduler=None, progress=None, checking=None, isolate=False, time_limit="default", max_memory=DEFAULT_MAX_MEMORY):
     """Run ``points`` (from :func:`sweep_points`) and write the table.
 
     Parameters
@@ -274,6 +274,9 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         The wall-time limit of a point in a worker process (seconds; a point
         past it is ended and fails). ``"default"``: 120 s + 20 s per
         simulated second (:func:`~micbench.studies.isolation.default_time_limit`).
+    max_memory : int or None
+        Each point's memory budget (bytes; :func:`micbench.sim.loop.check_memory`),
+        checked on the point with the most samples before any run.
 
     Returns
     -------
@@ -284,10 +287,10 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
     with claim_folder(out, what=str(out), kind="sweep"):  # locked and checked writable before the first point is even checked
         return _run_sweep(scenario_path, controller, points, Path(out), overrides=overrides, resume=resume, executor=executor,
                           jobs=jobs, scheduler=scheduler, progress=progress, checking=checking, isolate=isolate,
-                          time_limit=time_limit)
+                          time_limit=time_limit, max_memory=max_memory)
 
 
-def _plan(scenario_path, controller, points, overrides, checking):
+def _plan(scenario_path, controller, points, overrides, max_memory, checking):
     """Every point's ``(index, values, overrides, fingerprint, inputs digest)`` and simulated duration, each point's
     scenario and controller configuration checked (ScenarioError, RegistrationError) before the first run."""
     source = ScenarioFile(scenario_path)
@@ -296,6 +299,7 @@ def _plan(scenario_path, controller, points, overrides, checking):
     plan = []
     durations = {}  # (each point's simulated duration: its default wall-time limit)
     inputs_of = {}  # the files' digest by the paths they are read at (every point reads the same files, as a rule)
+    longest = None
     for i, (values, sets) in enumerate(points):
         full = list(overrides) + list(sets)
         scn = source.load(full)  # every point's input checked before the first run ...
@@ -310,19 +314,27 @@ def _plan(scenario_path, controller, points, overrides, checking):
         if urdfs not in inputs_of:
             inputs_of[urdfs] = _inputs_digest(scn.input_files())
         plan.append((i, values, full, _fingerprint(base.content_hash(), controller, full), inputs_of[urdfs]))
+        if longest is None or scn.simulation.samples > longest[0].simulation.samples:
+            longest = (scn, i, sets)
         if checking is not None and (i % 100 == 99 or i == len(points) - 1):
             checking(i + 1, len(points))
+    if longest is not None:  # (the point with the most samples: if it fits, every point's time series does)
+        scn, i, sets = longest
+        try:
+            check_memory(scn, max_memory, source=str(scenario_path))
+        except ScenarioError as exc:
+            raise type(exc)(exc.reason, source=f"{exc.source}, point {i} ({one_line(', '.join(sets), 120)})", field=exc.field) from None
     return plan, durations
 
 
 def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, executor, jobs, scheduler, progress, checking,
-               isolate=False, time_limit="default"):
+               isolate=False, time_limit="default", max_memory=DEFAULT_MAX_MEMORY):
     if executor not in EXECUTORS:
         raise ScenarioError(f"must be one of {', '.join(EXECUTORS)}, got {executor!r}", source="--executor")
     if executor == "dask" and not scheduler:
         raise ScenarioError("the dask executor needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)", source="--scheduler")
     point_dir = folder / "points"
-    inputs = (scenario_path, controller, points, overrides)
+    inputs = (scenario_path, controller, points, overrides, max_memory)
     if isolate:  # (checking builds the controller for every point: a plug-in's own code runs in a child, as its runs do)
         (plan, durations), _ = run_isolated(lambda report: _plan(*inputs, report if checking is not None else None),
                                             progress=checking, what="checking the sweep's points")
@@ -363,7 +375,7 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
 
     if progress is not None:
         progress(len(finished), total)
-    tasks = {i: (i, str(scenario_path), full, controller) for i, _, full, *_ in todo}
+    tasks = {i: (i, str(scenario_path), full, controller, max_memory) for i, _, full, *_ in todo}
     try:
         if executor == "dask":
             _run_dask(tasks, finish, scheduler)
