@@ -5,12 +5,17 @@ SIGINT, SIGTERM and SIGKILL land at seeded random moments of ``run``,
 previous result; afterwards each folder is checked against the manifest it
 carries (every file listed, every SHA-256 equal, nothing else). A killed
 sweep resumed gives the uninterrupted table byte for byte, and its worker
-processes do not outlive it. Two writers into one folder: the second gets a
-one-line error (exit 2) and the first's result is whole.
+processes do not outlive it. SIGHUP (a closed terminal), SIGQUIT, SIGUSR1
+and SIGALRM are cleaned up as SIGTERM is, with exit code 128 + the signal
+(long cases in the ``faults`` group), in a run and in a comparison whose
+workers do not outlive it, sent to the parent or to the whole process
+group. Two writers into one folder: the second gets a one-line error
+(exit 2) and the first's result is whole.
 """
 
 import hashlib
 import json
+import os
 import random
 import signal
 import subprocess
@@ -25,6 +30,14 @@ pytestmark = pytest.mark.cli
 CLI = [sys.executable, "-m", "micbench.cli"]
 IMPACT = "scenarios/impact.yaml"
 MOMENTS = random.Random(14)  # the signals' moments: random, and the same every run
+MORE_MOMENTS = random.Random(22)  # (the moments of the signals added later: the earlier cases' moments stay as they were)
+#: the signals, besides SIGTERM, that end a command with SIGTERM's clean-up
+ENDING = (signal.SIGHUP, signal.SIGQUIT, signal.SIGUSR1, signal.SIGALRM)
+
+
+def exit_code(sig):
+    """The exit code of a command ``sig`` ended: 130 for Ctrl-C, 128 + the signal for one that asks it to end, -9 killed."""
+    return {signal.SIGINT: 130, signal.SIGKILL: -signal.SIGKILL}.get(sig, 128 + sig)
 
 
 def _sha(path):
@@ -75,9 +88,16 @@ def _signal_at(cmd, sig, moment, timeout=180):
 RUN = CLI + ["run", IMPACT, "--no-plot", "-q"]
 CASES = [(sig, occupied, MOMENTS.uniform(0.3, 3.0)) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
          for occupied in (False, True) for _ in range(2)]
+MORE_CASES = [(sig, occupied, MORE_MOMENTS.uniform(0.3, 3.0)) for sig in ENDING for occupied in (False, True)]
 
 
-@pytest.mark.parametrize("sig, occupied, moment", CASES, ids=[f"{s.name}-{'occupied' if o else 'fresh'}-{m:.2f}s" for s, o, m in CASES])
+def _case_id(case):
+    sig, occupied, moment = case
+    return f"{sig.name}-{'occupied' if occupied else 'fresh'}-{moment:.2f}s"
+
+
+@pytest.mark.parametrize("sig, occupied, moment", CASES + [pytest.param(*c, marks=pytest.mark.faults) for c in MORE_CASES],
+                         ids=[_case_id(c) for c in CASES + MORE_CASES])
 def test_a_signalled_run_leaves_one_whole_run_or_none(tmp_path, sig, occupied, moment):
     out = tmp_path / "run"
     old = None
@@ -90,7 +110,10 @@ def test_a_signalled_run_leaves_one_whole_run_or_none(tmp_path, sig, occupied, m
     if code == 0:
         assert found["simulated_time"] == pytest.approx(60.0)
     else:
-        assert code == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig], err
+        assert code == exit_code(sig), err
+        if sig in ENDING:
+            assert err.strip().splitlines()[-1] == (f"micbench: terminated ({sig.name}); files already written are complete, "
+                                                    "none is half-written")
         # the previous run untouched (or still none), or, for a signal held during the swap, the new run whole
         assert found == old or found["simulated_time"] == pytest.approx(60.0)
     if sig != signal.SIGKILL:
@@ -119,7 +142,7 @@ def test_a_signalled_comparison_leaves_one_whole_comparison_or_none(tmp_path, si
     if code == 0:
         assert found["overrides"] == ["simulation.duration=8"]
     else:
-        assert code == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig], err
+        assert code == exit_code(sig), err
         assert found == old or found["overrides"] == ["simulation.duration=8"]  # (a signal held while the files moved in)
     for saved in (out / "runs" / "mic_vs_ic").glob("*.json") if (out / "runs" / "mic_vs_ic").exists() else []:
         assert json.loads(saved.read_text())["status"] == "ok"  # each saved run whole
@@ -172,7 +195,7 @@ def test_a_signalled_sweep_resumes_to_the_uninterrupted_table_and_leaves_no_orph
     _, err = proc.communicate(timeout=120)
     assert "Traceback" not in err
     if proc.returncode != 0:
-        assert proc.returncode == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -9}[sig], err
+        assert proc.returncode == exit_code(sig), err
     deadline = time.time() + 10
     while time.time() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.1)
@@ -181,6 +204,60 @@ def test_a_signalled_sweep_resumes_to_the_uninterrupted_table_and_leaves_no_orph
     assert p.returncode == 0, p.stderr
     assert (out / "sweep.csv").read_bytes() == uninterrupted_sweep
     assert staging_left(out) == [] and staging_left(out / "points") == []
+
+
+ENDING_COMPARE = [(signal.SIGHUP, "group"), (signal.SIGHUP, "parent"), (signal.SIGQUIT, "parent"), (signal.SIGUSR1, "parent"),
+                  (signal.SIGALRM, "parent")]
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("sig, to", ENDING_COMPARE, ids=[f"{s.name}-{to}" for s, to in ENDING_COMPARE])
+def test_a_comparison_ended_by_another_signal_cleans_up_and_leaves_no_worker(tmp_path, sig, to):
+    # "group": a closed terminal sends SIGHUP to the whole foreground group, workers included; "parent": kill -HUP <pid>
+    out = tmp_path / "cmp"
+    proc = subprocess.Popen(COMPARE + ["--set", "simulation.duration=8", "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and len(_children(proc.pid)) < 3:  # (two workers, a resource tracker)
+        time.sleep(0.02)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2
+    time.sleep(MORE_MOMENTS.uniform(0.0, 1.0))
+    if to == "group":
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err
+    assert proc.returncode == exit_code(sig), err
+    assert err.strip().splitlines()[-1].startswith(f"micbench: terminated ({sig.name});")
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not [w for w in workers if _alive(w)], "a worker outlived its comparison"
+    if out.exists():  # (a fresh folder: no comparison in it, finished runs perhaps, nothing half-written)
+        assert whole_comparison(out, "mic_vs_ic") is None and staging_left(out) == []
+        for saved in (out / "runs" / "mic_vs_ic").glob("*.json") if (out / "runs" / "mic_vs_ic").exists() else []:
+            assert json.loads(saved.read_text())["status"] == "ok"
+    assert staging_left(tmp_path) == []
+
+
+def test_every_ending_signal_is_held_during_a_commit_and_delivered_after_it():
+    from micbench.interrupts import Terminated, held, install, uninstall
+
+    previous = install()
+    try:
+        for sig in (signal.SIGTERM, *ENDING):
+            with pytest.raises(Terminated) as caught:
+                with held():
+                    os.kill(os.getpid(), sig)
+                    time.sleep(0.05)  # (held: nothing is raised inside the block)
+                    inside = True
+                time.sleep(0.05)
+            assert inside and caught.value.signum == sig
+    finally:
+        uninstall(previous)
+    assert signal.getsignal(signal.SIGHUP) == previous[signal.SIGHUP]
 
 
 def _wait_for(predicate, proc, timeout=60):
@@ -228,7 +305,7 @@ def test_workers_start_ignoring_ctrl_c_and_the_parent_still_gets_it():
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from micbench.studies.compare import _spawning
+    from micbench.studies.isolation import spawning as _spawning
 
     before = signal.getsignal(signal.SIGINT)
     with _spawning():
