@@ -294,15 +294,16 @@ def test_a_python_law_on_the_compiled_plant_agrees_with_the_python_engine(path, 
 
 @needs_engine
 @pytest.mark.parametrize("how, status, message", [
-    ("nan", "diverged", "diverged at t = 0.300 s: mic returned a non-finite command (a singular matrix in its model?)"),
+    ("nan", "diverged", "diverged at t = 0.300 s: {label} returned a non-finite command (a singular matrix in its model?)"),
     ("raise", "failed", "controller failed at t = 0.300 s: it raised RuntimeError: a bug in the plug-in"),
-    ("shape", "failed", "controller failed at t = 0.300 s: mic returned a command of shape (3,) (expected (4,))"),
+    ("shape", "failed", "controller failed at t = 0.300 s: {label} returned a command of shape (3,) (expected (4,))"),
 ])
 def test_a_python_law_stops_the_compiled_plant_as_it_stops_the_python_loop(how, status, message):
     scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=1.0"])
     python = simulate(scn, controller_obj=_Faulty.make(scn, how), engine="python")
     compiled = simulate(scn, controller_obj=_Faulty.make(scn, how), engine="compiled")
-    assert (python.status, python.message) == (status, message), python.message
+    label = f"{_Faulty.__module__}:_Faulty.make.<locals>.Faulty"  # (a subclass of mic is named as itself, not as mic)
+    assert (python.status, python.message) == (status, message.format(label=label)), python.message
     assert_same_run(python, compiled)
     assert ("traceback" in compiled.extras) == ("traceback" in python.extras)
 

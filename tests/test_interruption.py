@@ -20,6 +20,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -249,8 +250,11 @@ def test_every_ending_signal_is_held_during_a_commit_and_delivered_after_it():
     try:
         for sig in (signal.SIGTERM, *ENDING):
             with pytest.raises(Terminated) as caught:
+                inside = False
                 with held():
-                    os.kill(os.getpid(), sig)
+                    # (to this thread: held() masks the calling thread, and a process-directed signal may go to another
+                    # thread an earlier test left in this process, whose handler then runs here at once)
+                    signal.pthread_kill(threading.get_ident(), sig)
                     time.sleep(0.05)  # (held: nothing is raised inside the block)
                     inside = True
                 time.sleep(0.05)

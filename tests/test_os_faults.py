@@ -119,12 +119,12 @@ def test_no_space_left_is_one_line_and_the_previous_run_survives(tmp_path, tmpfs
 
 
 @pytest.mark.faults
-def test_a_busy_mount_point_as_the_output_folder_is_one_line(tmp_path, tmpfs):
+def test_a_mount_point_as_the_output_folder_is_refused_before_the_run(tmp_path, tmpfs):
     out = tmpfs(tmp_path / "mnt", size="10m")
     p = _micbench(RUN + ["--set", "simulation.duration=0.1", "--out", str(out)])
-    # (the run is swapped in by renaming the folder, which a mount point refuses: the run itself is lost, see the report)
+    # (a run is swapped in by renaming its folder, which a mount point refuses (EBUSY): so it is refused before the run)
     line = _one_error_line(p)
-    assert "[EBUSY]" in line and str(out) in line and "choose another --out" in line
+    assert "is a mount point" in line and str(out) in line and "give a folder inside it" in line
     assert list(out.iterdir()) == [] and _leftovers(tmp_path) == []
 
 

@@ -109,8 +109,10 @@ def main(argv=None):
         _exit(state, EXIT_BAD_INPUT)
     except Exception as exc:  # noqa: BLE001 -- a bug: one line, not a traceback, unless --debug
         if OPTIONS["debug"]:
+            if getattr(exc, "traceback", ""):  # (a forked child's: where the bug is)
+                print(exc.traceback, file=sys.stderr)
             raise
-        fault = _link_loop(exc) or _child_os_error(exc)
+        fault = _link_loop(exc)
         if fault is not None:
             if _closed_pipe(fault):
                 _exit(state, EXIT_BROKEN_PIPE)
@@ -294,30 +296,6 @@ def _link_loop(exc):
     if type(exc) is RuntimeError and isinstance(cause, OSError) and cause.errno == errno.ELOOP and str(exc).startswith("Symlink loop"):
         return cause
     return None
-
-
-def _child_os_error(exc):
-    """The ``OSError`` a forked child's work met (``micbench.studies.isolation.ChildError``, which carries its type's name
-    and message only), made again from ``"FileNotFoundError: [Errno 2] No such file or directory: 'x'"``; else None."""
-    import ast
-    import builtins
-    import re
-
-    if type(exc).__name__ != "ChildError":
-        return None
-    found = re.fullmatch(r"(\w+): \[Errno (\d+)\] (.*)", str(exc))
-    if found is None or not isinstance(getattr(builtins, found[1], None), type) or not issubclass(getattr(builtins, found[1]), OSError):
-        return None
-    strerror, names = found[3], []
-    named = re.fullmatch(r"(.*?): ('(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\")(?: -> ('(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\"))?", strerror)
-    if named is not None:
-        try:
-            names = [ast.literal_eval(n) for n in named.groups()[1:] if n is not None]
-            strerror = named[1]
-        except (ValueError, SyntaxError):
-            names = []
-    names += [None, None]
-    return OSError(int(found[2]), strerror, names[0], None, names[1])
 
 
 def _cwd_gone():

@@ -13,7 +13,7 @@ import os
 import sys
 
 try:
-    import matplotlib  # noqa: F401 (alone and first: an MPLBACKEND that matplotlib does not know fails this import)
+    import matplotlib  # (alone and first: an MPLBACKEND that matplotlib does not know fails this import)
 except ValueError:  # (an unknown MPLBACKEND, which matplotlib's import validates; these figures never use it)
     if not os.environ.get("MPLBACKEND"):
         raise
@@ -28,7 +28,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["plot_result", "plot_stability_map", "decimate"]
+__all__ = ["plot_result", "plot_stability_map", "decimate", "Figure", "FigureCanvasAgg", "matplotlib"]
 
 #: pixel columns a panel of :func:`plot_result` is drawn at (more than its width at the saved 110 dpi: about 520)
 PANEL_COLUMNS = 700

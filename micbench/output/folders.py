@@ -63,7 +63,7 @@ def _user_path(value, option, kind):
     if not str(text).strip():
         raise OutputError(f"{option}: give a {kind}, got {shown(text)}")
     path = Path(text)
-    resolved = path.resolve()
+    resolved = path.resolve()  # (symbolic links in a loop: the command line names the fault, ELOOP)
     if resolved.parts[:2] in (("/", "proc"), ("/", "sys"), ("/", "dev")) and resolved.parts[:3] != ("/", "dev", "shm"):
         raise OutputError(f"{option}: {resolved} is a system path (/proc, /sys, /dev; /dev/shm is allowed), not a {kind} for results")
     return path, resolved
@@ -448,6 +448,9 @@ def run_folder(target, *, what=None):
     what = what or str(target)
     _check_target(Path(target), what)
     target = _absolute(target)
+    if os.path.ismount(target):
+        raise OutputError(f"{what}: is a mount point, which a run folder cannot be (a run is swapped in whole, by renaming "
+                          "the folder); give a folder inside it, e.g. --out " + str(target / "run"))
     parent = target.parent
     lock = FolderLock(target, what=what)  # (the target itself, made empty if new)
     with lock:

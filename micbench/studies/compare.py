@@ -53,10 +53,8 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 from rich.console import Console
 from rich.markup import escape
 from rich.measure import Measurement
@@ -70,6 +68,7 @@ from micbench.analysis.stability import ClosedLoop, linearize, stability_report
 from micbench.controllers import controller_names, get_controller, make_controller, register
 from micbench.controllers.registry import ENTRY_POINT_GROUP
 from micbench.errors import RegistrationError, ScenarioError
+from micbench.output.figures import Figure, FigureCanvasAgg, matplotlib  # (matplotlib as figures imports it: any MPLBACKEND)
 from micbench.output.files import _json_clean, format_value, safe_component
 from micbench.output.folders import file_group
 from micbench.plant import make_plant
@@ -970,7 +969,6 @@ class ComparisonResult:
         -------
         matplotlib.figure.Figure
         """
-        matplotlib.use("Agg")
         view = self.overview()
         others = self.controllers[1:] or self.controllers[:1]
         cols = [(label, m, c) for label, m in HEADLINE for c in others]
@@ -981,6 +979,7 @@ class ComparisonResult:
                 if r is not None and r > 0:
                     data[i, j] = math.log10(r)
         fig = Figure(figsize=(max(6.0, 0.8 * len(cols) + 3.5), max(3.0, 0.4 * len(view) + 2.5)), layout="constrained")
+        FigureCanvasAgg(fig)  # (a canvas of its own, as every figure of micbench's)
         ax = fig.subplots()
         cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.85")
         im = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, vmin=-1.0, vmax=1.0, aspect="auto")
@@ -1172,9 +1171,8 @@ class ComparisonResult:
         -------
         matplotlib.figure.Figure
         """
-        matplotlib.use("Agg")
-
         fig = Figure(figsize=(9, 9), layout="constrained")
+        FigureCanvasAgg(fig)  # (a canvas of its own: the process's backend, and a caller's pyplot figures, are left alone)
         axes = fig.subplots(3, 1, sharex=True)
         panels = ((axes[0], (("err_x", "-", "$e_x$"), ("err_y", "--", "$e_y$")), "(a) object position error (m)"),
                   (axes[1], (("err_theta", "-", r"$e_\theta$"),), "(b) object angle error (rad)"),

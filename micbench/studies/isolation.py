@@ -41,7 +41,7 @@ from multiprocessing.connection import wait as wait_for
 
 from micbench import errors
 from micbench.errors import MicbenchError, PluginError
-from micbench.interrupts import held
+from micbench.interrupts import HANDLED, held
 
 __all__ = ["run_isolated", "WorkerPool", "RunAborted", "default_time_limit", "GRACE", "leftovers", "end_leftovers"]
 
@@ -145,8 +145,8 @@ def _die_with_parent(parent_pid):
         threading.Thread(target=watchdog, daemon=True, name="micbench-parent-watchdog").start()
 
 
-#: the signals a child leaves to its parent (it is ended by the parent, which cleans up)
-_PARENT_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGALRM") if hasattr(signal, n))
+#: the signals a child leaves to its parent (it is ended by the parent, which cleans up): those the command line handles
+_PARENT_SIGNALS = tuple(s for s in HANDLED if s != signal.SIGTERM)
 
 
 def _child_start(parent_pid):
@@ -174,6 +174,9 @@ def _error_message(exc):
     """What the parent needs to raise ``exc`` again: a micbench error by its class, anything else as an internal error."""
     if isinstance(exc, BrokenPipeError) or isinstance(exc.__context__, BrokenPipeError):  # (rich ends a closed pipe with exit 1)
         return ("pipe", "BrokenPipeError", "", None)
+    if isinstance(exc, OSError):  # (a fault of the system's: raised again as itself, path and errno included)
+        cls = next(c for c in type(exc).__mro__ if c.__module__ == "builtins")
+        return ("os", cls.__name__, str(exc), (exc.errno, exc.strerror, exc.filename, exc.filename2))
     if isinstance(exc, MicbenchError):
         cls = next(c for c in type(exc).__mro__ if c.__module__ == "micbench.errors")
         return ("error", cls.__name__, str(exc), {k: v for k, v in vars(exc).items() if isinstance(v, (str, int, float, type(None)))})
@@ -185,6 +188,12 @@ def _raise_again(message):
     kind, name, text, extra = message
     if kind == "pipe":  # (the child's output went to a closed pipe: this process reports it as its own)
         raise BrokenPipeError(errno.EPIPE, os.strerror(errno.EPIPE))
+    if kind == "os":
+        import builtins  # noqa: PLC0415
+
+        cls = getattr(builtins, name, OSError)
+        number, strerror, filename, filename2 = extra
+        raise cls(number, strerror, filename, None, filename2) if number is not None else cls(text)
     if kind == "error":
         cls = getattr(errors, name, MicbenchError)
         exc = cls.__new__(cls)
@@ -261,6 +270,8 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
                 def report(k, n):  # (the loop calls it every 100 samples)
                     writer.send(("progress", k, n))
 
+                captured = _capture_unless_real()
+
                 try:
                     value = work(report)
                     left = leftovers()
@@ -268,6 +279,8 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
                 except BaseException as exc:  # noqa: BLE001 -- everything goes to the parent, which decides
                     message = _error_message(exc)
                     left = leftovers()
+                if captured is not None:
+                    writer.send(("output", captured[0].getvalue(), captured[1].getvalue()))
                 try:
                     writer.send(message)
                 except (pickle.PicklingError, TypeError, AttributeError) as exc:
@@ -307,6 +320,9 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
                 reached[:] = message[1] + 1, message[2]
                 if progress is not None:
                     progress(message[1], message[2])
+            elif message[0] == "output":  # (what the child printed, for a caller whose streams are not files)
+                sys.stdout.write(message[1])
+                sys.stderr.write(message[2])
             else:
                 result = message
     finally:
@@ -321,6 +337,23 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
     if result[0] == "done":
         return result[1], result[2]
     _raise_again(result)
+
+
+def _capture_unless_real():
+    """In a child: where this process's ``sys.stdout`` or ``sys.stderr`` is not a file (a test's capture, a notebook),
+    print into buffers instead, which the parent writes out; ``(out, err)`` buffers, or None where both are files."""
+    import io  # noqa: PLC0415
+
+    def real(stream):
+        try:
+            return stream.fileno() >= 0
+        except (AttributeError, OSError, ValueError):
+            return False
+
+    if real(sys.stdout) and real(sys.stderr):
+        return None
+    sys.stdout, sys.stderr = io.StringIO(), io.StringIO()
+    return sys.stdout, sys.stderr
 
 
 def _exit_text(status):
@@ -538,5 +571,5 @@ def _died(exitcode):
             how = f"killed by {signal.Signals(-exitcode).name}"
         except ValueError:
             how = f"killed by signal {-exitcode}"
-    return (f"the worker process ended while running it ({how}: os._exit or an exit in the plug-in, a crash in compiled "
+    return (f"the worker process died while running it ({how}: os._exit or an exit in the plug-in, a crash in compiled "
             "code, or out of memory); rerun it alone with micbench run to see more")
