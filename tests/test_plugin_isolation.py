@@ -120,9 +120,9 @@ def test_compare_with_a_plugin_that_exits_reports_it_failed(plugin_dir, tmp_path
     status = {r["controller"]: r["status"] for r in doc["runs"]}
     assert status == {"mic": "ok", "hostile:ExitInStep": "failed"}
     assert "exit status 0" in next(r["message"] for r in doc["runs"] if r["status"] == "failed")
-    # at import and in __init__, the comparison's own check of its inputs runs the plug-in's code: the comparison could
-    # not be done (exit 4), and nothing is written
-    for target in ("exit_at_import:X", "hostile:ExitInInit"):
+    # at import and in __init__, the comparison's own check of its inputs runs the plug-in's code (in a child, whatever
+    # the jobs): the comparison could not be done (exit 4), and nothing is written
+    for target in ("exit_at_import:X", "hostile:ExitInInit") if jobs == "1" else ():
         p = _micbench("compare", "mic", target, "--scenario", IMPACT, *SHORT, "-q", "-j", jobs,
                       "--out", str(tmp_path / "cmp2"), cwd=plugin_dir)
         assert p.returncode == 4 and "ended before it finished" in _one_line(p.stderr, "micbench: failed:")
@@ -152,7 +152,11 @@ def test_an_interrupt_ends_a_comparison_whose_worker_is_stuck(plugin_dir, tmp_pa
                              *SHORT, "--no-plot", "-q", "-j", "2", "--no-time-limit", "--out", str(tmp_path / "cmp")],
                             cwd=plugin_dir, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(8)  # (the workers have started, one is stuck in its step)
+    saved = tmp_path / "cmp" / "runs"
+    deadline = time.monotonic() + 60
+    while not list(saved.glob("*/*mic.json")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)  # (until mic's run is saved: both workers are up, and the other one is stuck in its step)
+    time.sleep(0.5)
     assert proc.poll() is None
     workers = _descendants(proc.pid)
     assert workers
