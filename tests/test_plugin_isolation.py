@@ -67,6 +67,18 @@ PLUGINS = textwrap.dedent('''
                     fh.write(str(subprocess.Popen(["sleep", "600"]).pid))
             return super().step(t, m, s)
 
+    class ForksThenExits(MIC):
+        def step(self, t, m, s):
+            if t >= 0.1:
+                pid = os.fork()
+                if pid == 0:  # (a grandchild that holds the child's end of the result pipe open)
+                    time.sleep(600)
+                    os._exit(0)
+                with open(os.environ["MICBENCH_TEST_PIDFILE"], "w") as fh:
+                    fh.write(str(pid))
+                os._exit(0)
+            return super().step(t, m, s)
+
     class MyMIC(MIC):
         """A subclass of the built-in: not the built-in."""
 ''')
@@ -127,6 +139,17 @@ def test_compare_with_a_plugin_that_exits_reports_it_failed(plugin_dir, tmp_path
                       "--out", str(tmp_path / "cmp2"), cwd=plugin_dir)
         assert p.returncode == 4 and "ended before it finished" in _one_line(p.stderr, "micbench: failed:")
         assert not (tmp_path / "cmp2").exists()
+
+
+def test_a_child_that_exits_leaving_a_grandchild_with_its_pipe_is_a_failure_not_a_hang(plugin_dir, tmp_path):
+    pidfile = tmp_path / "pid"
+    start = time.monotonic()
+    p = _micbench("run", IMPACT, *SHORT, "--no-plot", "-q", "-c", "hostile:ForksThenExits", "--out", str(tmp_path / "run"),
+                  cwd=plugin_dir, env={"MICBENCH_TEST_PIDFILE": str(pidfile)}, timeout=120)
+    assert p.returncode == 4 and "ended before it finished (exit status 0)" in _one_line(p.stderr, "micbench: failed:")
+    assert time.monotonic() - start < 60
+    time.sleep(0.2)
+    assert not _alive(int(pidfile.read_text()))
 
 
 # -- nothing hangs ----------------------------------------------------------------------------------------------------

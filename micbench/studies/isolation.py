@@ -245,14 +245,15 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
         The child ended without a result (``os._exit``, a crash, a signal)
         or overran ``time_limit`` seconds.
 
+    ChildError
+        ``work`` raised anything else (its traceback attached).
+
     Notes
     -----
     ``adopt_orphans`` (for a process of micbench's own: the command line)
     makes this process the subreaper of its descendants, so that a process
     the child's plug-in detached (a double fork) is adopted here and ended
     too, rather than left running under init.
-    ChildError
-        ``work`` raised anything else (its traceback attached).
     """
     if threading.current_thread() is not threading.main_thread():
         raise RuntimeError("run_isolated must be called from the main thread")
@@ -267,6 +268,7 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
             try:
                 reader.close()
                 _child_start(parent)
+
                 def report(k, n):  # (the loop calls it every 100 samples)
                     writer.send(("progress", k, n))
 
@@ -281,6 +283,9 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
                     left = leftovers()
                 if captured is not None:
                     writer.send(("output", captured[0].getvalue(), captured[1].getvalue()))
+                with contextlib.suppress(BaseException):  # (all it printed is out before the parent hears it is done)
+                    sys.stdout.flush()
+                    sys.stderr.flush()
                 try:
                     writer.send(message)
                 except (pickle.PicklingError, TypeError, AttributeError) as exc:
@@ -296,13 +301,17 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
         with contextlib.suppress(OSError):
             os.setpgid(pid, pid)  # (also done by the child; whichever comes first)
     writer.close()
+    child = _Child(pid)
     deadline = None if time_limit is None else time.monotonic() + float(time_limit)
     reached = [0, 0]
     result = None
     try:
         while result is None:
-            timeout = None if deadline is None else max(deadline - time.monotonic(), 0.0)
-            if not reader.poll(timeout if timeout is None else min(timeout, 1.0)):
+            timeout = 1.0 if deadline is None else min(max(deadline - time.monotonic(), 0.0), 1.0)
+            if not reader.poll(timeout):
+                if child.ended() and not reader.poll(0):  # (gone, though something it started may hold the pipe open)
+                    raise RunAborted(f"{what} ended before it finished ({_exit_text(_status_of(child))}): a plug-in that calls "
+                                     "os._exit or exits its process, or a crash in compiled code; nothing it wrote is kept")
                 if deadline is not None and time.monotonic() >= deadline:
                     where = f" (it had reached sample {reached[0]} of {reached[1]})" if reached[1] else ""
                     raise RunAborted(f"{what} did not finish within its wall-time limit of {time_limit:g} s{where}: a controller "
@@ -312,10 +321,8 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
             try:
                 message = reader.recv()
             except (EOFError, OSError):
-                _, status = os.waitpid(pid, 0)
-                pid = None
-                raise RunAborted(f"{what} ended before it finished ({_exit_text(status)}): a plug-in that calls os._exit or "
-                                 "exits its process, or a crash in compiled code; nothing it wrote is kept") from None
+                raise RunAborted(f"{what} ended before it finished ({_exit_text(_status_of(child))}): a plug-in that calls os._exit "
+                                 "or exits its process, or a crash in compiled code; nothing it wrote is kept") from None
             if message[0] == "progress":
                 reached[:] = message[1] + 1, message[2]
                 if progress is not None:
@@ -327,16 +334,46 @@ def run_isolated(work, *, time_limit=None, progress=None, what="the run", adopt_
                 result = message
     finally:
         reader.close()
-        if pid is not None:
-            _kill_group(pid)  # (done: what it left in its group goes with it; not done: it is ended)
-            with contextlib.suppress(OSError):
-                os.waitpid(pid, 0)
-            _kill_group(pid)  # (and what was still starting in its group meanwhile)
+        if result is not None:  # done: it ends by itself at once (it has flushed its output); give it a moment
+            end = time.monotonic() + GRACE
+            while not child.ended() and time.monotonic() < end:
+                time.sleep(0.005)
+        _kill_group(pid)  # (done: what it left in its group goes with it; not done: it is ended)
+        while not child.ended():
+            time.sleep(0.005)
+        _kill_group(pid)  # (and what was still starting in its group meanwhile: the zombie still holds the group)
+        child.reap()
         if adopt:
             end_leftovers([p for p in _children() if p not in before])  # orphans of the child's, adopted (subreaper)
     if result[0] == "done":
         return result[1], result[2]
     _raise_again(result)
+
+
+class _Child:
+    """A forked child: whether it has ended, looked at without reaping it (a zombie keeps its pid and its process group,
+    so that killing the group afterwards cannot reach a process that took the pid since), and its reaping."""
+
+    def __init__(self, pid):
+        self.pid, self.status = pid, None
+
+    def ended(self):
+        """Whether it has ended (not reaped: see :meth:`reap`)."""
+        if self.status is not None:
+            return True
+        try:
+            return os.waitid(os.P_PID, self.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+        except ChildProcessError:
+            return True
+
+    def reap(self):
+        """Its wait status, waiting for it to end, and reaping it."""
+        if self.status is None:
+            try:
+                self.status = os.waitpid(self.pid, 0)[1]
+            except ChildProcessError:
+                self.status = 1 << 8
+        return self.status
 
 
 def _capture_unless_real():
@@ -354,6 +391,14 @@ def _capture_unless_real():
         return None
     sys.stdout, sys.stderr = io.StringIO(), io.StringIO()
     return sys.stdout, sys.stderr
+
+
+def _status_of(child):
+    """The wait status of a child that has ended, from ``waitid`` without reaping it (as ``waitpid`` would give it)."""
+    info = os.waitid(os.P_PID, child.pid, os.WEXITED | os.WNOWAIT)
+    if info.si_code == os.CLD_EXITED:
+        return (info.si_status & 0xFF) << 8
+    return info.si_status & 0x7F
 
 
 def _exit_text(status):
