@@ -103,10 +103,15 @@ def test_a_folder_holding_anything_else_is_refused_and_left_as_it_was(tmp_path, 
     elif damage == "manifest_only_lists":  # every listed file present, but one more it does not list
         (target / "figure-annotated.png").write_bytes(b"png")
     before = _snapshot(target)
-    p = _micbench("run", "scenarios/impact.yaml", *SHORT, "--out", str(target))
-    assert p.returncode == 2, p.stderr
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("micbench: error:") and "new or empty --out" in lines[0]
+    if damage == "note":  # (the command line once, end to end; the other kinds through the folder it writes with)
+        p = _micbench("run", "scenarios/impact.yaml", *SHORT, "--out", str(target))
+        assert p.returncode == 2, p.stderr
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("micbench: error:") and "new or empty --out" in lines[0]
+    else:
+        with pytest.raises(OutputError, match="new or empty --out"):
+            with run_folder(target):
+                raise AssertionError("the block must not run")
     assert _snapshot(target) == before
     assert sorted(os.listdir(tmp_path)) == ["run"]
 

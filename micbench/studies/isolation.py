@@ -490,9 +490,31 @@ class _Worker:
         self.key = None
         self.deadline = None
         self.limit = None
+        self.reaped = False
 
     def stop(self, sig=signal.SIGKILL):
         _kill_group(self.proc.pid, sig)
+
+    def exited(self):
+        """Whether the worker has ended, without reaping it (its zombie keeps its pid and process group reserved)."""
+        try:
+            return os.waitid(os.P_PID, self.proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+        except ChildProcessError:
+            return True
+
+    def end(self, timeout=0.0):
+        """Let it end by itself for up to ``timeout`` seconds, then kill its process group (it and what its tasks
+        started) and reap it; its exit code is then ``proc.exitcode``."""
+        if self.reaped:
+            return
+        deadline = time.monotonic() + timeout
+        while not self.exited() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        self.stop()
+        self.proc.join()
+        self.reaped = True
+        with contextlib.suppress(OSError):
+            self.conn.close()
 
 
 class WorkerPool:
@@ -534,7 +556,7 @@ class WorkerPool:
         every worker before the interrupt propagates.
         """
         queue = list(order)
-        busy, idle = [], []
+        busy, idle, lost = [], [], {}
         try:
             while queue or busy:
                 while queue and len(busy) < self.n:
@@ -544,9 +566,13 @@ class WorkerPool:
                     worker.deadline = None if worker.limit is None else time.monotonic() + worker.limit
                     try:
                         worker.conn.send((key, payload(key)))
-                    except (OSError, EOFError):  # (it died before it took its task: a fresh one takes it)
-                        worker.stop()
-                        queue.insert(0, key)
+                    except (OSError, EOFError):  # (it died before it took its task: a fresh one takes it, twice at most)
+                        worker.end()
+                        lost[key] = lost.get(key, 0) + 1
+                        if lost[key] < 3:
+                            queue.insert(0, key)
+                        else:
+                            finish(key, _failure_fields(_died(worker.proc.exitcode) + " (three workers died before taking it)"))
                         continue
                     busy.append(worker)
                 deadlines = [w.deadline for w in busy if w.deadline is not None]
@@ -565,7 +591,7 @@ class WorkerPool:
                         except (EOFError, OSError):
                             fields = None
                     if fields is None and (worker.proc.sentinel in ready or worker.conn in ready):
-                        worker.proc.join(GRACE)
+                        worker.end(GRACE)
                         fields = _failure_fields(_died(worker.proc.exitcode))
                         retire = True
                     elif fields is None and worker.deadline is not None and now >= worker.deadline:
@@ -579,8 +605,7 @@ class WorkerPool:
                     busy.remove(worker)
                     key = worker.key
                     if retire:
-                        worker.stop()
-                        worker.proc.join(GRACE)
+                        worker.end(GRACE)
                     else:
                         idle.append(worker)
                     finish(key, fields)
@@ -600,13 +625,7 @@ class WorkerPool:
                         w.conn.send(None)
             end = time.monotonic() + GRACE
             for w in workers:
-                w.proc.join(max(end - time.monotonic(), 0.0))
-                if w.proc.exitcode is None:
-                    w.stop()
-                    w.proc.join(GRACE)
-                w.stop()  # (what its tasks started in its group goes with it)
-                with contextlib.suppress(OSError):
-                    w.conn.close()
+                w.end(max(end - time.monotonic(), 0.0))  # (what its tasks started in its group goes with it)
 
 
 def _died(exitcode):
