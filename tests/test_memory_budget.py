@@ -1,6 +1,6 @@
 """Memory is bounded before a run starts: the time series' size is estimated and a run that would not fit is refused.
 
-The estimate (micbench.sim.loop.memory_estimate: samples x values per sample
+The estimate (micbench.sim.memory.memory_estimate: samples x values per sample
 x PEAK_BYTES_PER_VALUE) is held above the memory a run really takes as it
 grows, and not absurdly above it; a run beyond --max-memory, the memory the
 machine has available or the address space ``ulimit -v`` leaves is one line,
@@ -18,7 +18,8 @@ import pytest
 from micbench.errors import MemoryBudgetError
 from micbench.plant.plant import Plant
 from micbench.scenario.loading import load_scenario
-from micbench.sim.loop import PEAK_BYTES_PER_VALUE, check_memory, memory_bound, memory_estimate, simulate
+from micbench.sim.loop import simulate
+from micbench.sim.memory import PEAK_BYTES_PER_VALUE, check_memory, memory_bound, memory_estimate
 from micbench.sim.records import make_record
 
 pytestmark = pytest.mark.cli
@@ -57,7 +58,7 @@ def test_a_run_beyond_the_budget_is_refused_before_it_starts(tmp_path):
     need = memory_estimate(scn)
     columns = make_record(scn, Plant(scn), 0).columns  # (a planar sample holds its columns and nothing else)
     assert need == (scn.simulation.samples + 1) * len(columns) * PEAK_BYTES_PER_VALUE
-    with pytest.raises(MemoryBudgetError, match=r"needs about .* GiB for its time series, more than the memory budget"):
+    with pytest.raises(MemoryBudgetError, match=r"needs about 37.2 MiB for its time series, more than the memory budget"):
         simulate(scn, "mic", max_memory=need - 1)
     check_memory(scn, need)  # (exactly at the budget: allowed)
     p = _micbench("run", IMPACT, "--max-memory", "0.01", "-q")

@@ -33,77 +33,16 @@ import numpy as np
 from micbench.controllers import builtin_base, controller_label
 from micbench.controllers.base import Measurement
 from micbench.engine import compiled as compiled_engine
-from micbench.errors import ControllerError, EngineError, MemoryBudgetError, NumericalError, one_line, shown
+from micbench.errors import ControllerError, EngineError, NumericalError, one_line, shown
 from micbench.plant.plant import Plant
 from micbench.scenario.schema import Scenario
+from micbench.sim.memory import DEFAULT_MAX_MEMORY, check_memory
 from micbench.sim.records import make_record
 from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
 from micbench.sim.steps import UnbuiltController, control_law, controller_for_run, divergence, guarded, guarded_sample, integrate_sample, sense
 
-__all__ = ["simulate", "memory_estimate", "memory_bound", "check_memory", "DEFAULT_MAX_MEMORY", "PEAK_BYTES_PER_VALUE"]
-
-#: the memory budget of one run's time series unless the caller gives one (bytes; ``--max-memory``)
-DEFAULT_MAX_MEMORY = 4 * 2**30
-#: bytes a run holds at its peak per value of its time series: the record (float64), the compiled engine's arrays,
-#: the columns the record hands on, the metrics' temporaries and the CSV's text; measured on the longest runs
-#: (tests/test_robustness_limits.py holds the estimate above the peak a run reaches)
-PEAK_BYTES_PER_VALUE = 64
-
-
-def memory_estimate(scenario, *, plant=None):
-    """The peak memory a run of ``scenario`` needs for its time series, in bytes (an upper estimate).
-
-    Samples times the values each sample records (every column, and in 3-D
-    each body's impedance terms) times :data:`PEAK_BYTES_PER_VALUE`.
-    """
-    plant = plant if plant is not None else Plant(scenario)
-    per_sample = make_record(scenario, plant, 0).values_per_sample
-    return (scenario.simulation.samples + 1) * per_sample * PEAK_BYTES_PER_VALUE
-
-
-def memory_bound(max_memory=DEFAULT_MAX_MEMORY):
-    """``(bytes, why)``: the most a run may take, the smallest of ``max_memory``, the memory the machine has available
-    now (``MemAvailable``) and the address space left under ``ulimit -v`` (``RLIMIT_AS``); ``why`` names which."""
-    bounds = [(float("inf") if max_memory is None else float(max_memory), "the memory budget (--max-memory)")]
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            info = dict(line.split(":", 1) for line in fh if ":" in line)
-        bounds.append((int(info["MemAvailable"].split()[0]) * 1024, "the memory this machine has available now"))
-    except (OSError, KeyError, ValueError):
-        pass
-    try:
-        import resource  # noqa: PLC0415 (POSIX only)
-
-        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-        if soft != resource.RLIM_INFINITY:
-            with open("/proc/self/status", encoding="ascii") as fh:
-                size = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmSize:"))
-            bounds.append((max(soft - size, 0), "the address space ulimit -v leaves this process"))
-    except (ImportError, OSError, StopIteration, ValueError):
-        pass
-    return min(bounds)
-
-
-def check_memory(scenario, max_memory=DEFAULT_MAX_MEMORY, *, plant=None, source=None):
-    """Refuse a run of ``scenario`` whose :func:`memory_estimate` exceeds :func:`memory_bound` (``max_memory`` bytes).
-
-    Raises
-    ------
-    MemoryBudgetError
-        With the estimate, the bound and what to change.
-    """
-    plant = plant if plant is not None else Plant(scenario, source=source)
-    need = memory_estimate(scenario, plant=plant)
-    bound, why = memory_bound(max_memory)
-    if need > bound:
-        sim = scenario.simulation
-        raise MemoryBudgetError(
-            f"a run of {sim.samples + 1} samples ({sim.duration:g} s at {sim.control_rate:g} Hz) needs about "
-            f"{need / 2**30:.2f} GiB for its time series, more than {why}, {bound / 2**30:.2f} GiB; shorten "
-            "simulation.duration, lower simulation.control_rate, or raise --max-memory (max_memory=)",
-            source=source or scenario.name, field="simulation.duration")
-
+__all__ = ["simulate"]
 
 def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, source=None, engine="auto",
              max_memory=DEFAULT_MAX_MEMORY):
@@ -129,9 +68,10 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         whether the law ran in C++ ("compiled") or in Python.
     max_memory : int or None
         The memory budget of the run's time series, bytes (default
-        :data:`DEFAULT_MAX_MEMORY`, 4 GiB; None: only the machine's
-        limits). A run whose :func:`memory_estimate` exceeds
-        :func:`memory_bound` is refused before it starts.
+        :data:`~micbench.sim.memory.DEFAULT_MAX_MEMORY`, 4 GiB; None: only
+        the machine's limits). A run whose
+        :func:`~micbench.sim.memory.memory_estimate` exceeds
+        :func:`~micbench.sim.memory.memory_bound` is refused before it starts.
 
     Returns
     -------

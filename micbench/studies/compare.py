@@ -74,7 +74,8 @@ from micbench.output.folders import file_group
 from micbench.plant import make_plant
 from micbench.scenario.loading import load_scenario
 from micbench.scenario.schema import MAX_SEEDS
-from micbench.sim.loop import DEFAULT_MAX_MEMORY, check_memory, simulate
+from micbench.sim.loop import simulate
+from micbench.sim.memory import DEFAULT_MAX_MEMORY, check_memory
 from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
 
 __all__ = [
@@ -492,7 +493,7 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
         scenario's duration (120 s + 20 s per simulated second); None: none.
         Runs in this process have none.
     max_memory : int or None
-        Each run's memory budget (bytes; :func:`micbench.sim.loop.check_memory`),
+        Each run's memory budget (bytes; :func:`micbench.sim.memory.check_memory`),
         checked for every scenario before any run starts.
 
     Returns

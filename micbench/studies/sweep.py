@@ -45,7 +45,8 @@ from micbench.output.files import atomic_write_bytes, atomic_write_text
 from micbench.output.folders import claim_folder
 from micbench.scenario.loading import ScenarioFile, load_scenario
 from micbench.scenario.overrides import grid_points, override_template, parse_sweep_count
-from micbench.sim.loop import DEFAULT_MAX_MEMORY, check_memory, simulate
+from micbench.sim.loop import simulate
+from micbench.sim.memory import DEFAULT_MAX_MEMORY, check_memory
 from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
 
 __all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS", "DASK_CONNECT_TIMEOUT"]
@@ -275,7 +276,7 @@ def run_sweep(scenario_path, controller, points, out, *, overrides=(), resume=Fa
         past it is ended and fails). ``"default"``: 120 s + 20 s per
         simulated second (:func:`~micbench.studies.isolation.default_time_limit`).
     max_memory : int or None
-        Each point's memory budget (bytes; :func:`micbench.sim.loop.check_memory`),
+        Each point's memory budget (bytes; :func:`micbench.sim.memory.check_memory`),
         checked on the point with the most samples before any run.
 
     Returns
