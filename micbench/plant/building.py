@@ -153,13 +153,25 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         The arm's joints, root first, in the combined model.
     ee_frame : int
 
+    Notes
+    -----
+    The arm is the chain of joints from the URDF's root to ``ee_link``.
+    Joints off that chain (a gripper's fingers, prismatic or revolute) are
+    locked at zero (or at the limit nearest it): their links become fixed
+    mass on the chain, as the hand's own fixed links are. A ``continuous``
+    joint (unbounded: Pinocchio would make it a unit-circle joint of two
+    coordinates) is read as a revolute joint without position limits, the
+    same kinematics and dynamics on one angle. The position limits are the
+    model's ``lowerPositionLimit`` and ``upperPositionLimit`` (infinite for
+    a continuous joint); the torque limits its ``effortLimit``.
+
     Raises
     ------
     ScenarioError
         When the file cannot be parsed, has a value outside the scenario
         fields' bounds (:func:`check_urdf_values`), draws any complaint from
-        the URDF parser, has a joint that is not revolute, or has no link
-        ``ee_link``.
+        the URDF parser, has a joint on the chain that is not revolute, or has
+        no link ``ee_link``.
     """
     # checked here first: UTF-8 XML whose root is <robot> (urdfdom would print its own parse errors, lines of them,
     # straight to the terminal before failing)
@@ -171,6 +183,19 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
     if root.tag != "robot":
         raise ScenarioError(f"not a URDF file: its root element is <{root.tag[:40]}>, not <robot>", source=str(urdf_path))
     check_urdf_values(root, source=str(urdf_path))
+    # continuous joints as revolute ones (their limits, which URDF ignores for them, made infinite below)
+    continuous = [j.get("name") for j in root.findall("joint") if j.get("type") == "continuous"]
+    xml = None
+    if continuous:
+        for joint in root.findall("joint"):
+            if joint.get("type") == "continuous":
+                joint.set("type", "revolute")
+                limit = joint.find("limit")
+                if limit is None:
+                    limit = ElementTree.SubElement(joint, "limit", {"effort": "0", "velocity": "0"})
+                limit.set("lower", "-3.141592653589793")
+                limit.set("upper", "3.141592653589793")
+        xml = ElementTree.tostring(root, encoding="unicode")
 
     # urdfdom writes its diagnostics to the process's stderr: they are caught here, and any of them is the reason
     # (it reports a value it cannot read and goes on without it: a link whose mass is "nan" would load massless)
@@ -179,7 +204,7 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         try:
             os.dup2(caught.fileno(), 2)
             try:
-                arm = pin.buildModelFromUrdf(str(urdf_path))
+                arm = pin.buildModelFromUrdf(str(urdf_path)) if xml is None else pin.buildModelFromXML(xml)
                 error = None
             except (RuntimeError, ValueError) as exc:
                 error = exc
@@ -190,12 +215,30 @@ def add_urdf_arm(model, urdf_path, parent_frame, mount, ee_link, prefix):
         said = [line.strip() for line in caught.read().decode(errors="replace").splitlines() if line.strip()]
     if error is not None or said:
         raise _parser_complaint(said, error, source=str(urdf_path))
+    if not arm.existFrame(ee_link):
+        raise ScenarioError(f"has no link {ee_link!r} for the end-effector", source=str(urdf_path))
+    # the chain from the root to the end-effector; every other joint locked (a gripper's fingers)
+    chain, j = set(), arm.frames[arm.getFrameId(ee_link)].parentJoint
+    while j > 0:
+        chain.add(j)
+        j = arm.parents[j]
+    locked = [j for j in range(1, arm.njoints) if j not in chain]
+    if locked:
+        q_lock = np.zeros(arm.nq)
+        for j in locked:
+            a, n = arm.joints[j].idx_q, arm.joints[j].nq
+            q_lock[a:a + n] = np.clip(0.0, arm.lowerPositionLimit[a:a + n], arm.upperPositionLimit[a:a + n])
+        arm = pin.buildReducedModel(arm, locked, q_lock)
     for j in range(1, arm.njoints):
         if arm.joints[j].shortname() not in ("JointModelRZ", "JointModelRX", "JointModelRY", "JointModelRevoluteUnaligned"):
             raise ScenarioError(f"joint {arm.names[j]!r} is {arm.joints[j].shortname()}; micbench arms are revolute chains",
                                 source=str(urdf_path))
-    if not arm.existFrame(ee_link):
-        raise ScenarioError(f"has no link {ee_link!r} for the end-effector", source=str(urdf_path))
+    for name in continuous:
+        if arm.existJointName(name):
+            i = arm.joints[arm.getJointId(name)].idx_q
+            lower, upper = arm.lowerPositionLimit.copy(), arm.upperPositionLimit.copy()
+            lower[i], upper[i] = -np.inf, np.inf
+            arm.lowerPositionLimit, arm.upperPositionLimit = lower, upper
     for j in range(1, arm.njoints):
         arm.names[j] = f"{prefix}_{arm.names[j]}"
     for f in arm.frames:
@@ -218,14 +261,16 @@ def check_urdf_values(root, *, source):
     ``robots/x.urdf: link 'forearm': inertial mass: must be a positive number (finite), got nan``.
 
     - ``<inertial>``: ``<mass value>`` a positive number (a DH link's
-      ``mass``; a massless link leaves ``<inertial>`` out); ``<inertia>``'s six
+      ``mass``; a massless link leaves ``<inertial>`` out, or writes mass 0
+      with a zero tensor, as real robots' files do); ``<inertia>``'s six
       entries finite, and its principal moments (the tensor's eigenvalues)
       those of a DH link's ``inertia``: positive, each at most the sum of the
       other two;
     - every ``<origin>`` (a joint's, an inertial's, a visual's or a
       collision's): ``xyz`` and ``rpy`` three finite numbers of size at most
       ``MAX_MAGNITUDE`` (a DH link's lengths, angles and centre of mass);
-    - a joint's ``<axis xyz>``: three such numbers, not all zero;
+    - a joint's ``<axis xyz>``: three such numbers, not all zero on a
+      moving joint;
     - a joint's ``<limit>``: ``effort`` a positive number on a moving joint
       (a DH link's ``torque_limit``), ``velocity`` a number >= 0, ``lower``
       and ``upper`` finite; ``<dynamics damping friction>`` numbers >= 0.
@@ -246,16 +291,19 @@ def check_urdf_values(root, *, source):
             if mass is None:
                 raise ScenarioError('inertial: has no <mass value="..."/>; a massless link leaves <inertial> out',
                                     source=source, field=element)
-            checked(positive, _attribute_number(mass, "value", source=source, field=f"{element}: inertial mass"),
-                    source=source, field=f"{element}: inertial mass")
+            value = _attribute_number(mass, "value", source=source, field=f"{element}: inertial mass")
             inertia = inertial.find("inertia")
             if inertia is None:
+                checked(positive, value, source=source, field=f"{element}: inertial mass")
                 raise ScenarioError('inertial: has no <inertia ixx=... ixy=... ixz=... iyy=... iyz=... izz=.../>',
                                     source=source, field=element)
             entries = {}
             for name in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
                 where = f"{element}: inertial inertia {name}"
                 entries[name] = checked(real, _attribute_number(inertia, name, source=source, field=where), source=source, field=where)
+            if value == 0.0 and not any(entries.values()):
+                continue  # a massless link written out (mass 0, a zero tensor), as real robots' files write their frames
+            checked(positive, value, source=source, field=f"{element}: inertial mass")
             tensor = np.array([[entries["ixx"], entries["ixy"], entries["ixz"]],
                                [entries["ixy"], entries["iyy"], entries["iyz"]],
                                [entries["ixz"], entries["iyz"], entries["izz"]]])
@@ -266,12 +314,12 @@ def check_urdf_values(root, *, source):
         element = f"joint {shown(joint.get('name'), 60)}"
         for origin in joint.findall("origin"):
             _check_origin(origin, source=source, field=f"{element}: origin")
+        moving = joint.get("type") in _MOVING
         for axis in joint.findall("axis"):
             where = f"{element}: axis xyz"
             xyz = checked(vector(3), _attribute_numbers(axis, "xyz", source=source, field=where), source=source, field=where)
-            if math.sqrt(sum(c * c for c in xyz)) < 1e-12:
+            if moving and math.sqrt(sum(c * c for c in xyz)) < 1e-12:  # (a fixed joint's axis means nothing: real files write 0 0 0)
                 raise ScenarioError(f"must be a non-zero vector, got {list(xyz)}", source=source, field=where)
-        moving = joint.get("type") in _MOVING
         for limit in joint.findall("limit"):
             for name, parser in (("effort", positive if moving else nonnegative), ("velocity", nonnegative),
                                  ("lower", real), ("upper", real)):

@@ -37,6 +37,7 @@ import pinocchio as pin
 from micbench.errors import ScenarioError
 from micbench.plant.building import DHLink, add_dh_arm, add_urdf_arm, new_model
 from micbench.rotations import cross, euler_rate_matrix, euler_rates, rpy_matrix, rpy_of
+from micbench.scenario.robots import robot_urdf
 
 __all__ = [
     "TASK_ROWS",
@@ -204,25 +205,30 @@ def build_model(scenario, *, include_object=True, grasp_rotations=None, source=N
     for a, arm in enumerate(scenario.arms):
         prefix = f"arm{a + 1}"
         mount = base_placement * pose_se3(arm.mount)
-        if arm.urdf is None:
+        if arm.urdf is None and arm.robot is None:
             # a planar chain (Table 1's links) is a DH chain with a = length, alpha = d = theta0 = 0
             links = ([DHLink(k.length, 0.0, 0.0, 0.0, k.mass, (k.com, 0.0, 0.0), (k.inertia,) * 3, k.torque_limit) for k in arm.links]
                      if arm.links is not None else
                      [DHLink(k.a, k.alpha, k.d, k.theta0, k.mass, k.com, k.inertia, k.torque_limit) for k in arm.dh])
             joints, ee = add_dh_arm(model, base_joint, mount, links, prefix)
         else:
-            path = scenario.urdf_path(arm)
-            if not path.is_file():
-                raise ScenarioError(f"URDF file {str(path)!r} not found (paths are relative to the scenario file)",
-                                    source=source or scenario.name, field=f"arms.{a}.urdf")
-            model, joints, ee = add_urdf_arm(model, path, base_frame, pose_se3(arm.mount), arm.ee_link, prefix)
-            if len(arm.q0) != len(joints):
-                raise ScenarioError(f"must have one angle per joint of {arm.urdf} ({len(joints)}), got {len(arm.q0)}",
-                                    source=source or scenario.name, field=f"arms.{a}.q0")
+            if arm.robot is not None:
+                path, what = robot_urdf(arm.robot, source=source or scenario.name, field=f"arms.{a}.robot"), arm.robot
+            else:
+                path, what = scenario.urdf_path(arm), arm.urdf
+                if not path.is_file():
+                    raise ScenarioError(f"URDF file {str(path)!r} not found (paths are relative to the scenario file)",
+                                        source=source or scenario.name, field=f"arms.{a}.urdf")
+            model, joints, ee = add_urdf_arm(model, path, base_frame, pose_se3(arm.mount), arm.model_ee_link, prefix)
+            for name in ("q0", "qd0", "posture"):
+                value = getattr(arm, name)
+                if value is not None and len(value) != len(joints):
+                    raise ScenarioError(f"must have one {'rate' if name == 'qd0' else 'angle'} per joint of {what} ({len(joints)}), "
+                                        f"got {len(value)}", source=source or scenario.name, field=f"arms.{a}.{name}")
             limits = [model.effortLimit[model.joints[j].idx_v] for j in joints]
             if not all(np.isfinite(limits)) or min(limits) <= 0:
-                raise ScenarioError(f"every joint of {arm.urdf} needs a positive <limit effort=...> (the torque limit); got {limits}",
-                                    source=source or scenario.name, field=f"arms.{a}.urdf")
+                raise ScenarioError(f"every joint of {what} needs a positive <limit effort=...> (the torque limit); got {limits}",
+                                    source=source or scenario.name, field=f"arms.{a}.{'urdf' if arm.robot is None else 'robot'}")
         ee_names.append(model.frames[ee].name)
         arm_joints.append(joints)
     fm, fi = scenario.link_scale

@@ -34,18 +34,16 @@ import pinocchio as pin
 
 from micbench.errors import ScenarioError
 from micbench.plant.building import independent_rows
+from micbench.plant.closing import close_grasps, initial_coordinates
 from micbench.plant.model import (
     _LWA,
     build_model,
-    free_coordinates,
-    free_rates,
     gyroscopic_moment,
     model_spec,
-    pose_se3,
     symmetric_mass_matrix,
     wrap_angle,
 )
-from micbench.rotations import cross, rpy_matrix, rpy_of
+from micbench.rotations import cross
 
 __all__ = ["Plant", "PlantEvaluation", "PlantInterface", "COORDINATE_MARGIN"]
 
@@ -155,7 +153,7 @@ class Plant:
         # first without the grasp rotations: the initial state fixes them (welds hold the initial relative orientation)
         self.model, self.layout, self.frames = build_model(scenario, source=source)
         self.data = self.model.createData()
-        q0, v0 = self._initial_state(scenario)
+        q0, v0 = self._initial_state(scenario, source)
         pin.framesForwardKinematics(self.model, self.data, q0)
         oMf = self.data.oMf
         rots = [None] * len(scenario.object.grasp_points)
@@ -267,54 +265,16 @@ class Plant:
             lim += list(self.model.effortLimit[idx])
         return np.array(lim, dtype=float)
 
-    def _initial_state(self, scenario):
-        L = self.layout
-        q, v = np.zeros(self.model.nq), np.zeros(self.model.nv)
-        if len(L.base):
-            q[L.base] = free_coordinates(scenario.base.pose)
-            v[L.base] = free_rates(q[L.base], scenario.base.velocity)
-        for a, arm in enumerate(scenario.arms):
-            q[L.arms[a]] = arm.q0
-            v[L.arms[a]] = arm.qd0
-        init = scenario.object.initial
-        planar = scenario.space == "planar"
-        if init.pose is not None:
-            pose = np.asarray(init.pose, float)
-        else:
-            # place the object so the chosen grasp closes: x_G = p_E - R r_e (docs/paper-scenario.md: x_G(0) = p_E1(0) - r_e1)
-            point = init.at_grasp - 1
-            arm = next(i for i, g in enumerate(self.grasps) if g.point - 1 == point)
-            pin.framesForwardKinematics(self.model, self.data, q)
-            Me = self.data.oMf[self.frames["ee"][arm]]
-            if planar:
-                R = pose_se3((0.0, 0.0, init.theta)).rotation
-            elif init.orientation is not None:
-                R = rpy_matrix(init.orientation)
-            elif self.grasps[arm].type == "rigid":
-                R = Me.rotation
-            else:
-                R = np.eye(3)
-            r = np.zeros(3)
-            r[:len(scenario.object.grasp_points[point])] = scenario.object.grasp_points[point]
-            p = Me.translation - R @ r
-            pose = np.array([p[0], p[1], init.theta]) if planar else np.concatenate([p, rpy_of(R)])
-        # every segment at rest in the object frame (a rigid object: one, at the origin)
-        flex = scenario.object.flexible
-        coms = [np.zeros(self.geometry.dim)] if flex is None else [np.asarray(sg.com, float) for sg in flex.segments]
-        vel = np.asarray(init.velocity, float)
-        if planar:
-            c, s = np.cos(pose[2]), np.sin(pose[2])
-            for idx, com in zip(L.segments, coms):
-                rc = np.array([c * com[0] - s * com[1], s * com[0] + c * com[1]])
-                q[idx] = [*(pose[:2] + rc), pose[2]]
-                v[idx] = [vel[0] - vel[2] * rc[1], vel[1] + vel[2] * rc[0], vel[2]]
-        else:
-            R = rpy_matrix(pose[3:])
-            for idx, com in zip(L.segments, coms):
-                rc = R @ com
-                q[idx] = free_coordinates(np.concatenate([pose[:3] + rc, pose[3:]]))
-                v[idx] = free_rates(q[idx], np.concatenate([vel[:3] + cross(vel[3:], rc), vel[3:]]))
-        return q, v
+    def _initial_state(self, scenario, source):
+        """``(q0, v0)``: each arm at its ``q0``, or at the angles that close its grasp where ``q0`` is left out
+        (:func:`~micbench.plant.closing.close_grasps`, kept as ``closure``), the object placed as the scenario says."""
+        arm_q = [arm.q0 for arm in scenario.arms]
+        self.closure = None
+        if any(arm.q0 is None for arm in scenario.arms):
+            self.closure = close_grasps(self.model, self.layout, self.frames, scenario)
+            self.closure.check(scenario, source=source)  # ScenarioError: the grasp that cannot be reached, and by how much
+            arm_q = self.closure.q0
+        return initial_coordinates(self.model, self.data, self.layout, self.frames, scenario, arm_q)
 
     def _rest_offsets(self, scenario, q0):
         """Each RCC's rest offset d0 and compliance centre in the end-effector frame, at t = 0."""

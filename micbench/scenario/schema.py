@@ -71,6 +71,7 @@ from micbench.scenario.fields import (
     text,
     vector,
 )
+from micbench.scenario.robots import ROBOTS, robot_urdf, robots_missing
 from micbench.scenario.space import SPACES
 
 #: the most seeds a comparison runs one scenario with
@@ -134,41 +135,87 @@ class DHLinkSpec:
     theta0: float = _f(real, default=0.0, doc="joint angle offset theta_i at q_i = 0", unit="rad")
 
 
+def _q0(value):
+    """Initial joint angles: a list of numbers, or ``auto`` (None: solved so that every grasp closes at t = 0)."""
+    if value is None or value == "auto":
+        return None
+    try:
+        return vector(None, max_length=MAX_LINKS)(value)
+    except _Invalid as exc:
+        raise _Invalid(f"{exc}; or auto (left out: solved so that every grasp closes)") from None
+
+
 @cross_checked
 @dataclass(frozen=True)
 class ArmSpec:
-    """An arm: a chain of revolute joints mounted on the base (a planar chain, DH parameters or a URDF file)."""
+    """An arm: a chain of revolute joints mounted on the base (a planar chain, DH parameters, a URDF file or a real robot)."""
 
-    q0: tuple = _f(vector(None, max_length=MAX_LINKS), doc="initial joint angles (q1 from the mount's x axis, then relative)", unit="rad")
+    q0: tuple | None = _f(_q0, default=None,
+                          doc="initial joint angles (q1 from the mount's x axis, then relative), or auto (the default: solved so "
+                              "that every grasp closes at t = 0, micbench pose prints them)", unit="rad")
     links: tuple | None = _f(optional(list_of(LinkSpec, 1, MAX_LINKS)), default=None,
                              doc="a planar chain in Table 1's format, from the base outward (planar: required)")
     mount: tuple = _f(sized("pose"), default=SpaceDefault((0.0,) * 3, (0.0,) * 6),
                       doc="joint 1's frame on the base: (x, y, angle), or (x, y, z, roll, pitch, yaw)", unit="m, rad")
     dh: tuple | None = _f(optional(list_of(DHLinkSpec, 1, MAX_LINKS)), default=None, spaces=_SPATIAL,
-                          doc="links from the base outward, Denavit-Hartenberg (or give links or urdf)")
+                          doc="links from the base outward, Denavit-Hartenberg (or give links, urdf or robot)")
     urdf: str | None = _f(optional(text), default=None, spaces=_SPATIAL,
-                          doc="URDF file of the arm, relative to the scenario file (or give links or dh)")
-    ee_link: str | None = _f(optional(text), default=None, spaces=_SPATIAL, doc="urdf: the link whose frame is the end-effector")
+                          doc="URDF file of the arm, relative to the scenario file (or give links, dh or robot)")
+    robot: str | None = _f(optional(choice(*ROBOTS)), default=None, spaces=_SPATIAL,
+                           doc="a real robot read from its URDF in example-robot-data (the robots extra: pip install "
+                               "'micbench[robots]'): " + ", ".join(f"{r.name} ({r.title}, {r.joints} joints)" for r in ROBOTS.values())
+                               + " (or give links, dh or urdf)")
+    ee_link: str | None = _f(optional(text), default=None, spaces=_SPATIAL,
+                             doc="urdf or robot: the link whose frame is the end-effector (a robot's default: "
+                                 + ", ".join(f"{r.name} {r.ee_link}" for r in ROBOTS.values()) + ")")
     qd0: tuple | None = _f(optional(vector(None, max_length=MAX_LINKS)), default=None, doc="initial joint rates (default zero)", unit="rad/s")
+    posture: tuple | None = _f(optional(vector(None, max_length=MAX_LINKS)), default=None,
+                               doc="auto q0: the configuration the solver starts from and keeps closest to (its secondary task); "
+                                   "default a robot's neutral posture, else the middle of each joint's limits (zero where a "
+                                   "joint has none)", unit="rad")
     name: str | None = _f(optional(text), default=None, doc="label used in tables")
 
     def __post_init__(self):
-        given = [k for k in ("links", "dh", "urdf") if getattr(self, k) is not None]
+        given = [k for k in ("links", "dh", "urdf", "robot") if getattr(self, k) is not None]
         if len(given) != 1:
             if current_space().name == "planar":
                 raise _invalid("links", "is required (links from the base outward, in Table 1's format)")
-            raise _invalid("dh", "give exactly one of dh (a list of links), urdf (a file) or links (a planar chain)")
+            both = f"; got {' and '.join(given)}" if given else ""
+            raise _invalid("dh", "give exactly one of dh (a list of links), urdf (a file), robot (a real robot: "
+                                 f"{', '.join(ROBOTS)}) or links (a planar chain){both}")
+        if self.robot is not None and robots_missing():
+            raise _invalid("robot", robots_missing())
         if self.urdf is not None and self.ee_link is None:
             raise _invalid("ee_link", "is required with urdf: the URDF link whose frame is the end-effector")
-        if self.urdf is None and self.ee_link is not None:
-            raise _invalid("ee_link", "applies to urdf arms only (a dh or links arm's end-effector is after its last link)")
+        if self.urdf is None and self.robot is None and self.ee_link is not None:
+            raise _invalid("ee_link", "applies to urdf and robot arms only (a dh or links arm's end-effector is after its last link)")
         chain = self.links if self.links is not None else self.dh
-        if chain is not None and len(self.q0) != len(chain):
-            raise _invalid("q0", f"must have one angle per link ({len(chain)}), got {len(self.q0)}")
+        count = len(chain) if chain is not None else ROBOTS[self.robot].joints if self.robot is not None and self.ee_link is None else None
+        what = "link" if chain is not None else f"joint of {self.robot}"
+        for name in ("q0", "posture"):
+            value = getattr(self, name)
+            if value is not None and count is not None and len(value) != count:
+                raise _invalid(name, f"must have one angle per {what} ({count}), got {len(value)}")
+        if self.q0 is not None and self.posture is not None and len(self.posture) != len(self.q0):
+            raise _invalid("posture", f"must have one angle per joint ({len(self.q0)}, as q0), got {len(self.posture)}")
+        size = len(self.q0) if self.q0 is not None else count
         if self.qd0 is None:
-            object.__setattr__(self, "qd0", (0.0,) * len(self.q0))
-        elif len(self.qd0) != len(self.q0):
-            raise _invalid("qd0", f"must have one rate per joint ({len(self.q0)}), got {len(self.qd0)}")
+            if size is not None:
+                object.__setattr__(self, "qd0", (0.0,) * size)
+        elif size is not None and len(self.qd0) != size:
+            raise _invalid("qd0", f"must have one rate per joint ({size}), got {len(self.qd0)}")
+
+    @property
+    def auto(self) -> bool:
+        """Whether the initial joint angles are solved (``q0`` left out, or ``auto``)."""
+        return self.q0 is None
+
+    @property
+    def model_ee_link(self):
+        """The end-effector link of a URDF or robot arm (a robot's default where ``ee_link`` is left out), else None."""
+        if self.ee_link is not None or self.robot is None:
+            return self.ee_link
+        return ROBOTS[self.robot].ee_link
 
 
 @dataclass(frozen=True)
@@ -321,6 +368,13 @@ class ObjectSpec:
                                    f"(off-diagonal {off:.3g}); got {self.mass:g} and {list(self.inertia)}")
 
 
+def _orientation(value):
+    """A frame's orientation: an angle (planar), or (roll, pitch, yaw) (spatial)."""
+    if current_space().name == "planar":
+        return real(value)
+    return vector(3)(value)
+
+
 def _rest_offset(value):
     return value if value == "initial" else sized("point")(value)
 
@@ -344,8 +398,15 @@ class GraspSpec:
                                           "passes through one point: energy and angular momentum conserved) or inertial "
                                           "(f = K (p_E - p_g - d0) with d0 fixed in the inertial frame, docs/paper-scenario.md: "
                                           "energy conserved, angular momentum not); default end_effector")
+    orientation: Any = _f(optional(_orientation), default=None,
+                          doc="pivot or rigid: the end-effector frame's orientation in the object frame at t = 0, an angle "
+                              "(planar) or (roll, pitch, yaw); the solver of an auto q0 closes it and the check at t = 0 holds "
+                              "the arm to it (default: free, the arm's posture decides; a weld keeps whatever it starts at)",
+                          unit="rad")
 
     def __post_init__(self):
+        if self.orientation is not None and self.type == "rcc":
+            raise _invalid("orientation", "applies to pivot and rigid grasps only (an rcc passes force only)")
         if self.type == "rcc":
             if current_space().name != "planar":
                 raise _invalid("type", "rcc grasps are planar; in 3-D hold a point with pivot or rigid")
@@ -560,6 +621,11 @@ class Scenario:
             if ag not in types or types[ag] == "rcc":
                 exact = sorted(p for p, t in types.items() if t != "rcc")
                 raise _invalid("object.initial.at_grasp", f"must be a point held by a pivot or rigid grasp ({exact}), got {ag}")
+            k = next(i for i, g in enumerate(self.grasps) if g.point == ag)
+            if self.grasps[k].orientation is not None and (self.object.initial.orientation is not None or self.space == "planar"):
+                where = "object.initial.orientation" if self.space == "spatial" else "object.initial.theta"
+                raise _invalid(f"grasps.{k}.orientation", f"the object is placed at this grasp (object.initial.at_grasp): its "
+                                                         f"orientation is {where}'s; leave this one out")
         check_histories(self)
 
     # ---------------------------------------------------------------
@@ -575,7 +641,19 @@ class Scenario:
         return tuple(by_arm[i + 1] for i in range(len(self.arms)))
 
     def urdf_path(self, arm) -> Path:
-        """The URDF file of ``arm`` (an :class:`ArmSpec`), resolved against the scenario's folder."""
+        """The URDF file of ``arm`` (an :class:`ArmSpec` of this scenario): a ``urdf`` resolved against the scenario's
+        folder, or a ``robot``'s file in the installed example-robot-data (:func:`~micbench.scenario.robots.robot_urdf`).
+
+        Raises
+        ------
+        ScenarioError
+            A robot arm where example-robot-data is not installed, naming ``arms.<i>.robot`` and what to install.
+        """
+        if arm.robot is not None:
+            i = next((k for k, a in enumerate(self.arms) if a is arm), None)
+            if i is None:
+                i = next((k for k, a in enumerate(self.arms) if a == arm), 0)
+            return robot_urdf(arm.robot, source=self.name, field=f"arms.{i}.robot")
         p = Path(arm.urdf)
         return p if p.is_absolute() else Path(self.root) / p
 
@@ -617,9 +695,10 @@ class Scenario:
     def input_files(self) -> dict:
         """Every file a run of this scenario reads besides the scenario's own: ``{path: SHA-256 of its bytes}``.
 
-        Today these are the URDF files of the URDF arms, each once, in arm
-        order, keyed by the path the plant opens (:meth:`urdf_path`: resolved
-        against ``root``, the scenario file's folder). With
+        Today these are the URDF files of the URDF and robot arms, each once,
+        in arm order, keyed by the path the plant opens (:meth:`urdf_path`:
+        resolved against ``root``, the scenario file's folder, or a robot's
+        file in example-robot-data). With
         :meth:`content_hash` they identify a run's input by content: a sweep
         point computed before a URDF file was edited is not taken as done.
 
@@ -632,15 +711,16 @@ class Scenario:
         ------
         ScenarioError
             Naming ``arms.<i>.urdf``: a file that is missing, not a regular
-            file, larger than ``MAX_MODEL_BYTES`` or unreadable.
+            file, larger than ``MAX_MODEL_BYTES`` or unreadable; naming
+            ``arms.<i>.robot``: example-robot-data is not installed.
         """
         files = {}
         for i, arm in enumerate(self.arms):
-            if arm.urdf is None:
+            if arm.urdf is None and arm.robot is None:
                 continue
             path = self.urdf_path(arm)
             if str(path) not in files:
-                files[str(path)] = _file_digest(path, source=self.name, field=f"arms.{i}.urdf")
+                files[str(path)] = _file_digest(path, source=self.name, field=f"arms.{i}.{'urdf' if arm.robot is None else 'robot'}")
         return files
 
 
