@@ -468,6 +468,181 @@ class _ZeroTorque:
         return np.zeros(self.n), state, {"contact_force_estimate": np.zeros(3)}
 
 
+def mujoco_mjcf(model, *, timestep=0.001, integrator="RK4"):
+    """MJCF of an open-chain Pinocchio model of micbench's (a plant's ``model``): the same bodies and joints, for MuJoCo.
+
+    One MuJoCo body per moving body: its placement in its parent's frame (Pinocchio's joint placement), its mass,
+    centre of mass and inertia tensor (``fullinertia``, about the CM, in the joint's frame) and its joint: a revolute
+    joint is a hinge about its axis, a planar body's prismatic joints slides, and a free body (micbench's translation
+    joint followed by its spherical ZYX joint) MuJoCo's free joint, whose coordinates are a position and a quaternion
+    (tests/test_independent_dynamics.py maps the two and checks this model against MuJoCo's reading of the scenario).
+    A massless joint's only child at its origin shares its body (a planar body's x, y and theta joints: one body with
+    three joints, applied in order, as MuJoCo does).
+    Frames (end-effectors, grasp points) are left out; no geometry, no contact, no damping, no armature. The gravity is
+    the model's.
+
+    Raises
+    ------
+    ValueError
+        For a joint micbench's model builder does not make.
+    """
+    import xml.etree.ElementTree as ElementTree
+
+    import pinocchio as pin
+
+    hinge = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
+    slide = {"JointModelPX": (1, 0, 0), "JointModelPY": (0, 1, 0)}
+    body_of = {0: None}  # Pinocchio joint -> the MuJoCo body (an xml element) that carries it
+    worldbody = ElementTree.Element("worldbody")
+
+    def numbers(values):
+        return " ".join(repr(float(x)) for x in values)
+
+    def placement(element, M):
+        quat = pin.Quaternion(M.rotation).coeffs()  # (x, y, z, w)
+        element.set("pos", numbers(M.translation))
+        element.set("quat", numbers([quat[3], quat[0], quat[1], quat[2]]))
+
+    for j in range(1, model.njoints):
+        kind = model.joints[j].shortname()
+        parent = body_of[int(model.parents[j])]
+        M = model.jointPlacements[j]
+        if kind == "JointModelTranslation":  # (a free body's first half: its body is the spherical joint's)
+            if parent is not None or not M.isIdentity():
+                raise ValueError(f"joint {model.names[j]}: a translation joint off the universe's origin")
+            body_of[j] = "translation"
+            continue
+        if parent == "translation":
+            if kind != "JointModelSphericalZYX" or not M.isIdentity():
+                raise ValueError(f"joint {model.names[j]}: a translation joint not followed by a spherical ZYX joint")
+            parent = None
+        p = int(model.parents[j])
+        if p and body_of[p] is not None and body_of[p] != "translation" and not model.inertias[p].mass and M.isIdentity() \
+                and list(model.parents).count(p) == 1:
+            body = body_of[p]  # (a massless joint's only child, at its origin: one body, its joints in order; a planar body)
+        else:
+            body = ElementTree.SubElement(worldbody if parent is None else parent, "body", name=model.names[j])
+            placement(body, M)
+        if kind == "JointModelSphericalZYX":
+            if body_of[int(model.parents[j])] != "translation":
+                raise ValueError(f"joint {model.names[j]}: a spherical joint without its translation")
+            ElementTree.SubElement(body, "freejoint", name=model.names[j])
+        elif kind in hinge or kind == "JointModelRevoluteUnaligned":
+            axis = hinge.get(kind) or np.asarray(model.joints[j].axis, float)
+            ElementTree.SubElement(body, "joint", name=model.names[j], type="hinge", axis=numbers(axis))
+        elif kind in slide:
+            ElementTree.SubElement(body, "joint", name=model.names[j], type="slide", axis=numbers(slide[kind]))
+        else:
+            raise ValueError(f"joint {model.names[j]}: MuJoCo's model of a {kind} is not written here")
+        Y = model.inertias[j]
+        if Y.mass > 0:
+            I = Y.inertia
+            ElementTree.SubElement(body, "inertial", pos=numbers(Y.lever), mass=repr(float(Y.mass)),
+                                   fullinertia=numbers([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]))
+        body_of[j] = body
+    root = ElementTree.Element("mujoco", model=model.name or "micbench")
+    ElementTree.SubElement(root, "compiler", angle="radian", inertiafromgeom="false", balanceinertia="false")
+    ElementTree.SubElement(root, "option", timestep=repr(float(timestep)), integrator=integrator,
+                           gravity=numbers(model.gravity.linear))
+    root.append(worldbody)
+    return ElementTree.tostring(root, encoding="unicode")
+
+
+def mujoco_reference(scenario_path="scenarios/spatial/spatial_impact.yaml", *, steps=2000, repeats=5):
+    """MuJoCo's step time beside micbench's plant evaluation on the same open-chain model, one core.
+
+    The model: the scenario's plant model (base, arms and object as free bodies; no grasps, no wall) as MJCF
+    (:func:`mujoco_mjcf`), at the scenario's time step, from the scenario's initial state with zero torques. Timed,
+    each the median of ``repeats`` runs of ``steps`` calls: ``mj_forward`` (one evaluation of the dynamics),
+    ``mj_step`` with MuJoCo's RK4 (four evaluations, like micbench's RK4) and with its default Euler; micbench's
+    evaluation of the same open chain in Python (Pinocchio's computeAllTerms, H^-1 (tau - C): the plant's own
+    solve where it has no grasp) and the plant's ``acceleration`` with its grasps (the KKT solve an RK4 stage makes).
+
+    Returns
+    -------
+    dict
+        ``available`` False and ``reason`` where ``mujoco`` cannot be imported; else ``mujoco`` (its version),
+        ``dof``, ``timestep``, ``integrator`` (the scenario's) and the costs in seconds per call: ``mj_forward``,
+        ``mj_step_rk4``, ``mj_step_euler``, ``open_chain`` and ``plant``.
+    """
+    try:
+        import mujoco
+    except ImportError as exc:
+        return {"available": False, "reason": f"mujoco is not installed ({exc}); it comes with the test extra: "
+                                              "pip install -e '.[test]'"}
+    import pinocchio as pin
+
+    from micbench.plant import make_plant
+    from micbench.plant.model import symmetric_mass_matrix
+    from micbench.scenario.loading import load_scenario
+
+    scn = load_scenario(scenario_path)
+    plant = make_plant(scn)
+    model, data = plant.model, plant.data
+    dt = scn.simulation.step
+    q0, v0 = plant.initial_state()
+    u = np.zeros(plant.nu)
+    out = {"available": True, "mujoco": mujoco.__version__, "dof": model.nv, "timestep": dt,
+           "integrator": scn.simulation.integrator}
+
+    def median_time(run):
+        walls = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            run()
+            walls.append((time.perf_counter() - start) / steps)
+        return statistics.median(walls)
+
+    with one_core():
+        for name, integrator in (("rk4", "RK4"), ("euler", "Euler")):
+            m = mujoco.MjModel.from_xml_string(mujoco_mjcf(model, timestep=dt, integrator=integrator))
+            d = mujoco.MjData(m)
+            mujoco.mj_forward(m, d)
+            out[f"mj_step_{name}"] = median_time(lambda m=m, d=d: mujoco.mj_step(m, d, steps))
+        d = mujoco.MjData(m)
+        out["mj_forward"] = median_time(lambda: [mujoco.mj_forward(m, d) for _ in range(steps)])
+
+        def open_chain():
+            tau = np.zeros(model.nv)
+            for _ in range(steps):
+                pin.computeAllTerms(model, data, q0, v0)
+                np.linalg.solve(symmetric_mass_matrix(data.M), tau - data.nle)
+
+        out["open_chain"] = median_time(open_chain)
+        out["plant"] = median_time(lambda: [plant.acceleration(q0, v0, u) for _ in range(steps)])
+    return out
+
+
+def _mujoco_section(w, quick, engine_plant_per_sample=None):
+    """results/bench.md's section of MuJoCo's step beside micbench's plant (``w``: the writer)."""
+    ref = mujoco_reference(steps=500 if quick else 2000, repeats=3 if quick else 5)
+    w("\n## MuJoCo's step beside micbench's plant (a reference)\n\n")
+    if not ref["available"]:
+        w(f"Not measured: {ref['reason']}.\n")
+        return ref
+    us = 1e6
+    w(f"The open chain of `spatial_impact.yaml` ({ref['dof']} coordinates: the free-flying base, two 6-joint DH arms, "
+      "the box as a free body; no grasps, no wall), written as MJCF from the plant's Pinocchio model "
+      "(`benchmarks/bench.py: mujoco_mjcf`, the model `tests/test_independent_dynamics.py` checks against MuJoCo's own "
+      f"reading of the scenario), MuJoCo {ref['mujoco']}, time step {1e3 * ref['timestep']:g} ms, one core, from the "
+      "initial state under zero torques; medians of 5 runs of 2000 calls. A control sample of micbench's loop is one "
+      f"{ref['integrator'].upper()} step of the plant plus the sensing.\n\n"
+      "| what | per evaluation of the dynamics (µs) | per time step (µs) |\n|---|---|---|\n"
+      f"| MuJoCo `mj_step`, RK4 (four evaluations) | {us * ref['mj_step_rk4'] / 4:.1f} | {us * ref['mj_step_rk4']:.1f} |\n"
+      f"| MuJoCo `mj_step`, Euler (its default) | {us * ref['mj_step_euler']:.1f} | {us * ref['mj_step_euler']:.1f} |\n"
+      f"| MuJoCo `mj_forward` | {us * ref['mj_forward']:.1f} | - |\n"
+      f"| micbench in Python, the same open chain: Pinocchio's `computeAllTerms`, H^-1 (tau - C) | "
+      f"{us * ref['open_chain']:.1f} | {4 * us * ref['open_chain']:.1f} (four, RK4) |\n"
+      f"| micbench's Python plant with its grasps: `Plant.acceleration` (frames, KKT solve) | {us * ref['plant']:.1f} | "
+      f"{4 * us * ref['plant']:.1f} (four, RK4) |\n")
+    if engine_plant_per_sample is not None:
+        w(f"| micbench's compiled plant with its grasps, per control sample of `spatial_impact.yaml` under MIC (sensing, "
+          f"five KKT solves, four RK4 stages; the engine's counters, above) | - | {us * engine_plant_per_sample:.1f} |\n")
+    w("\nMuJoCo evaluates the open chain only: micbench's grasps are exact constraints solved with the dynamics (a KKT "
+      "system), where MuJoCo's equality constraints are soft. A reference for the cost of the dynamics, not a race.\n")
+    return ref
+
+
 def profile_run(scenario_path="scenarios/impact.yaml", controller="mic", top=12):
     """Where the time of one ``simulate`` goes: cProfile's top functions by own time, as (function, calls, share)."""
     import cProfile
@@ -616,10 +791,22 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
         targets.append((f"`{name}.yaml` with MIC, `simulate` on one core", f"{f:.1f}x real time (Python engine {fp:.2f}x)",
                         f"{goal:g}x", f >= goal))
         w(f"| {name} | {f:.2f}x | {eng} | {fp:.2f}x | {f / fp:.1f}x | {goal:g}x: {'met' if f >= goal else 'missed'} |\n")
+    spatial_plant = None  # (the compiled plant's cost per control sample of spatial_impact.yaml, for MuJoCo's section)
     if fastloop.available():
         step_name = next((Path(p) for p in spatial_paths if Path(p).stem == "spatial_impact"), Path(spatial_paths[0]))
         prof = engine_profile(str(step_name))
         _profile_table(w, prof, f"`simulate` of {step_name.name} with MIC, one core")
+        if step_name.stem == "spatial_impact":
+            spatial_plant = prof["plant"] / prof["samples"]
+
+    progress("MuJoCo's step on the same open chain ...")
+    ref = _mujoco_section(w, quick, spatial_plant)
+    if ref["available"]:
+        figure = f"{1e6 * ref['mj_step_rk4']:.1f} µs per RK4 step of {1e3 * ref['timestep']:g} ms"
+        if spatial_plant is not None:
+            figure += f" (micbench's compiled plant: {1e6 * spatial_plant:.1f} µs per control sample, with its grasps)"
+        targets.append(("MuJoCo's `mj_step` on `spatial_impact.yaml`'s open chain, one core (a reference)", figure, "state it",
+                        None))
 
     if not quick:
         progress("the whole comparison ...")
