@@ -562,7 +562,7 @@ def mujoco_reference(scenario_path="scenarios/spatial/spatial_impact.yaml", *, s
     -------
     dict
         ``available`` False and ``reason`` where ``mujoco`` cannot be imported; else ``mujoco`` (its version),
-        ``dof``, ``timestep``, ``integrator`` (the scenario's) and the costs in seconds per call: ``mj_forward``,
+        ``dof``, ``timestep``, ``integrator`` (the scenario's), ``steps``, ``repeats`` and the costs in seconds per call: ``mj_forward``,
         ``mj_step_rk4``, ``mj_step_euler``, ``open_chain`` and ``plant``.
     """
     try:
@@ -583,7 +583,7 @@ def mujoco_reference(scenario_path="scenarios/spatial/spatial_impact.yaml", *, s
     q0, v0 = plant.initial_state()
     u = np.zeros(plant.nu)
     out = {"available": True, "mujoco": mujoco.__version__, "dof": model.nv, "timestep": dt,
-           "integrator": scn.simulation.integrator}
+           "integrator": scn.simulation.integrator, "steps": steps, "repeats": repeats}
 
     def median_time(run):
         walls = []
@@ -623,9 +623,9 @@ def _mujoco_section(w, quick, engine_plant_per_sample=None):
     us = 1e6
     w(f"The open chain of `spatial_impact.yaml` ({ref['dof']} coordinates: the free-flying base, two 6-joint DH arms, "
       "the box as a free body; no grasps, no wall), written as MJCF from the plant's Pinocchio model "
-      "(`benchmarks/bench.py: mujoco_mjcf`, the model `tests/test_independent_dynamics.py` checks against MuJoCo's own "
-      f"reading of the scenario), MuJoCo {ref['mujoco']}, time step {1e3 * ref['timestep']:g} ms, one core, from the "
-      "initial state under zero torques; medians of 5 runs of 2000 calls. A control sample of micbench's loop is one "
+      "(`benchmarks/bench.py: mujoco_mjcf`; `tests/test_independent_dynamics.py` holds it to the plant within 1e-8), "
+      f"MuJoCo {ref['mujoco']}, time step {1e3 * ref['timestep']:g} ms, one core, from the initial state under zero "
+      f"torques; medians of {ref['repeats']} runs of {ref['steps']} calls. A control sample of micbench's loop is one "
       f"{ref['integrator'].upper()} step of the plant plus the sensing.\n\n"
       "| what | per evaluation of the dynamics (µs) | per time step (µs) |\n|---|---|---|\n"
       f"| MuJoCo `mj_step`, RK4 (four evaluations) | {us * ref['mj_step_rk4'] / 4:.1f} | {us * ref['mj_step_rk4']:.1f} |\n"
