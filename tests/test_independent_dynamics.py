@@ -11,7 +11,10 @@ C(q, v) (Coriolis, centrifugal, gravity), its free accelerations (no grasps,
 no constraints: H^-1 (tau - C), by micbench's solve and by Pinocchio's ABA,
 under zero and random joint torques, and a random base wrench on a
 free-flying base) and each end-effector's pose and Jacobian agree with
-MuJoCo's within 1e-8 of the matrix's or the vector's norm.
+MuJoCo's within 1e-8 of the matrix's or the vector's norm, and each entry of
+H within 1e-8 of sqrt(H_ii H_jj) (so that a wrist's terms count beside a
+500 kg base's). A change of 1e-6 in one link's mass, centre of mass or
+inertia, in a joint's axis or in a mount, made in MuJoCo's model, fails it.
 
 MuJoCo's model is made without micbench's model builder: :func:`system_urdf`
 writes the whole system as one URDF straight from the scenario's fields
@@ -23,6 +26,11 @@ own URDF compiler reads it. The fixed joints of a URDF arm, the inertial
 frames' rotations and the full inertia tensors are MuJoCo's to interpret.
 The compiled engine rebuilds its model from the plant's
 (``tests/test_engine.py`` holds the two to 1e-12), so it is checked too.
+The benchmark's MJCF (``benchmarks/bench.py: mujoco_mjcf``), written from
+the plant's own Pinocchio model, is held to the plant the same way on three
+3-D and five planar scenarios (in the plane a free body is MuJoCo's x and y
+slides and z hinge: the same coordinates, T = I), so ``micbench bench``
+times MuJoCo on the same model.
 
 Conventions, and how they are mapped (:class:`Mapping`):
 
@@ -52,7 +60,7 @@ Conventions, and how they are mapped (:class:`Mapping`):
 
 The real robots' URDF files are used through a copy (:func:`arm_urdf`) that
 both micbench and MuJoCo read: links and joints only (no meshes), an
-``<inertial>`` of zero mass left out (micbench's URDF reader refuses one), the
+``<inertial>`` of zero mass left out (a massless link), the
 joints off the chain from the root to the end-effector link fixed (a gripper's
 fingers, locked closed), continuous joints revolute. A scenario naming the
 robot (``robot: panda``), read by micbench from the package's own file, is
