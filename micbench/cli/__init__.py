@@ -25,6 +25,7 @@ from micbench.cli import stability  # noqa: F401
 from micbench.cli import sweep  # noqa: F401
 from micbench.cli import info  # noqa: F401
 from micbench.cli import bench  # noqa: F401
+from micbench.cli import pose  # noqa: F401
 # isort: on
 from micbench.cli.app import (
     EXIT_BAD_INPUT,

@@ -11,8 +11,8 @@ same iteration. For each arm:
   t = 0 reads them: the position gap p_E - p_g (minus an RCC's given rest
   offset), in the space's linear rows, and, where the grasp gives an
   ``orientation``, the rotation error log3(R_t^T R_E) of the end-effector
-  frame from the target frame R_t = R_g R(orientation) (in the plane, the
-  wrapped angle); its Jacobian from Pinocchio's frame Jacobian (with
+  frame from the target frame R_t = R_o R(orientation), R_o the object's
+  axes (in the plane, the wrapped angle); its Jacobian from Pinocchio's frame Jacobian (with
   Jlog3 for the rotation rows), the arm's columns only;
 * Levenberg-Marquardt steps dq = (J^T J + lambda I)^-1 J^T (-e) with
   Sugihara's damping lambda = e^T e / 2 + 1e-9, which is quadratic near a
@@ -54,7 +54,7 @@ from micbench.plant.model import _LWA, free_coordinates, free_rates, pose_se3, w
 from micbench.rotations import cross, rpy_matrix, rpy_of
 from micbench.scenario.robots import ROBOTS
 
-__all__ = ["Closure", "close_grasps", "initial_coordinates", "arm_posture", "CLOSING_TOLERANCE"]
+__all__ = ["Closure", "close_grasps", "initial_coordinates", "arm_posture", "grasp_angle", "CLOSING_TOLERANCE"]
 
 #: every grasp closes at t = 0 to this (m, and rad for an orientation)
 CLOSING_TOLERANCE = 1e-10
@@ -221,9 +221,13 @@ class _Target:
         self.orientation = g.orientation
         if g.orientation is not None and not self.planar:
             self.R_rel = rpy_matrix(g.orientation)
+        # the grasp frame's own rotation on its segment (a weld's, once the plant has fixed it): the object's axes at the
+        # grasp are the frame's turned back by it
+        self.R_local_T = model.frames[self.fg].placement.rotation.T.copy()
 
-    def error(self, q, jacobian=True):
-        """``(e, J, position gap, angle gap)`` at ``q`` (J None unless asked)."""
+    def error(self, q, jacobian=True, position_only=False):
+        """``(e, J, position gap, angle gap)`` at ``q`` (J None unless asked; the orientation rows left out of e and J
+        with ``position_only``)."""
         model, data = self.model, self.data
         if jacobian:
             pin.computeJointJacobians(model, data, q)
@@ -237,34 +241,57 @@ class _Target:
             jrows.append(J6[:d])
         angle = 0.0
         if self.orientation is not None:
+            Ro = Mg.rotation @ self.R_local_T
             if self.planar:
-                phi = np.arctan2(Me.rotation[1, 0], Me.rotation[0, 0]) - np.arctan2(Mg.rotation[1, 0], Mg.rotation[0, 0])
+                phi = np.arctan2(Me.rotation[1, 0], Me.rotation[0, 0]) - np.arctan2(Ro[1, 0], Ro[0, 0])
                 e_rot = np.array([wrap_angle(phi - self.orientation)])
                 if jacobian:
                     jrows.append(J6[5:6])
             else:
-                E = (Mg.rotation @ self.R_rel).T @ Me.rotation
+                E = (Ro @ self.R_rel).T @ Me.rotation
                 e_rot = pin.log3(E)
                 if jacobian:
                     jrows.append(pin.Jlog3(E) @ Me.rotation.T @ J6[3:])
-            rows.append(e_rot)
             angle = float(np.linalg.norm(e_rot))
+            if position_only:
+                jrows = jrows[:1]
+            else:
+                rows.append(e_rot)
         e = np.concatenate(rows)
         return e, (np.vstack(jrows) if jacobian else None), float(np.linalg.norm(e_pos)), angle
+
+
+def grasp_angle(model, data, frames, scenario, a, q):
+    """How far arm ``a``'s end-effector is at ``q`` from the orientation its grasp gives (rad; 0 where it gives none)."""
+    if scenario.grasp_of_arm[a].orientation is None:
+        return 0.0
+    return _Target(model, data, frames, scenario, a, []).error(q, jacobian=False)[3]
 
 
 def _solve_arm(target, q, posture, lo, hi, tol, max_iterations):
     """Levenberg-Marquardt with the posture in the null space, from ``q`` (the full state; the arm's part changed).
 
-    Returns ``(arm angles, iterations, position gap, angle gap)``.
+    Returns ``(arm angles, position gap, angle gap, iterations)``.
     """
     idx = target.idx
     x = np.clip(q[idx].copy(), lo, hi)
-    n = len(idx)
+    it = total = 0
+    # with an orientation to reach, the position first (the orientation free, the posture deciding it), then both: a
+    # far orientation otherwise often stops the iteration at a wrist singularity short of the point
+    stages = [(True, max_iterations // 3), (False, max_iterations)] if target.orientation is not None else [(False, max_iterations)]
+    for position_only, iterations in stages:
+        x, it = _iterate(target, q, x, posture, lo, hi, tol, iterations, position_only)
+        total += it
+    return _polish(target, q, x, lo, hi) + (total,)
+
+
+def _iterate(target, q, x, posture, lo, hi, tol, max_iterations, position_only):
+    """Levenberg-Marquardt steps with the posture in the null space; returns ``(x, iterations)``."""
+    idx, n = target.idx, len(target.idx)
     it = 0
     for it in range(1, max_iterations + 1):
         q[idx] = x
-        e, J, _, _ = target.error(q)
+        e, J, _, _ = target.error(q, position_only=position_only)
         # joints held at a limit the error's descent would push beyond
         grad = -(J.T @ e)
         held = ((x <= lo) & (grad < 0)) | ((x >= hi) & (grad > 0))
@@ -279,7 +306,13 @@ def _solve_arm(target, q, posture, lo, hi, tol, max_iterations):
         x = np.clip(x + dq + step_posture, lo, hi)
         if np.max(np.abs(e)) < 1e-2 * tol and np.max(np.abs(step_posture)) < 1e-9 and np.max(np.abs(dq)) < 1e-9:
             break
-    # the closure polished: Gauss-Newton steps on the constraint alone
+    return x, it
+
+
+def _polish(target, q, x, lo, hi):
+    """Gauss-Newton steps on the constraint alone (no posture, no damping) while they lower the error; returns
+    ``(x, position gap, angle gap)``."""
+    idx = target.idx
     for _ in range(5):
         q[idx] = x
         e, J, _, _ = target.error(q)
@@ -296,7 +329,7 @@ def _solve_arm(target, q, posture, lo, hi, tol, max_iterations):
         x = x_new
     q[idx] = x
     _, _, pos, ang = target.error(q, jacobian=False)
-    return x, it, pos, ang
+    return x, pos, ang
 
 
 def close_grasps(model, layout, frames, scenario, *, solve=None, tol=CLOSING_TOLERANCE, max_iterations=300):
@@ -352,7 +385,7 @@ def close_grasps(model, layout, frames, scenario, *, solve=None, tol=CLOSING_TOL
                 high = np.where(np.isfinite(hi), hi, postures[a] + np.pi)
                 starts.append(rng.uniform(low, high))
             q[layout.arms[a]] = starts[k]
-            x, it, pos, ang = _solve_arm(target, q, postures[a], lo, hi, tol, max_iterations)
+            x, pos, ang, it = _solve_arm(target, q, postures[a], lo, hi, tol, max_iterations)
             total += it
             if best is None or max(pos, ang) < max(best[1], best[2]):
                 best = (x, pos, ang)

@@ -34,7 +34,7 @@ import pinocchio as pin
 
 from micbench.errors import ScenarioError
 from micbench.plant.building import independent_rows
-from micbench.plant.closing import close_grasps, initial_coordinates
+from micbench.plant.closing import close_grasps, grasp_angle, initial_coordinates
 from micbench.plant.model import (
     _LWA,
     build_model,
@@ -322,14 +322,24 @@ class Plant:
         for i in self._exact:
             g = self.grasps[i]
             gap = oMf[self.frames["ee"][i]].translation[:d] - oMf[self.frames["grasp"][g.point - 1]].translation[:d]
-            if np.linalg.norm(gap) > tol:
-                raise ScenarioError(
-                    f"puts grasp point {g.point} {np.linalg.norm(gap):.4g} m from arm {g.arm}'s end-effector; "
-                    f"a {g.type} grasp must start closed (use object.initial.at_grasp, or move the arm)",
-                    source=source or self.scenario.name, field="object.initial.pose" if self._planar else "object.initial")
+            angle = grasp_angle(self.model, self.data, self.frames, self.scenario, i, self.q0)
+            if np.linalg.norm(gap) > tol or angle > tol:
+                what = (f"puts grasp point {g.point} {np.linalg.norm(gap):.4g} m from arm {g.arm}'s end-effector" if np.linalg.norm(gap) > tol
+                        else f"starts arm {g.arm}'s end-effector {angle:.4g} rad from grasp {g.point}'s orientation")
+                raise ScenarioError(f"{what}; a {g.type} grasp must start closed: {self._closing_hint(i, source)}",
+                                    source=source or self.scenario.name, field="object.initial.pose" if self._planar else "object.initial")
         reason = self.coordinate_singularity(self.q0)
         if reason:
             raise ScenarioError(f"starts with {reason}", source=source or self.scenario.name, field="object.initial")
+
+    def _closing_hint(self, i, source):
+        """What to do about arm ``i``'s grasp that does not close at its ``q0``: whether solving its angles closes it."""
+        closure = close_grasps(self.model, self.layout, self.frames, self.scenario, solve=[i])
+        if closure.residuals[i] <= closure.tolerance:
+            return (f"leave out arms.{i}.q0 (or write q0: auto) and micbench solves angles that close it, or paste the ones "
+                    f"micbench pose {source or 'SCENARIO'} prints")
+        return (f"no angles of arm {i + 1} close it (the closest its end-effector comes is {closure.position[i]:.4g} m); move the "
+                "point, the object or the arm's mount")
 
     def coordinate_names(self):
         """A label per coordinate of q, in order (e.g. ``object x``, ``object position z``, ``arm1 joint3``)."""
