@@ -31,7 +31,7 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", root=".") -> Scena
         raise ScenarioError(f"takes a mapping of scenario fields, got a path ({shown(data)}); for a YAML file use "
                             "load_scenario(path)", source="scenario_from_dict", field="data")
     space = data.get("space", "planar") if isinstance(data, dict) else "planar"
-    if space not in SPACES:
+    if not isinstance(space, str) or space not in SPACES:  # (a list or a mapping is no space, and no dict key)
         raise ScenarioError(f"must be planar or spatial, got {shown(space)}", source=source, field="space")
     with building_space(SPACES[space]):
         scn = build_spec(Scenario, data, source=source)
