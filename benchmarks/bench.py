@@ -304,8 +304,8 @@ def generated_scenario(n_arms, joints, *, duration=1.0):
     return scenario_from_dict(data, source=data["name"])
 
 
-def generated_spatial_scenario(n_arms, joints, *, duration=0.3):
-    """A valid 3-D scenario with ``n_arms`` DH arms of ``joints`` revolute joints each holding one box, as a Scenario.
+def generated_spatial_data(n_arms, joints, *, duration=0.3):
+    """A valid 3-D scenario with ``n_arms`` DH arms of ``joints`` revolute joints each holding one box, as its raw mapping.
 
     The arms stand on a circle of mounts around the object, each facing the
     centre: joint 1 about the vertical, the others about horizontal axes,
@@ -352,6 +352,14 @@ def generated_spatial_scenario(n_arms, joints, *, duration=0.3):
     data["object"]["grasp_points"] = [[float(c) for c in p - centre] for p in ees]
     data["trajectory"]["start"] = [*map(float, centre), 0.0, 0.0, 0.0]
     data["trajectory"]["final"] = [float(centre[0]) + 0.02, *map(float, centre[1:]), 0.0, 0.0, 0.0]
+    return data
+
+
+def generated_spatial_scenario(n_arms, joints, *, duration=0.3):
+    """:func:`generated_spatial_data` as a Scenario."""
+    from micbench.scenario.loading import scenario_from_dict
+
+    data = generated_spatial_data(n_arms, joints, duration=duration)
     return scenario_from_dict(data, source=data["name"])
 
 

@@ -18,21 +18,23 @@ def test_generated_scenarios_are_valid_and_run(arms):
     assert res.status == "ok" and compute_metrics(res)["constraint_drift_max"] < 1e-9
 
 
-def test_redundant_arms_time_the_plant_and_say_why_the_controller_is_missing():
+def test_redundant_arms_time_the_plant_and_the_controller():
     rows = scaling(arms=(2,), joints=(2, 4), samples=5, repeats=1)
     assert [r["joints per arm"] for r in rows] == [2, 4]
-    assert rows[0]["note"] == "" and rows[0]["controller (µs)"] > 0
-    assert math.isnan(rows[1]["controller (µs)"]) and "not square" in rows[1]["note"]
+    assert all(r["note"] == "" and r["controller (µs)"] > 0 for r in rows)  # (4 joints: the redundant law)
     assert all(r["plant (µs)"] > 0 for r in rows)
 
 
 @pytest.mark.parametrize("arms, joints", [(2, 2), (3, 3), (4, 7)])
 def test_generated_3d_scenarios_are_valid_and_run(arms, joints):
-    # every grasp closes at t = 0; with three joints and three arms or more, MIC runs (position-only end-effectors)
+    # every grasp closes at t = 0; with three joints and three arms or more MIC runs (position-only end-effectors); with
+    # seven the wrist is a task too, which these arms cannot turn (joints 2 to 7 are parallel): J_C is singular at t = 0
     scn = generated_spatial_scenario(arms, joints, duration=0.05)
     res = simulate(scn, "mic")
     assert compute_metrics(res)["constraint_drift_max"] < 1e-9 if res.status == "ok" else True
     assert (res.status == "ok") == (arms >= 3 and joints == 3), res.message
+    if joints == 7:
+        assert res.status == "diverged" and "J_C is singular at t = 0.000 s" in res.message, res.message
 
 
 def test_engine_scaling_times_both_spaces_and_fits_an_exponent():

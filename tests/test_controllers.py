@@ -163,11 +163,22 @@ def test_a_wrist_with_a_joint_to_spare_holds_its_orientation_relative_to_the_obj
     assert np.max(np.abs(relative - relative[0])) < 0.05  # held near there (the impact disturbs it), not driven to 0
 
 
-def test_a_non_square_task_jacobian_is_a_clear_failure_not_garbage():
-    # a 4-joint arm's pivoted end-effector controls 3 coordinates: MIC cannot invert J_C
-    r = simulate(load_scenario("scenarios/impact.yaml", _planar_arm(4) + ["simulation.duration=0.1"]))
+def test_an_arm_with_a_joint_to_spare_runs_in_the_null_space_of_its_task():
+    # a 4-joint arm's pivoted end-effector controls 3 coordinates: J_C is 3x4 for that arm, and the law acts through the
+    # dynamically consistent inverse with the posture held in the null space
+    r = simulate(load_scenario("scenarios/impact.yaml", _planar_arm(4) + ["simulation.duration=0.3"]))
+    assert r.status == "ok", r.message
+
+
+def test_an_arm_with_too_few_joints_for_its_grasp_is_a_clear_failure_not_garbage():
+    # a 2-joint arm welded to the object controls 3 coordinates with 2 joints: J_C has more rows than the robot has joints
+    r = simulate(load_scenario("scenarios/rigid_impact.yaml", ["arms.0.links=[{length: 1.0, com: 0.5, mass: 5.0, inertia: 0.4, "
+                                                               "torque_limit: 100.0}, {length: 1.0, com: 0.5, mass: 5.0, inertia: 0.4, "
+                                                               "torque_limit: 100.0}]", "arms.0.q0=[2.0, -2.0]", "arms.0.qd0=[0.0, 0.0]",
+                                                               "object.initial.at_grasp=1", "arms.1.q0=auto", "walls=[]",
+                                                               "simulation.duration=0.1"]))
     assert r.status == "failed"
-    assert "not square" in r.message and "at t = 0.000 s" in r.message, r.message
+    assert "only 5 actuated coordinates" in r.message and "at t = 0.000 s" in r.message, r.message
 
 
 def test_divergence_is_a_result():

@@ -310,13 +310,14 @@ def test_a_python_law_stops_the_compiled_plant_as_it_stops_the_python_loop(how, 
 
 @needs_engine
 def test_a_controller_that_cannot_act_fails_as_on_the_python_engine():
-    # four joints per arm: J_C is 6x8, not square; the engine does not mirror that layout, so MIC's law runs in Python
-    # on the compiled plant, and the run fails at t = 0 the way the Python loop says
-    from benchmarks.bench import generated_scenario
-
-    scn = generated_scenario(2, 4, duration=0.1)
+    # a 2-joint arm welded to the object: J_C has more rows than joints; the engine does not mirror that layout, so
+    # MIC's law runs in Python on the compiled plant, and the run fails at t = 0 the way the Python loop says
+    scn = load_scenario(ROOT / "scenarios/rigid_impact.yaml", [
+        "arms.0.links=[{length: 1.0, com: 0.5, mass: 5.0, inertia: 0.4, torque_limit: 100.0}, {length: 1.0, com: 0.5, "
+        "mass: 5.0, inertia: 0.4, torque_limit: 100.0}]", "arms.0.q0=[2.0, -2.0]", "arms.0.qd0=[0.0, 0.0]", "arms.1.q0=auto", "walls=[]",
+        "simulation.duration=0.1"])
     res, python = simulate(scn, "mic"), simulate(scn, "mic", engine="python")
-    assert res.status == "failed" and "not square" in res.message
+    assert res.status == "failed" and "only 5 actuated coordinates" in res.message
     assert (res.status, res.message) == (python.status, python.message)
     assert (res.extras["engine"], res.extras["control_law"]) == ("compiled", "python")
 
@@ -485,4 +486,24 @@ def test_engines_agree_on_every_3d_option(path, controller, overrides):
     scn = load_scenario(ROOT / f"scenarios/spatial/{path}.yaml", overrides + ["simulation.duration=0.8"])
     python, compiled = simulate(scn, controller, engine="python"), simulate(scn, controller, engine="compiled")
     assert compiled.extras["control_law"] == "compiled"
+    assert_same_run(python, compiled)
+
+
+@needs_engine
+@pytest.mark.parametrize("case", ["planar", "planar_floating", "spatial", "spatial_zero_gains"])
+@pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
+def test_engines_agree_on_redundant_arms(case, controller):
+    # the dynamically consistent law with its null-space posture, in C++ as in Python: the planar rigid arms with a
+    # joint to spare (fixed and free-floating base: the generalised Jacobian) and the 3-D arms with a seventh joint
+    from tests.test_redundancy import rigid_redundant, spatial_redundant
+
+    if case == "planar":
+        scn = rigid_redundant(["simulation.duration=2.0"])
+    elif case == "planar_floating":
+        scn = rigid_redundant(["walls=[]", "simulation.duration=1.0"], base={"mode": "free_floating", "mass": 200.0, "inertia": 50.0})
+    else:
+        gains = [f"controllers.{controller}.null_stiffness=0", f"controllers.{controller}.null_damping=0"] if case.endswith("gains") else []
+        scn = spatial_redundant(["simulation.duration=1.0", "base.force_limit=1e5", "base.torque_limit=1e5", *gains])
+    compiled, python = simulate(scn, controller), simulate(scn, controller, engine="python")
+    assert compiled.extras["control_law"] == "compiled", compiled.extras.get("engine_note")
     assert_same_run(python, compiled)

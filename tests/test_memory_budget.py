@@ -56,9 +56,9 @@ def _peak(scenario, duration, tmp_path):
 def test_a_run_beyond_the_budget_is_refused_before_it_starts(tmp_path):
     scn = load_scenario(IMPACT)
     need = memory_estimate(scn)
-    columns = make_record(scn, Plant(scn), 0).columns  # (a planar sample holds its columns and nothing else)
-    assert need == (scn.simulation.samples + 1) * len(columns) * PEAK_BYTES_PER_VALUE
-    with pytest.raises(MemoryBudgetError, match=r"needs about 37.2 MiB for its time series, more than the memory budget"):
+    record = make_record(scn, Plant(scn), 0)  # (a planar sample holds its columns and its joint angles, nothing else)
+    assert need == (scn.simulation.samples + 1) * (len(record.columns) + len(record.joints.names)) * PEAK_BYTES_PER_VALUE
+    with pytest.raises(MemoryBudgetError, match=r"needs about 39.7 MiB for its time series, more than the memory budget"):
         simulate(scn, "mic", max_memory=need - 1)
     check_memory(scn, need)  # (exactly at the budget: allowed)
     p = _micbench("run", IMPACT, "--max-memory", "0.01", "-q")

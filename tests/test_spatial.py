@@ -384,7 +384,7 @@ def test_arms_without_six_joints_are_a_run_that_could_not_be_done(tmp_path):
     out = _micbench("run", str(path), "--out", str(tmp_path / "out"))
     # as in the plane (README, exit codes): the run's files say why, exit 4
     said = " ".join((out.stdout + out.stderr).split())  # (rich wraps the line at the terminal's width)
-    assert out.returncode == 4 and "J_C is 12x11, not square" in said and "6-joint arms" in said, said
+    assert out.returncode == 4 and "J_C is 12x11" in said and "only 11 actuated coordinates" in said, said
     assert "Traceback" not in said and (tmp_path / "out" / "manifest.json").exists()
 
 

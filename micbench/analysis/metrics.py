@@ -246,6 +246,16 @@ def _drift(r):
     return {"constraint_drift_max": float(np.max(r.signals["constraint_drift"]))}
 
 
+@_metric("joint_excursion_max", "rad", "max over samples and arm joints of |q(t) - q(0)| (q_<arm>_<joint> columns): how far the "
+         "arms move; for a redundant arm it bounds the null-space drift its posture torque allows")
+def _joint_excursion(r):
+    columns = [c for c in r.signals if c.startswith("q_")]
+    if not columns or not len(r.signals[columns[0]]):
+        return {"joint_excursion_max": None}
+    q = np.column_stack([r.signals[c] for c in columns])
+    return {"joint_excursion_max": float(np.max(np.abs(q - q[0])))}
+
+
 @_metric("wall_time / real_time_factor", "s, -", "wall-clock time of the simulation loop, and simulated time divided by it")
 def _timing(r):
     return {"wall_time": float(r.wall_time), "real_time_factor": float(r.real_time_factor)}

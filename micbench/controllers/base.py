@@ -46,12 +46,14 @@ from micbench.controllers.task import (
 )
 from micbench.errors import ControllerError, NumericalError, ScenarioError
 from micbench.linalg import solve, solve_with_abs_det
-from micbench.plant.model import ObjectModel, RobotModel, model_spec, wrap_angle
+from micbench.plant.closing import close_grasps
+from micbench.plant.model import ObjectModel, RobotModel, build_model, model_spec, wrap_angle
 from micbench.rotations import cross, euler_rate_matrix, euler_rate_matrix_dot, rpy_matrix, skew
 from micbench.scenario.space import PLANAR
 
 __all__ = ["Measurement", "Controller", "ObjectLevelController", "ObjectLevel", "ImpedanceGains", "ObjectLevelGains", "grasp_matrix",
-           "general_grasp_matrix", "weighted_pseudoinverse", "parse_gains", "resolve_gains", "free_floating_command"]
+           "general_grasp_matrix", "weighted_pseudoinverse", "parse_gains", "resolve_gains", "free_floating_command",
+           "task_space_command"]
 
 
 @dataclass(frozen=True)
@@ -161,15 +163,54 @@ def parse_gains(cls, values, *, source, prefix):
         raise ScenarioError(str(exc), source=source, field=prefix) from None
 
 
-def free_floating_command(controller, t, H, C, J, b, j, rhs, wrench):
+def task_space_command(controller, t, H, C, J, rhs, wrench, null_torque=None):
+    """The generalised force Q that gives the controlled coordinates J qdd = rhs while they apply ``wrench`` (Eq. 5b).
+
+    The one task-space solve of every law (and of the linearisation, which
+    differentiates the laws). With as many actuated coordinates as
+    controlled ones (J square) it is Q = H J^-1 rhs + C + J^T F, J^-1 by
+    ``controller.solve_task``: today's law, operation for operation. With
+    more (a redundant arm: J is m x n, m < n) it is the dynamically
+    consistent form (Khatib's operational space):
+
+        Q = J^T Lambda (rhs + J H^-1 C) + J^T F + (I - J^T Jbar^T) tau_0,
+        Lambda = (J H^-1 J^T)^-1,   Jbar = H^-1 J^T Lambda,
+
+    which gives the same J qdd = rhs for any ``null_torque`` tau_0 (shape
+    (n,); None: zero): the posture torque acts in the null space only
+    (J H^-1 (I - J^T Jbar^T) = 0), so it does no work on the task.
+    ``H``, ``C``, ``J``, ``rhs``: shapes (n, n), (n,), (m, n), (m,).
+
+    Raises
+    ------
+    NumericalError
+        Where J loses rank (a kinematic singularity), by the Hadamard ratio
+        of :meth:`Controller.solve_task` (of J J^T's rows for a wide J).
+    """
+    m, n = J.shape
+    if m == n:
+        return H @ controller.solve_task(t, J, rhs) + C + J.T @ wrench
+    tau0 = np.zeros(n) if null_torque is None else null_torque
+    gram, norms2 = J @ J.T, np.einsum("ij,ij->i", J, J)
+    sign, logdet = np.linalg.slogdet(gram)  # (Hadamard for the Gram matrix: det(J J^T) <= prod |row|^2, 0 at a singularity)
+    if sign <= 0 or logdet < 2 * math.log(1e-6) + float(np.log(norms2).sum()):
+        raise NumericalError(f"{controller.name}: J_C is singular at t = {t:.3f} s (an arm is at a kinematic singularity)")
+    X = solve(H, np.column_stack([J.T, C, tau0]))  # H^-1 [J^T, C, tau_0]
+    inv_lambda = J @ X[:, :m]  # J H^-1 J^T, the task-space inertia's inverse
+    y = solve(inv_lambda, np.column_stack([rhs + J @ X[:, m], J @ X[:, m + 1]]))  # Lambda (rhs + J H^-1 C), Lambda J H^-1 tau_0
+    return J.T @ (y[:, 0] - y[:, 1] + wrench) + tau0
+
+
+def free_floating_command(controller, t, H, C, J, b, j, rhs, wrench, null_torque=None):
     """Joint torques giving the controlled frames J qdd = rhs on an unactuated base, while they apply ``wrench``.
 
     The base rows H_b qdd_b + H_bm qdd_m + C_b = -J_b^T F give qdd_b, so
     H* qdd_m + C* = tau - J*^T F with H* = H_m - H_mb H_b^-1 H_bm,
     C* = C_m - H_mb H_b^-1 C_b and the generalised Jacobian
     J* = J_m - J_b H_b^-1 H_bm (``b``, ``j``: the base's and the joints'
-    coordinates; ``rhs`` = a - Jdot qdot). J* is inverted by
-    ``controller.solve_task``.
+    coordinates; ``rhs`` = a - Jdot qdot). The joints' law is then
+    :func:`task_space_command` on (H*, C*, J*), redundant arms and their
+    null-space torque (``null_torque``, the joints' entries) included.
     """
     Hb_inv_Hbm = solve(H[np.ix_(b, b)], np.column_stack([H[np.ix_(b, j)], C[b], J[:, b].T]))
     nj = len(j)
@@ -179,8 +220,8 @@ def free_floating_command(controller, t, H, C, J, b, j, rhs, wrench):
     J_b = J[:, b]
     J_star = J[:, j] - J_b @ Hbm_part
     base_bias = J_b @ (Cb_part + Jb_part @ wrench)
-    qdd_m = controller.solve_task(t, J_star, rhs + base_bias)
-    return H_star @ qdd_m + C_star + J_star.T @ wrench
+    return task_space_command(controller, t, H_star, C_star, J_star, rhs + base_bias, wrench,
+                              None if null_torque is None else null_torque[j])
 
 
 def resolve_gains(controller, scenario, gains=None, *, source=None):
@@ -209,21 +250,50 @@ def resolve_gains(controller, scenario, gains=None, *, source=None):
     return gains, tuple(np.asarray(o if o is not None else d, float) for o, d in zip(own, (imp.M_d, imp.K_d, imp.K_p)))
 
 
+#: the null-space posture gains' upper bound (1/s^2 and 1/s, per unit of the joints' inertia)
+MAX_NULL_GAIN = 1e6
+
+
 @dataclass(frozen=True)
 class ImpedanceGains:
-    """A controller's own target impedance, if it differs from the scenario's.
+    """A controller's own target impedance, if it differs from the scenario's, and its redundant arms' posture.
 
-    Each entry is a diagonal of the pose's size ((x, y, theta), or (x, y, z)
-    and three orientation rows in 3-D); ``None`` takes the scenario's
-    ``impedance`` value. Checked at construction: M_d positive definite,
-    K_d and K_p positive semi-definite.
+    Attributes
+    ----------
+    M_d, K_d, K_p : tuple of float or None
+        Each a diagonal of the pose's size ((x, y, theta), or (x, y, z) and
+        three orientation rows in 3-D); ``None`` takes the scenario's
+        ``impedance`` value. M_d positive definite, K_d and K_p positive
+        semi-definite.
+    null_stiffness : float
+        Where an arm has more joints than its end-effector controls: the
+        stiffness that holds the posture in the null space of J_C, per unit
+        of the joints' inertia (tau_0 = H_jj (K_n (q_posture - q) - D_n qdot)),
+        1/s^2, from 0 to 1e6 (default 100: a 10 rad/s posture mode on any
+        arm, far below a 1 kHz loop's limit; 0 leaves the null space to drift).
+    null_damping : float
+        Its damping, per unit of the joints' inertia, 1/s, from 0 to 1e6
+        (default 20: critically damped with the default stiffness).
+    posture : tuple of float or None
+        The joint angles held in the null space, rad, every arm's joints in
+        order (default: the scenario's initial joints).
     """
 
     M_d: tuple | None = None
     K_d: tuple | None = None
     K_p: tuple | None = None
+    null_stiffness: float = 100.0
+    null_damping: float = 20.0
+    posture: tuple | None = None
 
     def __post_init__(self):
+        for name in ("null_stiffness", "null_damping"):
+            value = getattr(self, name)
+            if np.ndim(value) != 0 or not 0 <= value <= MAX_NULL_GAIN:
+                raise ValueError(f"{name} must be a number from 0 to {MAX_NULL_GAIN:g} (1/s^2; 1/s for the damping: per unit "
+                                 f"of the joints' inertia), got {value!r}")
+        if self.posture is not None and np.ndim(self.posture) != 1:
+            raise ValueError(f"posture must be a list of joint angles (rad), every arm's joints in order, got {self.posture!r}")
         for name, strict in (("M_d", True), ("K_d", False), ("K_p", False)):
             value = getattr(self, name)
             if value is None:
@@ -265,6 +335,17 @@ class ObjectLevelGains(ImpedanceGains):
 
 #: the desired motion is tabulated at the sample times for runs of at most this many samples
 _TABLE_MAX_SAMPLES = 200_000
+
+
+def _initial_joints(scenario, source=None):
+    """Every arm's initial joint angles, in order, flat: the scenario's ``q0``, or where one is left out (auto), the angles
+    the plant starts from (:func:`micbench.plant.closing.close_grasps` on the scenario's model: the same solution)."""
+    if not scenario.arms:
+        return np.zeros(0)
+    if all(a.q0 is not None for a in scenario.arms):
+        return np.concatenate([np.asarray(a.q0, float) for a in scenario.arms])
+    model, layout, frames = build_model(scenario, include_object=True, source=source)
+    return np.concatenate([np.asarray(q, float) for q in close_grasps(model, layout, frames, scenario).q0])
 
 
 @dataclass(frozen=True)
@@ -334,15 +415,33 @@ class Controller:
         self.grasp_types = [g.type for g in self.grasps]
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in self.grasps], float)
         self.F_o = np.asarray(scenario.external_wrench, float)
-        # each end-effector's controlled components of its pose: the position, and the orientation for a weld or
-        # where the arm has a joint for every pose coordinate (a 3-D arm's wrist must be told what to do)
+        # each end-effector's controlled components of its pose: the position, and the orientation for a weld or where
+        # the arm has a joint for every pose coordinate (a 3-D arm's wrist must be told what to do), unless its grasp
+        # leaves the wrist to the posture (grasps.i.wrist)
         P, d = space.pose_size, space.dim
         joints = [len(a) for a in self.robot.layout.arms]
-        self.ee_rows = [list(range(P)) if t == "rigid" or joints[i] >= P else list(range(d)) for i, t in enumerate(self.grasp_types)]
+
+        def oriented(i, g):
+            wrist = getattr(g, "wrist", "auto")
+            return g.type == "rigid" or wrist == "task" or (wrist == "auto" and joints[i] >= P)
+
+        self.ee_rows = [list(range(P)) if oriented(i, g) else list(range(d)) for i, g in enumerate(self.grasps)]
         self.offsets = None
         self.R_rel = None
         self.base_hold = None
         self._task_layout()
+        # the posture a redundant arm holds in J_C's null space: every arm joint, in the robot's coordinates (q = the
+        # measurement's q: the base's then the arms')
+        self._joint_index = np.concatenate([np.asarray(a, int) for a in self.robot.layout.arms]) if self.robot.layout.arms else \
+            np.zeros(0, int)
+        initial = _initial_joints(scenario, source)
+        posture = getattr(self.gains, "posture", None)
+        if posture is not None and len(posture) != len(initial):
+            raise ScenarioError(f"must have one angle per arm joint ({len(initial)}: every arm's, in order), got {len(posture)}",
+                                source=source or scenario.name, field=f"controllers.{self.name}.posture")
+        self.posture = np.asarray(posture if posture is not None else initial, float)
+        self._null_k = float(getattr(self.gains, "null_stiffness", 0.0))
+        self._null_d = float(getattr(self.gains, "null_damping", 0.0))
 
     # ------------------------------------------------------------------
     @property
@@ -429,9 +528,9 @@ class Controller:
         F_int = getattr(self, "_F_int", None)
         rob = self.robot
         if not self.planar:
-            return self._engine_spec_spatial(kind, estimator, k, F_int)
+            return {**self._engine_spec_spatial(kind, estimator, k, F_int), "null_space": self._null_space_spec()}
         return {
-            "name": self.name, "kind": kind,
+            "name": self.name, "kind": kind, "null_space": self._null_space_spec(),
             "robot": {"model": model_spec(rob.model), "ee_frames": [int(f) for f in rob.frames["ee"]]},
             "estimator": estimator,
             "floating": bool(self._floating), "base_actuated": bool(rob.base_actuated), "n_base_rows": int(self._n_base_rows),
@@ -446,6 +545,11 @@ class Controller:
             "grasp_points": self.grasp_points,
             "base_hold": np.asarray(self.base_hold, float) if self.base_hold is not None and len(self.base_hold) == 3 else np.zeros(3),
         }
+
+    def _null_space_spec(self):
+        """The posture a redundant arm holds (:meth:`null_torque`), for the engine."""
+        return {"redundant": bool(self.redundant), "posture": np.asarray(self.posture, float), "k": self._null_k, "d": self._null_d,
+                "joints": [int(j) for j in self._joint_index]}
 
     def _engine_spec_spatial(self, kind, estimator, k, F_int):
         """:meth:`engine_spec` in 3-D: the general forms' constants (the task's bodies, U_fc's mask, where F_e goes, each
@@ -628,12 +732,14 @@ class Controller:
         self._angle_rows = np.array([i for i, c in enumerate(coord) if c >= d], dtype=int)
         n_act = rob.n - (P if self._floating else 0)
         self._not_square = ""  # (raised where J_C is first used: a law that does not use it runs on any arm)
-        if len(coord) != n_act:
+        # more actuated coordinates than controlled ones: the redundant form, with a posture in the null space
+        self.redundant = len(coord) < n_act
+        if len(coord) > n_act:
             what = f"{rob.n_arms} arm{'s' if rob.n_arms != 1 else ''}" + (" and the base" if rob.base_actuated else "")
             self._not_square = (
-                f"{self.name}: J_C is {len(coord)}x{n_act}, not square: the grasps control {len(coord)} coordinates ({what}) "
-                f"but the robot has {n_act} actuated coordinates"
-                + ("; 3-D task-space control needs 6-joint arms" if space.rotation_size == 3 else ""))
+                f"{self.name}: J_C is {len(coord)}x{n_act}: the grasps control {len(coord)} coordinates ({what}) "
+                f"but the robot has only {n_act} actuated coordinates; give the arms a joint for every coordinate their "
+                "grasps control" + (" (six in 3-D, or a pivot grasp for arms of three to five)" if space.rotation_size == 3 else ""))
 
     def task_jacobian(self, t, q):
         """Controlled coordinates x~, J_C and Jdot_C qdot (Eq. 3-4). Requires ``robot.update``.
@@ -845,11 +951,21 @@ class Controller:
         with the end-effector forces the law itself commands (F = wrench).
         """
         rob = self.robot
+        tau0 = self.null_torque(m) if self.redundant and m is not None else None
         if not self._floating:
-            Q = rob.H @ self.solve_task(t, J, a_task - Jdv) + rob.C + J.T @ wrench_task
-            return self.actuated(Q)
+            return self.actuated(task_space_command(self, t, rob.H, rob.C, J, a_task - Jdv, wrench_task, tau0))
         nb = len(rob.layout.base)
-        return free_floating_command(self, t, rob.H, rob.C, J, np.arange(nb), np.arange(nb, rob.n), a_task - Jdv, wrench_task)
+        return free_floating_command(self, t, rob.H, rob.C, J, np.arange(nb), np.arange(nb, rob.n), a_task - Jdv, wrench_task, tau0)
+
+    def null_torque(self, m):
+        """tau_0 = H_jj (K_n (q_posture - q) - D_n qdot) on the arm joints (zero on a base's coordinates), shape (n,): the
+        posture a redundant arm holds in J_C's null space (``null_stiffness``, ``null_damping``, ``posture`` of the gains),
+        scaled by the joints' own inertia so that the posture mode has the same frequency on any arm. Requires
+        ``robot.update``."""
+        tau0 = np.zeros(self.robot.n)
+        j = self._joint_index
+        tau0[j] = self.robot.H[np.ix_(j, j)] @ (self._null_k * (self.posture - m.q[j]) - self._null_d * m.v[j])
+        return tau0
 
     def actuated(self, Q):
         """The command from a full robot generalised force: the joints' torques, after an actuated base's wrench.

@@ -17,9 +17,79 @@ VectorXd task_solve(const std::string & name, double t, const MatrixXd & J, cons
   return s.lu.solve(rhs);
 }
 
-// free_floating_command: the generalised-Jacobian law on an unactuated base of ``nb`` coordinates (q's first)
+// a redundant arm's posture in J_C's null space (Controller.null_torque): the law's constants, and tau_0 at (q, v)
+struct NullSpace {
+  bool redundant = false;
+  VectorXd posture;
+  double k = 0.0, d = 0.0;
+  std::vector<int> joints;  // the arm joints in the robot's coordinates
+  explicit NullSpace(const py::dict & spec);
+  VectorXd torque(const MatrixXd & H, const VectorXd & q, const VectorXd & v) const;  // empty where not redundant
+};
+
+// task_space_command: the one task-space solve of every law. Square J: H J^-1 rhs + C + J^T F (today's law, operation for
+// operation); wide J (a redundant arm): J^T Lambda (rhs + J H^-1 C) + J^T F + (I - J^T Jbar^T) tau_0, Lambda =
+// (J H^-1 J^T)^-1, tau_0 the null-space torque (empty: none)
+VectorXd task_space_command(const std::string & name, double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J,
+                            const VectorXd & rhs, const VectorXd & wrench, const VectorXd & tau0) {
+  const int m = static_cast<int>(J.rows()), n = static_cast<int>(J.cols());
+  if (m == n) return H * task_solve(name, t, J, rhs) + C + J.transpose() * wrench;
+  // the Hadamard ratio of J J^T's rows: det(J J^T) <= prod |row|^2, 0 at a kinematic singularity
+  const MatrixXd gram = J * J.transpose();
+  Eigen::PartialPivLU<MatrixXd> g(gram);
+  const auto d = g.matrixLU().diagonal();
+  double logdet = 0.0;
+  bool positive = g.permutationP().determinant() > 0;
+  for (Eigen::Index i = 0; i < d.size(); ++i) {
+    if (d(i) < 0) positive = !positive;
+    logdet += std::log(std::abs(d(i)));
+  }
+  const double bound = 2 * std::log(1e-6) + J.rowwise().squaredNorm().array().log().sum();
+  if (!positive || !(logdet >= bound))
+    throw NumericalFailure(name + ": J_C is singular at t = " + fmt3(t) + " s (an arm is at a kinematic singularity)");
+  MatrixXd rhs_h(n, m + 2);
+  rhs_h << J.transpose(), C, (tau0.size() ? tau0 : VectorXd::Zero(n));
+  LUSolve h(H);
+  h.require_regular();
+  const MatrixXd X = h.lu.solve(rhs_h);  // H^-1 [J^T, C, tau_0]
+  const MatrixXd inv_lambda = J * X.leftCols(m);
+  MatrixXd rhs_l(m, 2);
+  rhs_l << rhs + J * X.col(m), J * X.col(m + 1);
+  LUSolve l(inv_lambda);
+  l.require_regular();
+  const MatrixXd y = l.lu.solve(rhs_l);
+  VectorXd Q = J.transpose() * (y.col(0) - y.col(1) + wrench);
+  if (tau0.size()) Q += tau0;
+  return Q;
+}
+
+// Controller.null_torque: tau_0 = H_jj (K_n (q_posture - q) - D_n qdot) on the arm joints, zero on a base's coordinates
+NullSpace::NullSpace(const py::dict & spec) {
+  redundant = get<bool>(spec, "redundant");
+  posture = get<VectorXd>(spec, "posture");
+  k = get<double>(spec, "k");
+  d = get<double>(spec, "d");
+  joints = get<std::vector<int>>(spec, "joints");
+}
+
+VectorXd NullSpace::torque(const MatrixXd & H, const VectorXd & q, const VectorXd & v) const {
+  if (!redundant) return VectorXd();
+  const int nj = static_cast<int>(joints.size());
+  VectorXd e(nj);
+  for (int i = 0; i < nj; ++i) e(i) = k * (posture(i) - q(joints[i])) - d * v(joints[i]);
+  VectorXd tau = VectorXd::Zero(H.rows());
+  for (int i = 0; i < nj; ++i) {
+    double sum = 0.0;
+    for (int j = 0; j < nj; ++j) sum += H(joints[i], joints[j]) * e(j);
+    tau(joints[i]) = sum;
+  }
+  return tau;
+}
+
+// free_floating_command: the generalised-Jacobian law on an unactuated base of ``nb`` coordinates (q's first); the joints'
+// law is task_space_command on (H*, C*, J*), with the null-space torque's joint entries
 VectorXd free_floating_command(const std::string & name, double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J,
-                               const VectorXd & Jdv, const VectorXd & a_task, const VectorXd & wrench, int nb) {
+                               const VectorXd & Jdv, const VectorXd & a_task, const VectorXd & wrench, int nb, const VectorXd & tau0) {
   const int n = static_cast<int>(H.rows()), nj = n - nb;
   MatrixXd rhs_b(nb, nj + 1 + J.rows());
   rhs_b << H.block(0, nb, nb, nj), C.head(nb), J.leftCols(nb).transpose();
@@ -34,8 +104,8 @@ VectorXd free_floating_command(const std::string & name, double t, const MatrixX
   MatrixXd J_b = J.leftCols(nb);
   MatrixXd J_star = J.rightCols(nj) - J_b * Hbm_part;
   VectorXd base_bias = J_b * (Cb_part + Jb_part * wrench);
-  VectorXd qdd_m = task_solve(name, t, J_star, a_task - Jdv + base_bias);
-  return H_star * qdd_m + C_star + J_star.transpose() * wrench;
+  return task_space_command(name, t, H_star, C_star, J_star, a_task - Jdv + base_bias, wrench,
+                            tau0.size() ? VectorXd(tau0.tail(nj)) : VectorXd());
 }
 
 // the grasps' F_e stacked in arm order (Measurement.grasp_forces concatenated)
@@ -86,6 +156,7 @@ struct Controller {
   std::string name;
   int kind;  // 0 mic, 1 oic, 2 ic
   RobotModel robot;
+  NullSpace null;
   Estimator est;
   bool floating, base_actuated;
   int n_base_rows, n_base;  // rows of x~ for the base; the base's coordinates in the robot's q
@@ -98,7 +169,7 @@ struct Controller {
   Vec3 base_hold;
 
   Controller(const py::dict & spec)
-      : name(get<std::string>(spec, "name")), robot(spec["robot"].cast<py::dict>()) {
+      : name(get<std::string>(spec, "name")), robot(spec["robot"].cast<py::dict>()), null(spec["null_space"].cast<py::dict>()) {
     std::string k = get<std::string>(spec, "kind");
     kind = k == "mic" ? 0 : k == "oic" ? 1 : k == "ic" ? 2 : -1;
     if (kind < 0) throw std::invalid_argument("micbench engine: unsupported controller " + k);
@@ -155,13 +226,14 @@ struct Controller {
   VectorXd solve_task(double t, const MatrixXd & J, const VectorXd & rhs) const { return task_solve(name, t, J, rhs); }
 
   VectorXd command(double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J, const VectorXd & Jdv,
-                   const VectorXd & a_task, const VectorXd & wrench) const {
+                   const VectorXd & a_task, const VectorXd & wrench, const VectorXd & q, const VectorXd & v) const {
+    const VectorXd tau0 = null.torque(H, q, v);
     if (!floating) {
-      VectorXd Q = H * solve_task(t, J, a_task - Jdv) + C + J.transpose() * wrench;
+      VectorXd Q = task_space_command(name, t, H, C, J, a_task - Jdv, wrench, tau0);
       if (base_actuated || n_base == 0) return Q;
       return Q.tail(Q.size() - n_base);
     }
-    return free_floating_command(name, t, H, C, J, Jdv, a_task, wrench, 3);  // (the base's 3 coordinates first)
+    return free_floating_command(name, t, H, C, J, Jdv, a_task, wrench, 3, tau0);  // (the base's 3 coordinates first)
   }
 
   // one sample: the command (before limits) and the contact-force estimate; ``state`` in place
@@ -238,7 +310,7 @@ struct Controller {
       }
       wrench.tail(n_ee) = F_e_req;
     }
-    return command(t, H, robot.data.nle, J, Jdv, a_t, wrench);
+    return command(t, H, robot.data.nle, J, Jdv, a_t, wrench, q, v);
   }
 };
 
@@ -368,6 +440,7 @@ struct Controller3 {
   std::string name;
   int kind;  // 0 mic, 1 oic, 2 ic
   RobotModel robot;
+  NullSpace null;
   Estimator3 est;
   Orientation orientation;
   bool floating, base_actuated;
@@ -385,7 +458,8 @@ struct Controller3 {
   std::vector<Mat3> R_rel;  // each end-effector's orientation relative to the object at t = 0
   VectorXd base_hold;       // x~ coordinates of the base pose to hold
 
-  explicit Controller3(const py::dict & spec) : name(get<std::string>(spec, "name")), robot(spec["robot"].cast<py::dict>()) {
+  explicit Controller3(const py::dict & spec)
+      : name(get<std::string>(spec, "name")), robot(spec["robot"].cast<py::dict>()), null(spec["null_space"].cast<py::dict>()) {
     std::string k = get<std::string>(spec, "kind");
     kind = k == "mic" ? 0 : k == "oic" ? 1 : k == "ic" ? 2 : -1;
     if (kind < 0) throw std::invalid_argument("micbench engine: unsupported controller " + k);
@@ -582,9 +656,10 @@ struct Controller3 {
   }
 
   VectorXd command(double t, const MatrixXd & H, const VectorXd & C, const MatrixXd & J, const VectorXd & Jdv,
-                   const VectorXd & a_task, const VectorXd & wrench) {
+                   const VectorXd & a_task, const VectorXd & wrench, const VectorXd & q, const VectorXd & v) {
+    const VectorXd tau0 = null.torque(H, q, v);
     if (!floating) {
-      VectorXd Q = H * solve_task(t, J, a_task - Jdv) + C + J.transpose() * wrench;
+      VectorXd Q = task_space_command(name, t, H, C, J, a_task - Jdv, wrench, tau0);
       if (n_base == 0) return Q;
       if (!base_actuated) return Q.tail(Q.size() - n_base);
       // Controller.actuated: an actuated base's wrench from J_bb^T (f, n) = Q_b
@@ -597,7 +672,7 @@ struct Controller3 {
       out.tail(Q.size() - n_base) = Q.tail(Q.size() - n_base);
       return out;
     }
-    return free_floating_command(name, t, H, C, J, Jdv, a_task, wrench, n_base);  // (the base's n_base coordinates first)
+    return free_floating_command(name, t, H, C, J, Jdv, a_task, wrench, n_base, tau0);  // (the base's n_base coordinates first)
   }
 
   // one sample: the command (before limits) and the contact-force estimate; ``state`` in place
@@ -700,7 +775,7 @@ struct Controller3 {
       }
       wrench = task_wrench(F_e_req);
     }
-    return command(t, H, robot.data.nle, J, Jdv, a_t, wrench);
+    return command(t, H, robot.data.nle, J, Jdv, a_t, wrench, q, v);
   }
 };
 

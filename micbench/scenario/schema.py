@@ -403,8 +403,16 @@ class GraspSpec:
                               "(planar) or (roll, pitch, yaw); the solver of an auto q0 closes it and the check at t = 0 holds "
                               "the arm to it (default: free, the arm's posture decides; a weld keeps whatever it starts at)",
                           unit="rad")
+    wrist: str = _f(choice("auto", "task", "posture"), default="auto",
+                    doc="pivot or rcc: whether the controllers hold the end-effector's orientation as a task coordinate "
+                        "(task: at its initial angle relative to the object) or leave it to the arm's null-space posture "
+                        "(posture: the end-effector controls its position only, and the arm's joints beyond them are "
+                        "redundant); auto: task where the arm has a joint for every pose coordinate, else posture. A weld's "
+                        "end-effector always controls its orientation")
 
     def __post_init__(self):
+        if self.wrist != "auto" and self.type == "rigid":
+            raise _invalid("wrist", "applies to pivot and rcc grasps only (a weld's end-effector controls its orientation)")
         if self.orientation is not None and self.type == "rcc":
             raise _invalid("orientation", "applies to pivot and rigid grasps only (an rcc passes force only)")
         if self.type == "rcc":

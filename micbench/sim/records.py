@@ -47,7 +47,7 @@ from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, ma
 from micbench.plant.model import _LWA, TASK_ROWS, wrap_angle
 from micbench.rotations import euler_rate_matrix, euler_rate_matrix_dot, log3, rpy_matrix, rpy_of
 
-__all__ = ["PlanarRecord", "SpatialRecord", "make_record", "impedance_residuals", "command_names"]
+__all__ = ["JointLog", "PlanarRecord", "SpatialRecord", "make_record", "impedance_residuals", "command_names"]
 
 _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -70,6 +70,29 @@ def command_names(scenario, plant):
     for a, idx in enumerate(plant.layout.arms):
         names += [f"tau_{a + 1}_{j + 1}" for j in range(len(idx))]
     return names, [nm.replace("tau_", "tau_cmd_", 1) if nm.startswith("tau_") else nm + "_cmd" for nm in names]
+
+
+class JointLog:
+    """Every arm joint's angle at each sample, the columns ``q_<arm>_<joint>`` (rad) after a record's own, in both spaces.
+
+    Kept beside the record's rows (which the compiled engine fills or logs
+    itself) and taken from the loop's state (``q``) there and in Python.
+    """
+
+    def __init__(self, plant, n):
+        arms = plant.layout.arms
+        self.names = [f"q_{a + 1}_{j + 1}" for a, idx in enumerate(arms) for j in range(len(idx))]
+        self.index = np.concatenate([np.asarray(i, int) for i in arms]) if arms else np.zeros(0, int)
+        self.q = np.full((n, len(self.index)), np.nan)
+
+    def sample(self, k, q):
+        self.q[k] = q.take(self.index)
+
+    def from_engine(self, q, m):
+        self.q[:m] = q[:m].take(self.index, 1)
+
+    def signals(self, m):
+        return {c: self.q[:m, i].copy() for i, c in enumerate(self.names)}
 
 
 class PlanarRecord:
@@ -104,7 +127,8 @@ class PlanarRecord:
         columns += [f"contact{w + 1}_{kk + 1}_{c}" for w, wall in enumerate(plant.walls)
                     for kk in range(len(wall.contact_points)) for c in ("x", "y")]
         self.columns = columns
-        self.values_per_sample = len(columns)  # (what a sample holds in memory: memory_estimate)
+        self.joints = JointLog(plant, n)
+        self.values_per_sample = len(columns) + len(self.joints.names)  # (what a sample holds in memory: memory_estimate)
         self._n = n
         self.rows = None  # (allocated at the first sample: the compiled engine's records arrive whole, see from_engine)
         self._res = slice(len(self.logged), len(self.logged) + 1 + n_arms + int(self.base_moves))
@@ -127,6 +151,7 @@ class PlanarRecord:
         ee_p, ee_v, ee_a = self._ee_p, self._ee_v, self._ee_a
         if k == 0:
             self.rows = np.full((self._n, len(self.columns)), np.nan)
+        self.joints.sample(k, q)
         frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
         for a, fid in enumerate(plant.frames["ee"]):
             M = oMf[fid]
@@ -151,11 +176,11 @@ class PlanarRecord:
     def finish(self, m):
         """The first ``m`` rows as signals: desired - measured in the error columns, then each body's residual."""
         if not m:
-            return {c: np.zeros(0) for c in self.columns}
+            return {c: np.zeros(0) for c in self.columns + self.joints.names}
         rec = np.asfortranarray(self.rows[:m])  # (column-major: each signal below is one contiguous column of it)
         self._log_desired(rec)
         self._residuals(rec)
-        return {c: rec[:, i] for i, c in enumerate(self.columns)}
+        return {**{c: rec[:, i] for i, c in enumerate(self.columns)}, **self.joints.signals(m)}
 
     def _log_desired(self, rec):
         n, n_arms, col = len(rec), self.n_arms, self.columns.index
@@ -209,6 +234,8 @@ class PlanarRecord:
         blocks += [np.full((m, self._res.stop - self._res.start), np.nan), out["contact_points"]]
         self.rows = np.hstack(blocks) if m else np.zeros((0, len(self.columns)))
         assert self.rows.shape[1] == len(self.columns)
+        self.joints.q = np.empty((m, len(self.joints.index)))
+        self.joints.from_engine(q, m)
         if m:
             self.offsets = grasp_offsets(self.scenario, ee_p[0].reshape(self.n_arms, 3), obj[0, :3])
         return m
@@ -239,7 +266,9 @@ class SpatialRecord:
         self._res = slice(self.columns.index("imp_res_object"), self.columns.index("imp_res_object") + n_bodies)
         # each body's (e, ed, edd, F) in the representation's coordinates, per sample, for impedance_residuals
         self._res_terms = np.full((n, n_bodies, 4, 6), np.nan)
-        self.values_per_sample = len(self.columns) + n_bodies * 4 * 6  # (the row and the residual terms: memory_estimate)
+        self.joints = JointLog(plant, n)
+        # (the row, the residual terms and the joints: memory_estimate)
+        self.values_per_sample = len(self.columns) + n_bodies * 4 * 6 + len(self.joints.names)
         imp = scenario.impedance
         self.M_d, self.K_d, self.K_p = (np.asarray(a, float) for a in (imp.M_d, imp.K_d, imp.K_p))
         self.orientation = orientation_of(scenario)
@@ -280,6 +309,7 @@ class SpatialRecord:
         base = self._frame_motion(plant.frames["base"], v, qdd) if self.base_moves else None
         self._log(k, t, x, xd, xdd, sensed.contact_force, step.info["contact_force_estimate"], sensed.constraint_error, step.u,
                   step.u_cmd, ee, [F[:3] for F in sensed.grasp_forces], base, sensed.contact_points.ravel())
+        self.joints.sample(k, q)
 
     def engine_spec(self, n):
         """What the compiled engine needs to log this record's rows itself (its twin of :meth:`_log`): the orientation
@@ -298,6 +328,7 @@ class SpatialRecord:
         m = int(out["k_done"]) + 1
         if m:  # (none where the first sample stopped the run)
             self.rows[:m] = out["rows"]
+            self.joints.from_engine(out["q"], m)
             self._res_terms[:m] = out["residual_terms"].reshape(m, -1, 4, 6)
         return m
 
@@ -347,7 +378,7 @@ class SpatialRecord:
         if m:
             rec[:, self._res] = np.column_stack([impedance_residuals(self.M_d, self.K_d, self.K_p, *terms[:, b].transpose(1, 0, 2))
                                                  for b in range(terms.shape[1])])
-        return {c: rec[:, i].copy() for i, c in enumerate(self.columns)}
+        return {**{c: rec[:, i].copy() for i, c in enumerate(self.columns)}, **self.joints.signals(m)}
 
 
 def make_record(scenario, plant, n):

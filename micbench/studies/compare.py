@@ -127,6 +127,7 @@ BETTER = {
     "impedance_residual_rms_base": "lower",
     "contact_force_error_rms": "lower",
     "constraint_drift_max": "lower",
+    "joint_excursion_max": None,
     "wall_time": "lower",
     "real_time_factor": "higher",
 }
