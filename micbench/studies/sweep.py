@@ -311,7 +311,7 @@ def _plan(scenario_path, controller, points, overrides, max_memory, checking):
             pass  # (a controller that cannot act on this plant: a result of the run, its row says "failed")
         except ScenarioError as exc:
             raise ScenarioError(exc.reason, source=f"{exc.source}, point {i} ({one_line(', '.join(sets), 120)})", field=exc.field) from None
-        urdfs = tuple(str(scn.urdf_path(a)) for a in scn.arms if a.urdf is not None)
+        urdfs = tuple(str(scn.urdf_path(a)) for a in scn.arms if a.urdf is not None or getattr(a, "robot", None) is not None)
         if urdfs not in inputs_of:
             inputs_of[urdfs] = _inputs_digest(scn.input_files())
         plan.append((i, values, full, _fingerprint(base.content_hash(), controller, full), inputs_of[urdfs]))
