@@ -37,6 +37,7 @@ __all__ = ["step_cost", "real_time_factors", "command_real_time_factor", "engine
 TARGET_REAL_TIME = 20.0
 TARGET_SPATIAL_IMPACT = 40.0  # spatial_impact.yaml with MIC, simulate on one core
 TARGET_SPATIAL = 25.0         # every other 3-D scenario
+TARGET_PANDA_SERVICER = 15.0  # dual_panda_servicer.yaml with MIC (two 7-joint Pandas, redundant), compiled, one core
 TARGET_COMPARE_SECONDS = 60.0
 
 
@@ -795,7 +796,7 @@ def write_bench(out=Path("results/bench.md"), *, quick=False, jobs=2, progress=p
       "| scenario | auto | engine | python | speed-up | target |\n|---|---|---|---|---|---|\n")
     for name, (f, eng) in rtf3_auto.items():
         fp = rtf3_python[name][0]
-        goal = TARGET_SPATIAL_IMPACT if name == "spatial_impact" else TARGET_SPATIAL
+        goal = {"spatial_impact": TARGET_SPATIAL_IMPACT, "dual_panda_servicer": TARGET_PANDA_SERVICER}.get(name, TARGET_SPATIAL)
         targets.append((f"`{name}.yaml` with MIC, `simulate` on one core", f"{f:.1f}x real time (Python engine {fp:.2f}x)",
                         f"{goal:g}x", f >= goal))
         w(f"| {name} | {f:.2f}x | {eng} | {fp:.2f}x | {f / fp:.1f}x | {goal:g}x: {'met' if f >= goal else 'missed'} |\n")

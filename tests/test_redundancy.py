@@ -189,3 +189,17 @@ def test_a_3d_redundant_arm_holds_the_impedance_through_the_impact(controller):
 def test_a_redundant_arm_needs_no_square_jacobian_in_a_law_that_does_not_use_one():
     r = simulate(rigid_redundant(["simulation.duration=0.5"]), "examples.jt_pd_example:JacobianTransposePD")
     assert r.status == "ok", r.message
+
+
+def test_a_law_that_does_not_invert_j_c_runs_on_an_arm_with_too_few_joints():
+    # a 2-joint arm welded to the object: its end-effector controls three coordinates with two joints. MIC cannot invert
+    # J_C (a failed run, the reason given); the Jacobian-transpose plug-in needs no inverse and runs
+    from micbench.scenario.loading import load_scenario
+
+    scn = load_scenario(RIGID, ["arms.0.links=[{length: 1.0, com: 0.5, mass: 5.0, inertia: 0.4, torque_limit: 100.0}, {length: 1.0, "
+                                "com: 0.5, mass: 5.0, inertia: 0.4, torque_limit: 100.0}]", "arms.0.q0=[2.0, -2.0]",
+                                "arms.0.qd0=[0.0, 0.0]", "arms.1.q0=auto", "walls=[]", "simulation.duration=0.3"])
+    mic = simulate(scn, "mic")
+    assert mic.status == "failed" and "only 5 actuated coordinates" in mic.message
+    jt = simulate(scn, "examples.jt_pd_example:JacobianTransposePD")
+    assert jt.status == "ok", jt.message

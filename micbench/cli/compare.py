@@ -224,7 +224,8 @@ def check(
 ):
     """Gate a fresh comparison against a committed baseline, metric by metric.
 
-    Runs ic, oic and mic on the baseline's scenarios, prints what moved (old,
+    Runs ic, oic and mic on every scenario of scenarios/ and scenarios/spatial/
+    (--quick: the baseline's quick planar ones), prints what moved (old,
     new, change, limit) with each metric's tolerance from the baseline file,
     and exits 1 on a regression: a status or verdict that changed, a metric
     that disappeared, one that moved beyond its limit in the worse
@@ -239,7 +240,8 @@ def check(
 
     out = output_file(out) if out is not None else None
     previous = load_baseline(baseline) if baseline.exists() or not update else None
-    files = _scenario_set(quick)
+    # every planar and 3-D scenario of the library (the quick set: the baseline's quick planar ones)
+    files = _scenario_set(quick) + ([] if quick else _scenario_set(False, "scenarios/spatial"))
     if previous is not None and quick:
         files = [f for f in files if Path(f).stem in previous.get("quick", [])]
     controllers = (previous or {}).get("controllers") or ["ic", "oic", "mic"]

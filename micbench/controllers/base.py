@@ -183,6 +183,8 @@ def task_space_command(controller, t, H, C, J, rhs, wrench, null_torque=None):
 
     Raises
     ------
+    ControllerError
+        Where J has more rows than columns (fewer joints than coordinates).
     NumericalError
         Where J loses rank (a kinematic singularity), by the Hadamard ratio
         of :meth:`Controller.solve_task` (of J J^T's rows for a wide J).
@@ -190,6 +192,8 @@ def task_space_command(controller, t, H, C, J, rhs, wrench, null_torque=None):
     m, n = J.shape
     if m == n:
         return H @ controller.solve_task(t, J, rhs) + C + J.T @ wrench
+    if m > n:  # (fewer joints than controlled coordinates: no J_C^-1, and no law that needs one)
+        raise ControllerError(getattr(controller, "_not_square", "") or f"{controller.name}: J_C is {m}x{n}: more rows than joints")
     tau0 = np.zeros(n) if null_torque is None else null_torque
     gram, norms2 = J @ J.T, np.einsum("ij,ij->i", J, J)
     sign, logdet = np.linalg.slogdet(gram)  # (Hadamard for the Gram matrix: det(J J^T) <= prod |row|^2, 0 at a singularity)
@@ -752,13 +756,10 @@ class Controller:
             Rows (v, omega) of each controlled body (world frame).
         Jdv : ndarray, shape (n,)
 
-        Raises
-        ------
-        ControllerError
-            If J_C is not square (see :meth:`solve_task` for singular).
+        A law that does not invert J_C (a Jacobian transpose) may use it
+        whatever the arms' joint counts; :func:`task_space_command` refuses
+        one with more rows than columns.
         """
-        if self._not_square:
-            raise ControllerError(self._not_square)
         rob = self.robot
         poses, J_all, bias_all = rob.ee_terms()
         if not self.planar:  # each end-effector's orientation relative to the object at t = 0
