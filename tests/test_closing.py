@@ -24,6 +24,7 @@ from micbench.plant.model import build_model
 from micbench.plant.plant import Plant
 from micbench.rotations import rpy_matrix, rpy_of
 from micbench.scenario import load_scenario, scenario_from_dict
+from tests.robots_extra import scenario_params
 
 pytestmark = pytest.mark.unit
 
@@ -56,10 +57,11 @@ def _auto_at_hand_solved_placement(scn, orientations=True):
     return dataclasses.replace(scn, arms=arms, grasps=tuple(grasps), object=dataclasses.replace(scn.object, initial=init)), hand
 
 
-@pytest.mark.parametrize("path", SPATIAL_FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", scenario_params(SPATIAL_FILES))
 def test_auto_q0_finds_the_hand_solved_angles_of_the_shipped_3d_scenarios(path):
     """Each 6-joint arm given its grasp's orientation has one solution near its posture: the file's own angles, to
-    1e-9 (modulo 2 pi, the DH joints having no limits); every grasp closes to 1e-10."""
+    1e-9 (modulo 2 pi, the DH joints having no limits); a robot's file (q0 left out, 7-joint arms among them) gives its
+    solved angles again from the pose they put the object at; every grasp closes to 1e-10."""
     scn, hand = _auto_at_hand_solved_placement(load_scenario(path))
     plant = Plant(scn, source=str(path))
     closure = plant.closure
@@ -70,7 +72,7 @@ def test_auto_q0_finds_the_hand_solved_angles_of_the_shipped_3d_scenarios(path):
     assert plant.constraint_error(plant.q0) < 2 * CLOSING_TOLERANCE
 
 
-@pytest.mark.parametrize("path", SPATIAL_FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", scenario_params(SPATIAL_FILES))
 def test_auto_q0_closes_the_shipped_3d_scenarios_with_the_orientation_left_free(path):
     """Without an orientation a weld keeps whatever it starts at: only the positions are solved, and they close."""
     scn, _ = _auto_at_hand_solved_placement(load_scenario(path), orientations=False)

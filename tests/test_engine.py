@@ -25,6 +25,7 @@ from micbench.plant.plant import Plant
 from micbench.scenario.loading import load_scenario
 from micbench.sim.loop import simulate
 from micbench.studies.compare import scenario_files
+from tests.robots_extra import scenario_params
 
 pytestmark = pytest.mark.engine
 
@@ -90,11 +91,11 @@ def assert_same_run(python, compiled, rel=1e-8):
     assert compiled.simulated_time == python.simulated_time
 
 
-SPATIAL = [Path(p) for p in scenario_files(str(ROOT / "scenarios" / "spatial"))]
+SPATIAL = [Path(p) for p in scenario_files(str(ROOT / "scenarios" / "spatial"))]  # (a robot's file is skipped without the extra)
 
 
 @needs_engine
-@pytest.mark.parametrize("path", SCENARIOS + SPATIAL, ids=[p.stem for p in SCENARIOS + SPATIAL])
+@pytest.mark.parametrize("path", scenario_params(SCENARIOS + SPATIAL))
 def test_the_engine_rebuilds_every_model_the_builder_makes(path):
     # the plant's and the controllers' models, planar and 3-D (free bodies, DH and URDF arms): the engine's own model,
     # rebuilt joint by joint from model_spec, gives the Python model's M, nonlinear terms and every frame's placement,
@@ -140,7 +141,7 @@ def test_engines_agree_on_every_planar_scenario(path, controller):
 
 @needs_engine
 @pytest.mark.parametrize("controller", ["mic", "oic", "ic"])
-@pytest.mark.parametrize("path", SPATIAL, ids=[p.stem for p in SPATIAL])
+@pytest.mark.parametrize("path", scenario_params(SPATIAL))
 def test_engines_agree_on_every_spatial_scenario(path, controller):
     # the compiled 3-D plant (welds and pivots, walls, bushings, free-flying and free-floating bases, DH and URDF arms):
     # the Python engine's run, signal by signal, through the impact, and the same stop where there is one

@@ -24,13 +24,14 @@ from micbench.plant.plant import Plant
 from micbench.scenario import load_scenario, scenario_from_dict
 from micbench.scenario import robots as robots_module
 from micbench.scenario.robots import ROBOTS, robots_missing
+from tests.robots_extra import NEEDS_ROBOTS, names_a_robot
 
 pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[1]
 SPATIAL = ROOT / "scenarios" / "spatial"
-ROBOT_SCENARIOS = sorted((SPATIAL / "robots").glob("*.yaml"))
-needs_robots = pytest.mark.skipif(bool(robots_missing()), reason="needs the robots extra: pip install 'micbench[robots]'")
+ROBOT_SCENARIOS = [p for p in sorted(SPATIAL.glob("*.yaml")) if names_a_robot(p)]  # the shipped files that name a robot
+needs_robots = pytest.mark.skipif(bool(robots_missing()), reason=NEEDS_ROBOTS)
 
 
 def _with_robot(name, mount=(0.5, 0.35, 0.0, 0.0, 0.0, 0.0), base="fixed", **arm):

@@ -12,8 +12,10 @@ import yaml
 from micbench.controllers.base import Controller
 from micbench.errors import NumericalError, ScenarioError
 from micbench.scenario.loading import load_scenario, scenario_from_dict
+from micbench.scenario.robots import robots_missing
 from micbench.sim.loop import simulate
 from micbench.sim.steps import integrate_sample
+from tests.robots_extra import NEEDS_ROBOTS, names_a_robot, scenario_params
 
 pytestmark = pytest.mark.physics
 
@@ -26,7 +28,7 @@ def _raw(name):
 
 
 # -- scenarios ------------------------------------------------------------------
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", scenario_params(SCENARIOS))
 def test_spatial_scenarios_load(path):
     scn = load_scenario(path)
     assert scn.space == "spatial"
@@ -35,8 +37,9 @@ def test_spatial_scenarios_load(path):
     make_plant(scn).check_initial_grasps(source=str(path))
 
 
-def test_the_three_spatial_scenarios_exist():
-    assert {p.stem for p in SCENARIOS} >= {"spatial_impact", "spatial_free_motion", "spatial_urdf_impact", "spatial_flexible_object"}
+def test_the_spatial_scenarios_exist():
+    assert {p.stem for p in SCENARIOS} >= {"spatial_impact", "spatial_free_motion", "spatial_urdf_impact", "spatial_flexible_object",
+                                          "dual_panda_servicer", "dual_ur5_free_floating", "dual_xarm7_impact"}
     assert any(a.urdf for a in load_scenario(SPATIAL / "spatial_urdf_impact.yaml").arms)
 
 
@@ -284,7 +287,7 @@ def _micbench(*args, cwd=None):
                           cwd=cwd)
 
 
-def test_run_compare_stability_and_report_on_spatial_scenarios(tmp_path):
+def test_run_compare_and_stability_on_spatial_scenarios(tmp_path):
     short = ["--set", "simulation.duration=0.2"]
     run = _micbench("run", str(SPATIAL / "spatial_impact.yaml"), "--out", str(tmp_path / "run"), *short)
     assert run.returncode == 0, run.stderr
@@ -300,10 +303,16 @@ def test_run_compare_stability_and_report_on_spatial_scenarios(tmp_path):
     assert stab.returncode == 0, stab.stderr
     # a free-floating base conserves momentum: the analysis stays on its level set, and the verdict is marginal
     assert "marginal" in stab.stdout.splitlines()[0], stab.stdout
-    rep = _micbench("report", "--scenarios", str(SPATIAL), "--out", str(tmp_path / "rep"), "--no-figures", *short)
+
+
+@pytest.mark.skipif(bool(robots_missing()) and any(names_a_robot(p) for p in SCENARIOS), reason=NEEDS_ROBOTS)
+def test_report_tabulates_every_spatial_scenario(tmp_path):
+    rep = _micbench("report", "--scenarios", str(SPATIAL), "--out", str(tmp_path / "rep"), "--no-figures",
+                    "--set", "simulation.duration=0.2")
     assert rep.returncode == 0, rep.stderr
     summary = (tmp_path / "rep" / "summary.md").read_text()
-    assert summary.count("| spatial_") == 3 * len(SCENARIOS) and f"from every file in `{SPATIAL.as_posix()}/`" in summary
+    assert [summary.count(f"| {p.stem} ") for p in SCENARIOS] == [3] * len(SCENARIOS), summary
+    assert f"from every file in `{SPATIAL.as_posix()}/`" in summary
     assert not (tmp_path / "rep" / "reproduction.md").exists()
 
 

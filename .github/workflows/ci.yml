@@ -15,7 +15,7 @@ jobs:
         with:
           python-version: "3.11"
       - name: Install and test (the README's test command)
-        run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q
+        run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test,robots]' && .venv/bin/python -m pytest -q
       - name: Regenerate the committed tables (micbench report)
         run: .venv/bin/micbench report
       - name: Tables unchanged by the report (else commit them with the change)
