@@ -203,3 +203,25 @@ def test_a_law_that_does_not_invert_j_c_runs_on_an_arm_with_too_few_joints():
     assert mic.status == "failed" and "only 5 actuated coordinates" in mic.message
     jt = simulate(scn, "examples.jt_pd_example:JacobianTransposePD")
     assert jt.status == "ok", jt.message
+
+
+def test_oic_holds_the_object_impedance_exactly_with_two_redundant_pandas():
+    # dual_panda_servicer.yaml: two 7-joint Pandas (real URDFs) welded to the payload on a free-flying bus, through the
+    # impact on the docking face, exact estimate, thrusters out of reach (nothing saturates). OIC imposes the object's
+    # impedance only: its residual there is rounding. (MIC's, 2.4e-5 of the contact force at the payload, is not: the
+    # payload turns a little in contact, and with finite rotation the end-effectors' impedances and the object's cannot
+    # all hold at once, square arms or redundant: on spatial_impact.yaml a turning desired motion leaves 0.03 N.)
+    from micbench.scenario.loading import load_scenario
+    from micbench.scenario.robots import robots_missing
+    from tests.robots_extra import NEEDS_ROBOTS
+
+    if robots_missing():
+        pytest.skip(NEEDS_ROBOTS)
+    scn = load_scenario("scenarios/spatial/dual_panda_servicer.yaml", ["estimator.type=exact", "base.force_limit=1e6",
+                                                                        "base.torque_limit=1e6", "simulation.duration=2"])
+    r = simulate(scn, "oic")
+    m = compute_metrics(r)
+    assert r.status == "ok" and m["first_contact_time"] is not None
+    assert max(v for k, v in m.items() if k.startswith("saturation_fraction")) == 0.0
+    fc = float(np.sqrt(np.mean(r.signals["fc_x"] ** 2)))
+    assert m["impedance_residual_rms_object"] < 1e-6 * fc, (m["impedance_residual_rms_object"], fc)
