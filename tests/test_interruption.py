@@ -306,7 +306,6 @@ def test_workers_start_ignoring_ctrl_c_and_the_parent_still_gets_it():
     # a Ctrl-C reaches the whole process group: a worker still in multiprocessing's bootstrap must not raise it there
     # (a traceback on the terminal), and the parent must still receive one that arrives while its workers start
     import multiprocessing
-    import os
     from concurrent.futures import ProcessPoolExecutor
 
     from micbench.studies.isolation import spawning as _spawning
@@ -322,5 +321,7 @@ def test_workers_start_ignoring_ctrl_c_and_the_parent_still_gets_it():
     assert signal.getsignal(signal.SIGINT) is before
     with pytest.raises(KeyboardInterrupt):
         with _spawning():
-            os.kill(os.getpid(), signal.SIGINT)  # held while the workers start, delivered just after
+            # held while the workers start, delivered just after; sent to this thread, which holds it (a process-directed
+            # signal may go to a thread an earlier test left, which ignores it meanwhile: the command line has none)
+            signal.pthread_kill(threading.get_ident(), signal.SIGINT)
         time.sleep(0.1)
