@@ -91,5 +91,110 @@ else:
     print("micbench: Pinocchio's headers were not found in the build environment; building without the compiled engine",
           file=sys.stderr)
 
+
+def _cache_folder():
+    """The build cache's folder: ``MICBENCH_BUILD_CACHE``, else ``$XDG_CACHE_HOME/micbench/engine`` (``~/.cache/...``); None
+    where ``MICBENCH_BUILD_CACHE`` is ``0``, ``off`` or empty (every install compiles)."""
+    setting = os.environ.get("MICBENCH_BUILD_CACHE")
+    if setting is not None:
+        return None if setting.strip().lower() in ("", "0", "off", "no", "false") else setting
+    return os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "micbench", "engine")
+
+
+def _compiler_identity(compiler):
+    """The C++ compiler's command and its ``--version`` line: a different compiler is a different build."""
+    import subprocess
+
+    command = list(getattr(compiler, "compiler_so", None) or ["c++"])
+    try:
+        version = subprocess.run([command[0], "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[:1]
+    except (OSError, subprocess.SubprocessError):
+        version = ["unknown"]
+    return " ".join(command) + " | " + " ".join(version)
+
+
+def _build_key(ext, compiler):
+    """SHA-256 of everything the extension's bytes depend on: its sources and headers, the macros (the mirrored Python's
+    fingerprints among them), the flags, the compiler, the Python ABI and the versions of the header packages."""
+    import hashlib
+    import sysconfig
+
+    digest = hashlib.sha256()
+
+    def add(label, value):
+        digest.update(f"{label}={value}\n".encode())
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    for rel in sorted(set(ext.sources) | set(ext.depends)):
+        with open(os.path.join(here, rel), "rb") as f:
+            add(rel, hashlib.sha256(f.read()).hexdigest())
+    add("macros", sorted((k, v or "") for k, v in ext.define_macros))
+    add("flags", ext.extra_compile_args + ext.extra_link_args)
+    add("std", getattr(ext, "cxx_std", ""))
+    add("compiler", _compiler_identity(compiler))
+    add("python", (sys.implementation.cache_tag, sysconfig.get_config_var("EXT_SUFFIX"), sysconfig.get_config_var("CFLAGS")))
+    for dist in ("pybind11", "libpinocchio", "cmeel-eigen", "cmeel-boost", "setuptools"):
+        try:
+            add(dist, metadata.version(dist))
+        except metadata.PackageNotFoundError:
+            add(dist, "absent")
+    return digest.hexdigest()
+
+
+def _copy_atomically(source, destination):
+    """Copy ``source`` to ``destination`` through a temporary file beside it and a rename: a reader sees the old file or
+    the new one, never half of one."""
+    import shutil
+    import tempfile
+
+    fd, partial = tempfile.mkstemp(dir=os.path.dirname(destination) or ".", prefix=".partial-")
+    os.close(fd)
+    try:
+        shutil.copyfile(source, partial)
+        os.chmod(partial, 0o755)
+        os.replace(partial, destination)
+    except BaseException:
+        if os.path.exists(partial):
+            os.unlink(partial)
+        raise
+
+
+class CachedBuildExt(build_ext):
+    """pybind11's build_ext with a cache of the built engine, keyed by :func:`_build_key`.
+
+    The README's two set-up commands both install micbench, and an editable
+    reinstall rebuilds the extension: without the cache each compiles the
+    engine again (3.5 min and 2.9 GB at the peak on 2 cores). With it, an
+    install whose sources, flags, compiler, Python and header packages are
+    those of a build already made copies that build's file (a second). The
+    cache holds one file per key; a build is stored by a rename, so a
+    concurrent install never reads half a file. Set ``MICBENCH_BUILD_CACHE=0``
+    to compile every time, or a folder to keep the cache there.
+    """
+
+    def build_extension(self, ext):
+        folder = _cache_folder()
+        target = self.get_ext_fullpath(ext.name)
+        if folder is None:
+            return super().build_extension(ext)
+        key = _build_key(ext, self.compiler)
+        cached = os.path.join(folder, key[:32], os.path.basename(target))
+        if os.path.isfile(cached):
+            os.makedirs(os.path.dirname(target) or ".", exist_ok=True)
+            # (a new file renamed over the old one: a process that has the old engine loaded keeps its mapping intact)
+            _copy_atomically(cached, target)
+            print(f"micbench: the compiled engine for these sources is in the build cache ({cached}): not compiled again "
+                  "(MICBENCH_BUILD_CACHE=0 compiles)", file=sys.stderr)
+            return None
+        super().build_extension(ext)
+        try:
+            os.makedirs(os.path.dirname(cached), exist_ok=True)
+            _copy_atomically(target, cached)
+        except OSError as exc:  # a cache that cannot be written costs the next install a compile, nothing more
+            print(f"micbench: the build cache {folder} cannot be written ({exc.strerror or exc}); the next install compiles "
+                  "again", file=sys.stderr)
+        return None
+
+
 ParallelCompile("MICBENCH_BUILD_JOBS", default=0).install()  # (0: every core)
-setup(ext_modules=ext_modules, cmdclass={"build_ext": build_ext})
+setup(ext_modules=ext_modules, cmdclass={"build_ext": CachedBuildExt})
