@@ -10,6 +10,10 @@ all control samples of the run; "the end" is the last sample.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Callable
 
@@ -17,7 +21,8 @@ import numpy as np
 
 from micbench.sim.records import impedance_residuals
 
-__all__ = ["Metric", "METRICS", "compute_metrics", "metrics_markdown", "HEADLINE_METRICS", "IMPACT_WINDOW"]
+__all__ = ["Metric", "METRICS", "compute_metrics", "metrics_markdown", "HEADLINE_METRICS", "OVERVIEW_METRICS", "IMPACT_WINDOW",
+           "RunMetrics", "run_metrics", "target_impedance_of", "TARGET_NOTE", "metric_unit", "lookup_expanded"]
 
 #: window after first contact for the post-impact estimate error (s)
 IMPACT_WINDOW = 0.5
@@ -70,9 +75,25 @@ def _last_time_outside(t, outside):
     return float(t[idx[-1]] if len(idx) else t[0])
 
 
-def _impedance(r):
-    imp = r.scenario.impedance
-    return np.asarray(imp.M_d), np.asarray(imp.K_d), np.asarray(imp.K_p)
+def target_impedance_of(result):
+    """The target impedance a run is measured against: ``(source, M_d, K_d, K_p)``, diagonals of shape (pose_size,).
+
+    ``source`` is ``"scenario"`` (the scenario's ``impedance``: every
+    built-in law) or ``"controller"`` (the one the controller declares by
+    :meth:`~micbench.controllers.base.Controller.target_impedance`), as the
+    loop recorded it in ``result.extras["target_impedance"]``; a result
+    without that entry is measured against the scenario's.
+    """
+    target = result.extras.get("target_impedance")
+    if target is None:
+        imp = result.scenario.impedance
+        return "scenario", np.asarray(imp.M_d, float), np.asarray(imp.K_d, float), np.asarray(imp.K_p, float)
+    return target["source"], *(np.asarray(target[k], float) for k in ("M_d", "K_d", "K_p"))
+
+
+#: what the metrics that compare a run with the target impedance measure against (their definitions and the tables say it)
+TARGET_NOTE = ("Against the target impedance: the scenario's M_d, K_d, K_p, or the one the controller declares "
+               "(Controller.target_impedance; the manifest's target_impedance says which)")
 
 
 @_metric("status", "-", "ok, diverged or failed (with the time, in the manifest's message)")
@@ -210,7 +231,7 @@ def _est_impact(r):
 
 
 @_metric("impedance_residual_rms_object / impedance_residual_rms_ee<arm> / impedance_residual_rms_base", "N (N m in rotational rows)",
-         "RMS over samples of |M_d edd + K_d ed + K_p e + F_c| (Eq. 8/22) with the true F_c and the plant's "
+         f"{TARGET_NOTE}. RMS over samples of |M_d edd + K_d ed + K_p e + F_c| (Eq. 8/22) with the true F_c and the plant's "
          "acceleration just after each new command; end-effectors use their controlled coordinates and the force part of F_c; "
          "the base (when it moves) its pose error from the held pose and the full F_c (Eq. 18)")
 def _residual(r):
@@ -221,15 +242,15 @@ def _residual(r):
 
 
 @_metric("contact_force_error_rms", "N",
-         "RMS, from first contact to the end, of |f_c - f_c,target|: the walls' force on the object against the force the "
-         "target impedance prescribes for the object's motion, f_c,target = -(M_d edd + K_d ed + K_p e) in the position rows "
-         "(Eq. 8; none: no contact)")
+         f"{TARGET_NOTE}. RMS, from first contact to the end, of |f_c - f_c,target|: the walls' "
+         "force on the object against the force the target impedance prescribes for the object's motion, "
+         "f_c,target = -(M_d edd + K_d ed + K_p e) in the position rows (Eq. 8; none: no contact)")
 def _contact_force_error(r):
     s = r.signals
     i = _first_contact_index(s)
     if i is None:
         return {"contact_force_error_rms": None}
-    M_d, K_d, K_p = _impedance(r)
+    _, M_d, K_d, K_p = target_impedance_of(r)
     axes = [c for c in ("x", "y", "z") if f"fc_{c}" in s and f"err_{c}" in s]
     k = len(axes)
 
@@ -266,6 +287,12 @@ HEADLINE_METRICS = ("first_contact_time", "final_contact_force_x", "peak_contact
                     "final_error_y", "rms_error_position", "rms_error_theta", "peak_error_theta",
                     "estimate_error_rms", "estimate_error_max_after_impact", "impedance_residual_rms_object")
 
+#: the overview's headline metrics, (label, metric), in column order: what ``micbench compare`` puts first, and a
+#: result's HTML view in a notebook; the two that compare a run with the target impedance say so in their labels
+OVERVIEW_METRICS = (("tracking error", "rms_error_position"), ("peak orientation error", "peak_error_theta"),
+                    ("impedance residual vs target", "impedance_residual_rms_object"),
+                    ("contact force error vs target", "contact_force_error_rms"), ("control effort", "control_effort"))
+
 #: metrics that depend on the machine, not on the physics (left out of determinism checks)
 TIMING_METRICS = ("wall_time", "real_time_factor")
 
@@ -284,6 +311,102 @@ def compute_metrics(result):
     for m in METRICS:
         out.update(m.fn(result))
     return out
+
+
+class RunMetrics(Mapping):
+    """Every metric of one run (:func:`compute_metrics`'s), as a read-only mapping with the same keys whatever the run's status.
+
+    A run that stopped before its first sample (failed, or diverged at
+    t = 0) has NaN for every metric but ``status``; a run that stopped later
+    has its metrics over the samples up to the stop, as its files do.
+
+    Attributes
+    ----------
+    status : {"ok", "diverged", "failed"}
+    reason : str
+        Why the run stopped (the result's ``message``); empty when ok.
+    target_impedance : {"scenario", "controller"}
+        What the residual metrics are measured against (:func:`target_impedance_of`).
+    """
+
+    def __init__(self, values, *, status, reason="", target_impedance="scenario"):
+        self._values = dict(values)
+        self.status, self.reason, self.target_impedance = status, reason, target_impedance
+
+    def __getitem__(self, key):
+        return self._values[key]
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self):
+        return len(self._values)
+
+    def __repr__(self):
+        why = f", reason={self.reason!r}" if self.reason else ""
+        return f"<RunMetrics: {len(self)} metrics, status={self.status!r}{why}, target_impedance={self.target_impedance!r}>"
+
+
+def _metric_names(result):
+    """The names :func:`compute_metrics` gives a run of this scenario and controller that has samples, in order: its
+    functions evaluated on one sample of NaN in each of the run's columns (which every record lists, even empty)."""
+    blank = dataclasses.replace(result, signals={c: np.full(1, np.nan) for c in result.signals})
+    with np.errstate(all="ignore"):
+        return [k for m in METRICS for k in m.fn(blank)]
+
+
+def run_metrics(result):
+    """:func:`compute_metrics` of ``result`` as a :class:`RunMetrics`: the same keys for every status (NaN where a run has
+    no sample to measure), with the run's status, its reason and the target impedance it is measured against.
+
+    Parameters
+    ----------
+    result : SimulationResult
+
+    Returns
+    -------
+    RunMetrics
+    """
+    values = compute_metrics(result)
+    complete = {k: (result.status if k == "status" else values.get(k, math.nan)) for k in _metric_names(result)}
+    complete.update(values)  # (should a metric's names ever depend on its values)
+    return RunMetrics(complete, status=result.status, reason=result.message, target_impedance=target_impedance_of(result)[0])
+
+
+def lookup_expanded(table, metric):
+    """``(value, True)`` of ``table`` for an expanded metric name: an exact key, else the longest ``prefix<...>`` key that
+    matches (``rms_ee_error_2`` finds ``rms_ee_error_<arm>``); ``(None, False)`` where none does."""
+    if metric in table:
+        return table[metric], True
+    best = None
+    for key, value in table.items():
+        if "<" in key:
+            prefix = key.split("<", 1)[0]
+            if metric.startswith(prefix) and len(metric) > len(prefix) and (best is None or len(prefix) > len(best[0])):
+                best = (prefix, value)
+    return (best[1], True) if best else (None, False)
+
+
+@functools.lru_cache(maxsize=1)
+def _unit_table():
+    """``{name or name pattern: unit}`` of every part of every :data:`METRICS` entry (``a / b`` with units ``u, v``)."""
+    table = {}
+    for m in METRICS:
+        parts = [p.strip() for p in m.name.split(" / ")]
+        units = [u.strip() for u in m.unit.split(", ")]
+        if len(units) != len(parts):
+            units = [m.unit] * len(parts)
+        stem = parts[0].rsplit("_", 1)[0]
+        for part, unit in zip(parts, units):
+            table[stem + part if part.startswith("_") else part] = unit
+    return table
+
+
+def metric_unit(metric):
+    """The unit of an (expanded) metric name, from :data:`METRICS` (``""`` if unknown)."""
+    if metric == "message":
+        return ""
+    return lookup_expanded(_unit_table(), metric)[0] or ""
 
 
 def metrics_markdown():

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+import html
+import math
 from dataclasses import dataclass, field
+
+from micbench.errors import one_line
+from micbench.sim.columns import column_units
 
 __all__ = ["SimulationResult"]
 
@@ -11,10 +17,14 @@ __all__ = ["SimulationResult"]
 class SimulationResult:
     """The record of one run, sampled at the control rate.
 
-    Its analysis lives above the loop: :func:`micbench.analysis.metrics.compute_metrics`
+    In a notebook it shows itself in one line (its ``repr``) or as a small
+    table (its HTML view: status, real-time factor, the headline metrics);
+    :attr:`metrics`, :meth:`plot` and :meth:`to_pandas` give the rest. Its
+    analysis lives above the loop: :func:`micbench.analysis.metrics.compute_metrics`
     (the documented metrics) and :func:`micbench.output.figures.plot_result`
     (the paper's six-panel figure), also as ``micbench.compute_metrics`` and
-    ``micbench.plot_result``.
+    ``micbench.plot_result``; those two methods import them when called
+    (the loop and the engines never do).
 
     Attributes
     ----------
@@ -27,6 +37,11 @@ class SimulationResult:
         Time series, each shape (n_samples,) (see :meth:`to_pandas`).
     wall_time : float
         Seconds spent in the simulation loop.
+    simulated_time : float
+        Seconds of the scenario simulated.
+    extras : dict
+        The loop's other records: the engine that ran, the final state, the
+        target impedance the residuals are measured against, ...
     """
 
     scenario: object
@@ -43,8 +58,76 @@ class SimulationResult:
         """Simulated seconds per wall-clock second."""
         return self.simulated_time / self.wall_time if self.wall_time > 0 else float("inf")
 
+    @property
+    def samples(self):
+        """How many control samples the run recorded."""
+        return len(self.signals.get("t", ()))
+
+    def __repr__(self):
+        what = self.status if not self.message else f"{self.status}: {one_line(self.message, 120)}"
+        return (f"<SimulationResult {getattr(self.scenario, 'name', '?')} with {self.controller}: {what}; {self.samples} samples, "
+                f"{self.simulated_time:.3f} s simulated, {self.real_time_factor:.3g}x real time>")
+
+    @functools.cached_property
+    def metrics(self):
+        """Every metric of the run (:func:`micbench.analysis.metrics.run_metrics`), computed once, when first asked for.
+
+        A read-only mapping with the same keys whatever the status: a run
+        that stopped before its first sample has NaN for each (never a
+        KeyError), and ``metrics.status`` and ``metrics.reason`` say why.
+
+        Returns
+        -------
+        RunMetrics
+        """
+        from micbench.analysis.metrics import run_metrics  # noqa: PLC0415 (the analysis layer is above the loop: see pyproject)
+
+        return run_metrics(self)
+
+    def plot(self):
+        """The paper's six-panel figure of the run (:func:`micbench.output.figures.plot_result`), never shown.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from micbench.output.figures import plot_result  # noqa: PLC0415 (the output layer is above the loop: see pyproject)
+
+        return plot_result(self)
+
     def to_pandas(self):
-        """The time series as a :class:`pandas.DataFrame`, one row per control sample."""
+        """The time series as a :class:`pandas.DataFrame`, one row per control sample, indexed by time.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Shape (n_samples, n_columns - 1): every column of :attr:`signals`
+            but ``t``, which is the index (named ``"t"``, seconds). Each
+            column's unit is in ``df.attrs["units"]`` (``{column: unit}``,
+            ``"t"`` included; :func:`micbench.sim.columns.column_units`).
+        """
         import pandas as pd  # noqa: PLC0415 (pandas costs 0.2 s to import; a run needs it only here)
 
-        return pd.DataFrame(self.signals)
+        data = dict(self.signals)
+        index = pd.Index(data.pop("t"), name="t")
+        df = pd.DataFrame(data, index=index)
+        df.attrs["units"] = column_units(self.signals)
+        return df
+
+    def _repr_html_(self):
+        """A small table for a notebook: the run, its status, real-time factor and headline metrics with units."""
+        from micbench.analysis.metrics import OVERVIEW_METRICS, metric_unit  # noqa: PLC0415 (as :attr:`metrics`)
+
+        e = html.escape
+        rows = [("scenario", e(str(getattr(self.scenario, "name", "?")))), ("controller", e(str(self.controller))),
+                ("status", e(self.status) + (f": {e(one_line(self.message, 200))}" if self.message else "")),
+                ("samples", f"{self.samples} ({self.simulated_time:.3f} s simulated)"),
+                ("real-time factor", f"{self.real_time_factor:.3g}x ({e(str(self.extras.get('engine', 'python')))} engine)")]
+        metrics = self.metrics
+        for label, key in OVERVIEW_METRICS:
+            value = metrics.get(key)
+            text = "-" if value is None else (f"{value:.4g}" if isinstance(value, float) and math.isfinite(value) else e(str(value)))
+            rows.append((f"{e(label)} <code>{e(key)}</code>", f"{text} {e(metric_unit(key))}".rstrip()))
+        rows.append(("target impedance", e(metrics.target_impedance)))
+        body = "".join(f"<tr><th style='text-align:left'>{k}</th><td style='text-align:left'>{v}</td></tr>" for k, v in rows)
+        return f"<table class='micbench-result'>{body}</table>"

@@ -33,7 +33,12 @@ Output files, for controllers ``A``, ``B``, ... (names made path-safe, see
     status, message, the better controllers per metric and the verdicts.
 ``<scenario>_A_vs_B.png``
     Per scenario, the object's position and angle errors and the contact
-    force of every controller overlaid.
+    force of every controller overlaid (and a moving base's pose error and
+    thruster wrench); ``.pdf`` and ``.svg`` as well or instead with
+    ``formats=`` of :meth:`ComparisonResult.write`.
+``A_vs_B_overview.png``
+    The overview's heat map (:meth:`ComparisonResult.overview_figure`), in
+    the same formats.
 
 The CSV and Markdown files depend only on the inputs: the same scenarios,
 overrides and controllers give byte-identical files, whatever ``jobs``.
@@ -63,12 +68,13 @@ from rich.text import Text
 from scipy import stats
 
 from micbench import __version__
-from micbench.analysis.metrics import METRICS, TIMING_METRICS, compute_metrics
+from micbench.analysis.metrics import OVERVIEW_METRICS, TIMING_METRICS, _unit_table, compute_metrics, metric_unit  # noqa: F401 (_unit_table: tests read it here)
+from micbench.analysis.metrics import lookup_expanded as _lookup
 from micbench.analysis.stability import ClosedLoop, linearize, stability_report
 from micbench.controllers import controller_names, get_controller, make_controller, register
 from micbench.controllers.registry import ENTRY_POINT_GROUP
 from micbench.errors import RegistrationError, ScenarioError
-from micbench.output.figures import Figure, FigureCanvasAgg, matplotlib  # (matplotlib as figures imports it: any MPLBACKEND)
+from micbench.output.figures import Figure, FigureCanvasAgg, figure_bytes, figure_formats, matplotlib  # (matplotlib as figures imports it: any MPLBACKEND)
 from micbench.output.files import _json_clean, format_value, safe_component
 from micbench.output.folders import file_group
 from micbench.plant import make_plant
@@ -135,13 +141,23 @@ BETTER = {
 #: values within this relative distance of the best tie with it (about the 4 significant digits the tables show)
 TIE_TOLERANCE = 1e-3
 
-#: the time series a worker sends back, for the overlay figures
-PLOT_SIGNALS = ("t", "err_x", "err_y", "err_theta", "fc_x", "fc_y")
+#: the time series a worker sends back, for the overlay figures (those a run has: a moving base's pose error, a
+#: free-flying base's thruster wrench)
+PLOT_SIGNALS = ("t", "err_x", "err_y", "err_theta", "fc_x", "fc_y", "base_err_x", "base_err_y", "base_err_z", "base_err_theta",
+                "base_err_angle", "f_base_x", "f_base_y", "f_base_z", "n_base", "n_base_x", "n_base_y", "n_base_z")
 
 #: the overview's headline metrics, (label, metric), in column order; status and stability are columns of their own
-HEADLINE = (("tracking error", "rms_error_position"), ("peak orientation error", "peak_error_theta"),
-            ("impedance residual", "impedance_residual_rms_object"), ("contact force error", "contact_force_error_rms"),
-            ("control effort", "control_effort"))
+HEADLINE = OVERVIEW_METRICS  # (micbench.analysis.metrics: a result's HTML view shows the same)
+
+#: the overview heat map's colour of a cell with no ratio
+OVERVIEW_GREY = "0.85"
+
+
+def overview_norm():
+    """The overview heat map's colour scale over log10 of a ratio: linear within 10 % of 1 (log10 1.1 = 0.041) and
+    logarithmic beyond, to a decade either way (clipped there): 1.1 takes a quarter of the red half, 1.01 stays white."""
+    return matplotlib.colors.SymLogNorm(linthresh=math.log10(1.1), linscale=1.0, vmin=-1.0, vmax=1.0, base=10, clip=True)
+
 
 #: the verdict rows: (row name in the tables, metric it is computed from or None)
 _VERDICTS = (("tracks best", "rms_error_position"), ("settles fastest", "settling_time_position"),
@@ -162,47 +178,9 @@ def safe_name(name):
     return safe_component(name)
 
 
-def _lookup(table, metric):
-    """Value of ``table`` for ``metric``: an exact key, else the longest ``prefix<...>`` key that matches."""
-    if metric in table:
-        return table[metric], True
-    best = None
-    for key, value in table.items():
-        if "<" in key:
-            prefix = key.split("<", 1)[0]
-            if metric.startswith(prefix) and len(metric) > len(prefix) and (best is None or len(prefix) > len(best[0])):
-                best = (prefix, value)
-    return (best[1], True) if best else (None, False)
-
-
 def better_direction(metric):
     """The better direction of a metric from :data:`BETTER`: "lower", "higher", "closer_to_zero" or None."""
     return _lookup(BETTER, metric)[0]
-
-
-_UNITS = None
-
-
-def _unit_table():
-    global _UNITS
-    if _UNITS is None:
-        _UNITS = {}
-        for m in METRICS:
-            parts = [p.strip() for p in m.name.split(" / ")]
-            units = [u.strip() for u in m.unit.split(", ")]
-            if len(units) != len(parts):
-                units = [m.unit] * len(parts)
-            stem = parts[0].rsplit("_", 1)[0]
-            for part, unit in zip(parts, units):
-                _UNITS[stem + part if part.startswith("_") else part] = unit
-    return _UNITS
-
-
-def metric_unit(metric):
-    """The unit of an (expanded) metric name, from :data:`micbench.metrics.METRICS` ("" if unknown)."""
-    if metric == "message":
-        return ""
-    return _lookup(_unit_table(), metric)[0] or ""
 
 
 def scenario_files(directory="scenarios"):
@@ -259,6 +237,21 @@ def _number(v):
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def _base_series(signals):
+    """A run's :data:`PLOT_SIGNALS` with the base's overlay series added where it has them: ``base position error`` (the
+    norm, m), ``base angle error`` (rad), ``thruster force`` and ``thruster torque`` (the largest over the axes)."""
+    out = dict(signals)
+    position = [signals[f"base_err_{c}"] for c in ("x", "y", "z") if f"base_err_{c}" in signals]
+    if position:
+        out["base position error"] = np.sqrt(sum(np.square(p) for p in position))
+        out["base angle error"] = signals.get("base_err_angle", signals.get("base_err_theta"))
+    for key, name in (("f_base", "thruster force"), ("n_base", "thruster torque")):
+        parts = [v for n, v in signals.items() if n == key or n.startswith(key + "_")]
+        if parts:
+            out[name] = np.max(np.abs(np.vstack(parts)), axis=0)
+    return {k: v for k, v in out.items() if v is not None}
+
+
 def _fmt_csv(v):
     if v is None:
         return ""
@@ -289,6 +282,9 @@ class RunRecord:
         ``status`` if it has no samples).
     signals : dict of str to ndarray
         :data:`PLOT_SIGNALS` of the run (possibly empty arrays).
+    limits : dict of str to float
+        The actuator limit of each command among :data:`PLOT_SIGNALS` (a
+        free-flying base's thrusters: N, N m), for the figures.
     wall_time, simulated_time : float
     traceback : str
         The worker's traceback when an unexpected exception failed the run.
@@ -301,6 +297,7 @@ class RunRecord:
     message: str
     metrics: dict
     signals: dict = field(repr=False, default_factory=dict)
+    limits: dict = field(repr=False, default_factory=dict)
     wall_time: float = 0.0
     simulated_time: float = 0.0
     traceback: str = ""
@@ -361,7 +358,8 @@ def _execute(task):
     metrics.update(_stability_metrics(res, spec))
 
     signals = {k: np.asarray(res.signals[k]) for k in PLOT_SIGNALS if k in res.signals}
-    return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals,
+    limits = {k: float(v) for k, v in zip(res.extras.get("tau_names", ()), res.extras.get("limits", ())) if k in signals}
+    return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals, "limits": limits,
             "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time),
             "traceback": res.extras.get("traceback", "")}  # (a plug-in's own exception, which failed the run)
 
@@ -965,7 +963,14 @@ class ComparisonResult:
 
     def overview_figure(self):
         """The overview as a heat map: for each scenario (rows) and headline metric, each controller's ratio to the first
-        (columns), on a log scale (blue: lower than the first's, red: higher; grey: no ratio).
+        (columns), its value written in the cell (blue: lower than the first's, red: higher; grey: no ratio).
+
+        The colour follows :func:`overview_norm`: linear in the log of the ratio within 10 %
+        of 1 and logarithmic beyond, to a decade either way, so that a 10 % difference is a clear tint and a 1 %
+        one is white. A grey cell has no ratio: the metric does not apply to the scenario or is not a finite number
+        for one of the two runs (e.g. the contact force error of a run without contact, a run that failed before
+        its first sample), or the first controller's value is 0; a legend says so. A ratio involving a run that
+        diverged or failed (it covers the samples before the run stopped) is marked \u2020.
 
         Returns
         -------
@@ -983,8 +988,9 @@ class ComparisonResult:
         fig = Figure(figsize=(max(6.0, 0.8 * len(cols) + 3.5), max(3.0, 0.4 * len(view) + 2.5)), layout="constrained")
         FigureCanvasAgg(fig)  # (a canvas of its own, as every figure of micbench's)
         ax = fig.subplots()
-        cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.85")
-        im = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, vmin=-1.0, vmax=1.0, aspect="auto")
+        cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad=OVERVIEW_GREY)
+        norm = overview_norm()
+        im = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, norm=norm, aspect="auto")
         first = self.controllers[0]
         for i, entry in enumerate(view):
             for j, (_, _, c) in enumerate(cols):
@@ -992,12 +998,18 @@ class ComparisonResult:
                     # (a ratio involving a run that stopped early covers the samples before its stop: marked)
                     stopped = entry["status"][c] != "ok" or entry["status"][first] != "ok"
                     ax.text(j, i, f"{10 ** data[i, j]:.2g}" + ("\u2020" if stopped else ""), ha="center", va="center", fontsize=7,
-                            color="white" if abs(data[i, j]) > 0.6 else "black")
+                            color="white" if abs(float(norm(data[i, j])) - 0.5) > 0.38 else "black")
         ax.set_xticks(range(len(cols)), [f"{label}\n{c}" for label, _, c in cols], rotation=60, ha="right", fontsize=7)
         ax.set_yticks(range(len(view)), [e["scenario"] for e in view], fontsize=7)
-        fig.colorbar(im, ax=ax, label=f"log10 of the ratio to {self.controllers[0]}")
-        ax.set_title(f"{' vs '.join(self.controllers)}: each against {self.controllers[0]} (below 1: lower, better; "
+        bar = fig.colorbar(im, ax=ax, label=f"ratio to {first} (linear within 10 %, logarithmic beyond)")
+        ticks = (0.1, 0.2, 0.5, 0.8, 0.91, 1.0, 1.1, 1.25, 2.0, 5.0, 10.0)
+        bar.set_ticks([math.log10(r) for r in ticks], labels=[f"{r:g}" for r in ticks])
+        ax.set_title(f"{' vs '.join(self.controllers)}: each against {first} (below 1: lower, better; "
                      "\u2020: a run that diverged or failed)", fontsize=9)
+        grey = matplotlib.patches.Patch(facecolor=OVERVIEW_GREY, edgecolor="0.5",
+                                        label=f"no ratio: the metric does not apply or has no value in one of the two runs, "
+                                              f"or {first}'s is 0")
+        fig.legend(handles=[grey], loc="outside lower center", fontsize=7, frameon=False)
         return fig
 
     # -- tables -------------------------------------------------------------
@@ -1167,23 +1179,43 @@ class ComparisonResult:
 
     # -- figures and files --------------------------------------------------
     def figure(self, scenario):
-        """The overlay figure of one scenario: position errors, angle error, contact force.
+        """The overlay figure of one scenario: position errors, angle error, contact force; on a moving base also (d) the
+        base's pose error and, free-flying, (e) its thruster wrench against the thrusters' limits (dashed).
+
+        The base's panels draw, per controller, the norm of its position error
+        and its angle error (from the pose it holds), and the largest force and
+        torque over the thrusters' axes (each axis is limited alone, so the
+        largest reaches its limit exactly when one saturates). Their axes carry
+        the ``gid`` ``base-pose-error`` and ``base-thrusters``, the limit lines
+        ``limit``.
 
         Returns
         -------
         matplotlib.figure.Figure
         """
-        fig = Figure(figsize=(9, 9), layout="constrained")
-        FigureCanvasAgg(fig)  # (a canvas of its own: the process's backend, and a caller's pyplot figures, are left alone)
-        axes = fig.subplots(3, 1, sharex=True)
-        panels = ((axes[0], (("err_x", "-", "$e_x$"), ("err_y", "--", "$e_y$")), "(a) object position error (m)"),
-                  (axes[1], (("err_theta", "-", r"$e_\theta$"),), "(b) object angle error (rad)"),
-                  (axes[2], (("fc_x", "-", "$f_{cx}$"), ("fc_y", "--", "$f_{cy}$")), "(c) contact force (N)"))
         runs = self._runs_of(scenario)
+        base = any("base_err_x" in r.signals for r in runs)
+        flying = any("f_base_x" in r.signals for r in runs)
+        rows = 3 + base + flying
+        fig = Figure(figsize=(9, 3 * rows), layout="constrained")
+        FigureCanvasAgg(fig)  # (a canvas of its own: the process's backend, and a caller's pyplot figures, are left alone)
+        axes = fig.subplots(rows, 1, sharex=True)
+        panels = [(axes[0], (("err_x", "-", "$e_x$"), ("err_y", "--", "$e_y$")), "(a) object position error (m)"),
+                  (axes[1], (("err_theta", "-", r"$e_\theta$"),), "(b) object angle error (rad)"),
+                  (axes[2], (("fc_x", "-", "$f_{cx}$"), ("fc_y", "--", "$f_{cy}$")), "(c) contact force (N)")]
+        if base:
+            axes[3].set_gid("base-pose-error")
+            panels.append((axes[3], (("base position error", "-", "$|e_b|$ (m)"), ("base angle error", "--", r"$e_{b\theta}$ (rad)")),
+                           "(d) base pose error, from the pose it holds"))
+        if flying:
+            axes[4].set_gid("base-thrusters")
+            panels.append((axes[4], (("thruster force", "-", r"max $|f_b|$ (N)"), ("thruster torque", "--", r"max $|n_b|$ (N m)")),
+                           "(e) thruster wrench: the largest over the axes (dashed: the limits)"))
+        derived = [_base_series(r.signals) for r in runs]
         for ax, series, title in panels:
             ok_values, all_values = [], []
             for j, r in enumerate(runs):
-                s = r.signals
+                s = derived[j]
                 note = "" if r.status == "ok" else f" ({_short(r.message or r.status)})"
                 for name, style, label in series:
                     if name not in s or not len(s["t"]):
@@ -1202,6 +1234,12 @@ class ComparisonResult:
                 if hi > lo and (hi_all - lo_all) > 3 * (hi - lo):
                     pad = 0.1 * (hi - lo)
                     ax.set_ylim(lo - pad, hi + pad)
+            if flying and ax is axes[-1]:
+                for key, unit, color in (("f_base", "N", "0.2"), ("n_base", "N m", "0.55")):
+                    lims = {lim for r in runs for n, lim in r.limits.items() if n.startswith(key) and math.isfinite(lim)}
+                    for lim in sorted(lims):
+                        ax.axhline(lim, ls="--", lw=1.0, color=color, gid="limit",
+                                   label=f"{'force' if key == 'f_base' else 'torque'} limit {lim:g} {unit}")
             ax.set_title(title)
             ax.grid(True, alpha=0.3)
             ax.legend(loc="best", fontsize=7)
@@ -1209,15 +1247,25 @@ class ComparisonResult:
         fig.suptitle(f"{scenario}: {' vs '.join(self.controllers)}")
         return fig
 
-    def paths(self, out_dir="results/compare"):
-        """The files :meth:`write` writes (figures first), as a dict of kind -> Path or list of Path."""
+    def paths(self, out_dir="results/compare", *, formats=("png",)):
+        """The files :meth:`write` writes (figures first), as a dict of kind -> Path or list of Path.
+
+        ``figures`` (one per scenario and format, scenario by scenario) and
+        ``overview`` (one per format) are lists, in the order of ``formats``.
+        """
         out = Path(out_dir)
         stem = comparison_stem(self.controllers)
-        return {"figures": [out / f"{safe_name(s)}_{stem}.png" for s in self.scenarios], "overview": out / f"{stem}_overview.png",
+        fmts = figure_formats(formats)
+        return {"figures": [out / f"{safe_name(s)}_{stem}.{f}" for s in self.scenarios for f in fmts],
+                "overview": [out / f"{stem}_overview.{f}" for f in fmts],
                 "csv": out / f"{stem}.csv", "md": out / f"{stem}.md", "json": out / f"{stem}.json"}
 
-    def write(self, out_dir="results/compare", *, plot=True):
+    def write(self, out_dir="results/compare", *, plot=True, formats=("png",)):
         """Write the CSV, Markdown and JSON tables and (unless ``plot`` is false) the figures, as one group.
+
+        Each figure is written once per format of ``formats`` (any of
+        :data:`~micbench.output.figures.FIGURE_FORMATS`: ``png``, ``pdf``,
+        ``svg``), through :func:`~micbench.output.figures.figure_bytes`.
 
         The files are staged and moved in together under the comparison's
         lock (:func:`micbench.folders.file_group`); the JSON, moved in last,
@@ -1231,12 +1279,17 @@ class ComparisonResult:
         """
         stem = comparison_stem(self.controllers)
         with file_group(out_dir, stem, last=f"{stem}.json", kind="comparison") as group:
-            names = self.write_files(group, plot=plot)
+            names = self.write_files(group, plot=plot, formats=formats)
         return [Path(out_dir) / n for n in names]
 
-    def write_files(self, group, *, plot=True):
-        """Write this comparison's files into ``group`` (a :func:`micbench.folders.file_group`); their names, figures first."""
-        p = self.paths(group.folder)
+    def write_files(self, group, *, plot=True, formats=("png",)):
+        """Write this comparison's files into ``group`` (a :func:`micbench.folders.file_group`); their names, figures first.
+
+        Each figure once per format of ``formats`` (as :meth:`write`); a
+        figure is drawn once, whatever the number of formats.
+        """
+        fmts = figure_formats(formats)
+        p = self.paths(group.folder, formats=fmts)
         files = {}
 
         def put(path, data):
@@ -1244,14 +1297,14 @@ class ComparisonResult:
             files[path.name] = hashlib.sha256(data).hexdigest()
 
         if plot:
-            buf = io.BytesIO()
-            self.overview_figure().savefig(buf, format="png", dpi=110, metadata={"Software": None})
-            put(p["overview"], buf.getvalue())
-            for s, path in zip(self.scenarios, p["figures"]):
+            overview = self.overview_figure()
+            for fmt, path in zip(fmts, p["overview"]):
+                put(path, figure_bytes(overview, fmt))
+            paths = iter(p["figures"])
+            for s in self.scenarios:
                 fig = self.figure(s)
-                buf = io.BytesIO()
-                fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-                put(path, buf.getvalue())
+                for fmt in fmts:
+                    put(next(paths), figure_bytes(fig, fmt))
         for kind in ("csv", "md"):
             put(p[kind], (self.to_csv() if kind == "csv" else self.to_markdown()).encode())
         doc = json.loads(self.to_json())
