@@ -70,6 +70,8 @@ def main(argv=None):
     # (tests) it puts the caller's handlers, streams and environment back
     state = {"own_process": argv is None, "argv": argv, "showwarning": warnings.showwarning, "stdout": sys.stdout, "stderr": sys.stderr}
     state["handlers"] = install()
+    # the command line as given, for the records of what ran (a run's manifest.json): the library never reads sys.argv
+    OPTIONS["argv"] = ["micbench", *(sys.argv[1:] if argv is None else [str(a) for a in argv])]
     _quiet_warnings()
     _streams(state)
     _environment(state)
