@@ -1,7 +1,9 @@
 """Exceptions raised by micbench, each with a message that says what to do next."""
 
+import difflib
+
 __all__ = ["MicbenchError", "ScenarioError", "RegistrationError", "ControllerError", "NumericalError", "EngineError",
-           "OutputError", "PluginError", "MemoryBudgetError", "shown", "one_line", "MAX_MESSAGE"]
+           "OutputError", "PluginError", "MemoryBudgetError", "shown", "one_line", "closest_names", "did_you_mean", "MAX_MESSAGE"]
 
 #: the longest error message micbench prints (characters): a message that quotes a value stays one readable line
 MAX_MESSAGE = 400
@@ -26,6 +28,59 @@ def one_line(text, limit=MAX_MESSAGE):
         keep = max(limit - 5, 2)
         text = text[: keep - keep // 3] + " ... " + text[len(text) - keep // 3:]
     return text
+
+
+def _edits(a, b):
+    """The optimal-string-alignment distance of ``a`` and ``b``: deletions, insertions, substitutions and swaps of
+    two adjacent characters, each one edit."""
+    previous2, previous = None, list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        row = [i] + [0] * len(b)
+        for j, cb in enumerate(b, 1):
+            row[j] = min(previous[j] + 1, row[j - 1] + 1, previous[j - 1] + (ca != cb))
+            if i > 1 and j > 1 and ca == b[j - 2] and a[i - 2] == cb:
+                row[j] = min(row[j], previous2[j - 2] + 1)
+        previous2, previous = previous, row
+    return previous[-1]
+
+
+def closest_names(name, known, cutoff=0.6):
+    """The names of ``known`` closest to a mistyped ``name``, best first: one, or several equally close; ``[]`` if none is.
+
+    Whole names are compared, ignoring case (``kp`` is ``K_p``'s neighbour,
+    not ``K_d``'s): by the edit distance (a deletion, an insertion, a
+    substitution or a swap of adjacent characters each count one), then by
+    difflib's similarity ratio. A name is close when it is one edit away,
+    or when its ratio is at least ``cutoff`` (difflib's
+    ``get_close_matches`` default). Every name as few edits away as the best
+    is returned when that is one edit or none (``dq0`` is one edit from both
+    ``q0`` and ``qd0``: the message names both, the more similar first,
+    rather than guess); farther, only the names as similar as the best.
+    """
+    typed = str(name).casefold()
+    if not typed or len(typed) > 200:  # (a hostile key of a million characters is no typo: not compared)
+        return []
+    ranked = []
+    for candidate in dict.fromkeys(str(k) for k in known):
+        folded = candidate.casefold()
+        distance = _edits(typed, folded) if abs(len(typed) - len(folded)) <= 1 else 2  # (2: more than one edit)
+        ratio = difflib.SequenceMatcher(None, typed, folded, autojunk=False).ratio()
+        if distance <= 1 or ratio >= cutoff:
+            ranked.append((distance, -round(ratio, 9), candidate))
+    if not ranked:
+        return []
+    ranked.sort(key=lambda r: r[:2])
+    best = ranked[0]
+    if best[0] <= 1:
+        return [c for d, r, c in ranked if d == best[0]]
+    return [c for d, r, c in ranked if (d, r) == best[:2]]
+
+
+def did_you_mean(name, known, cutoff=0.6):
+    """`` (did you mean 'mass'?)`` for the closest of ``known`` to a mistyped ``name`` (:func:`closest_names`), or ``""``;
+    `` (did you mean 'K_d' or 'K_p'?)`` where two are equally close."""
+    close = closest_names(name, known, cutoff)
+    return f" (did you mean {' or '.join(repr(c) for c in close[:3])}?)" if close else ""
 
 
 class MicbenchError(Exception):

@@ -10,6 +10,7 @@ from micbench.controllers.registry import (
     BUILTIN_CONTROLLERS,
     ENTRY_POINT_GROUP,
     PLUGIN_PATTERN,
+    _check_controller_class,
     builtin_base,
     controller_label,
     controller_names,
@@ -27,7 +28,7 @@ __all__ = ["BUILTIN_CONTROLLERS", "ENTRY_POINT_GROUP", "builtin_base", "controll
 
 
 def make_controller(name, scenario, **kwargs):
-    """Build the controller ``name`` (registered, or ``"module:Class"``) for a scenario.
+    """Build the controller ``name`` (registered, or ``"module:Class"``, or a Controller subclass itself) for a scenario.
 
     A class lists the spaces its law is written for (``spaces``; the
     :class:`~micbench.controllers.base.Controller` default is both).
@@ -43,7 +44,11 @@ def make_controller(name, scenario, **kwargs):
         When a plug-in's own code raises while it is built (``SystemExit``
         included): the run cannot be done.
     """
-    cls = get_controller(name)
+    if isinstance(name, type):  # (a class given as itself: checked as get_controller checks a "module:Class" one)
+        cls, name = name, controller_label(name)
+        _check_controller_class(cls, name)
+    else:
+        cls = get_controller(name)
     check_controller_sections(scenario, running=(name, getattr(cls, "name", "")), source=kwargs.get("source"))
     form = controller_form(cls, scenario)
     if form.__module__.split(".")[0] == "micbench":

@@ -9,7 +9,6 @@ installation step.
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import os
 import re
@@ -17,7 +16,7 @@ import sys
 from importlib import metadata
 
 from micbench.controllers.base import Controller
-from micbench.errors import MicbenchError, PluginError, RegistrationError, one_line, shown
+from micbench.errors import MicbenchError, PluginError, RegistrationError, did_you_mean, one_line, shown
 from micbench.interrupts import plugin_raised
 
 __all__ = ["register", "get_controller", "controller_names", "unregister", "describe_controllers", "ENTRY_POINT_GROUP",
@@ -105,11 +104,7 @@ def get_controller(name):
             raise RegistrationError(f"controller {shown(name)}: a plug-in is named 'package.module:Class' "
                                     "(dotted Python identifiers on both sides of one ':')")
         module, _, attr = name.partition(":")
-        # like "python -m", let a module in the current folder be found
-        # (console scripts do not put it on sys.path)
-        cwd = os.getcwd()
-        if cwd not in sys.path:
-            sys.path.append(cwd)
+        _look_in_working_folder()
         obj = _import_attribute(module, attr, name)
         _check_controller_class(obj, name)
         return obj
@@ -163,10 +158,42 @@ def builtin_base(controller):
     return ""
 
 
-def did_you_mean(name, known):
-    """`` (did you mean 'mic'?)`` for the closest of ``known`` to a mistyped ``name``, or ``""``."""
-    close = difflib.get_close_matches(str(name), list(known), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+def _working_folder():
+    """The working folder, or None where it no longer exists."""
+    try:
+        return os.getcwd()
+    except OSError:
+        return None
+
+
+def _look_in_working_folder():
+    """Put the working folder at the end of ``sys.path`` (once), so that a ``"module:Class"`` plug-in is found there.
+
+    The ``micbench`` console script, unlike ``python -m``, does not put the
+    working folder on the path, yet ``myctrl.py`` beside one's scenario is
+    where a plug-in usually is. It goes last: a module of the working folder
+    is found only where no installed module has its name, so a stray
+    ``control.py`` or ``numpy.py`` there never replaces a library a
+    controller imports. The folder is put there in the process that looks the
+    plug-in up, so it holds in every process a run happens in: the forked
+    child of :func:`~micbench.studies.isolation.run_isolated` inherits the
+    path, and each spawned worker of a comparison or sweep
+    (:class:`~micbench.studies.isolation.WorkerPool`, which starts in the same
+    working folder) looks the controller up itself, through this function.
+    """
+    cwd = _working_folder()
+    if cwd is not None and cwd not in sys.path and "" not in sys.path:  # ("": the working folder, for python -c and -m)
+        sys.path.append(cwd)
+    importlib.invalidate_caches()  # (a file written after this process first looked in that folder is seen)
+
+
+def _not_found(module, missing):
+    """Where a plug-in's module was looked for, and the file that would have been found, for the message of a miss."""
+    cwd = _working_folder()
+    where = f"the working folder {cwd} and " if cwd is not None else ""
+    path = missing.replace(".", "/")
+    wanted = f"the file {path}.py" if missing == module else f"the package {path}/"
+    return f"looked in {where}on sys.path; is {wanted} there?"
 
 
 def _import_attribute(module, attr, name):
@@ -177,7 +204,8 @@ def _import_attribute(module, attr, name):
     except ModuleNotFoundError as exc:
         missing = exc.name or ""
         if missing == module or module.startswith(missing + "."):
-            raise RegistrationError(f"cannot load controller {name!r}: no module named {missing!r}") from None
+            raise RegistrationError(f"cannot load controller {name!r}: no module named {missing!r} "
+                                    f"({_not_found(module, missing)})") from None
         raise PluginError(f"controller {name!r}: importing {module} failed: {type(exc).__name__}: {one_line(exc, 200)}") from None
     except MicbenchError:
         raise  # (e.g. a plug-in registering itself under a reserved name: the message says what to do)

@@ -20,7 +20,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Callable
 
-from micbench.errors import ScenarioError, one_line, shown
+from micbench.errors import ScenarioError, did_you_mean, one_line, shown
 from micbench.scenario.space import PLANAR
 
 __all__ = ["build_spec", "MAX_MAGNITUDE", "MIN_POSITIVE", "MAX_INTEGER", "MAX_FILE_BYTES", "MAX_MODEL_BYTES", "MAX_DEPTH", "MAX_VALUES", "MAX_LIST",
@@ -167,7 +167,8 @@ def checked(parser, value, *, source, field=None):
 def choice(*options):
     def parse(value):
         if value not in options:
-            raise _Invalid(f"must be one of {', '.join(map(str, options))}; got {shown(value)}")
+            hint = did_you_mean(value, [o for o in options if isinstance(o, str)]) if isinstance(value, str) else ""
+            raise _Invalid(f"must be one of {', '.join(map(str, options))}; got {shown(value)}{hint}")
         return value
 
     parse.options = options
@@ -327,8 +328,7 @@ def _build(cls, data):
                        f"got {shown(data)}")
     for key in data:
         if key not in fields:
-            close = [n for n in fields if _similar(str(key), n)]
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(key, fields)
             name = one_line(key, 60) if str(key).isprintable() and str(key).strip() else shown(key)  # the message stays one line
             allowed = [n for n, f in fields.items() if space.name in f.metadata["spaces"]]
             raise _FieldInvalid(name, f"unknown key{hint}; allowed: {', '.join(allowed)}")
@@ -381,16 +381,6 @@ def cross_checked(cls):
 
     cls.__post_init__ = __post_init__
     return cls
-
-
-def _similar(a, b):
-    a, b = a.lower(), b.lower()
-    if a == b:
-        return True
-    if abs(len(a) - len(b)) > 2:
-        return False
-    # one edit or a transposition apart, or same letters
-    return sorted(a) == sorted(b) or sum(x != y for x, y in zip(a, b)) <= 1 and abs(len(a) - len(b)) <= 1
 
 
 def _invalid(path, message):

@@ -12,6 +12,7 @@ from micbench.scenario.fields import build_spec, building_space
 from micbench.scenario.overrides import apply_overrides, parse_override
 from micbench.scenario.reading import line_of, read_text_file, read_yaml
 from micbench.scenario.schema import Scenario
+from micbench.scenario.shipped import resolve_scenario
 from micbench.scenario.space import SPACES
 
 __all__ = ["load_scenario", "scenario_from_dict", "ScenarioFile"]
@@ -44,7 +45,10 @@ def load_scenario(path, overrides=()) -> Scenario:
     Parameters
     ----------
     path : str or os.PathLike
-        The YAML file (a mapping of fields is built by :func:`scenario_from_dict`).
+        The YAML file, or where no such file exists the name of a scenario
+        micbench ships (``"impact"``, ``"spatial_impact"``:
+        :func:`~micbench.scenario.shipped.resolve_scenario`), from any
+        folder. A mapping of fields is built by :func:`scenario_from_dict`.
     overrides : sequence of str
         ``"key.path=value"`` items, applied in order after the file (None: none).
 
@@ -56,7 +60,8 @@ def load_scenario(path, overrides=()) -> Scenario:
     ------
     ScenarioError
         One line naming the file, the field and what is allowed; also for a
-        ``path`` that is not a path (None, a mapping, a number) or
+        ``path`` that is neither a file nor a shipped scenario (with the
+        closest names), one that is not a path (None, a mapping, a number) or
         ``overrides`` that are not a list of strings, saying what it takes.
     """
     return ScenarioFile(path).load(overrides)
@@ -104,7 +109,9 @@ class ScenarioFile:
     """A scenario file read and parsed once, from which :meth:`load` builds the scenario under any overrides.
 
     A sweep checks every point's scenario before its first run; this reads
-    the file once for all of them.
+    the file once for all of them. ``path`` is a file, or a shipped
+    scenario's name where no such file exists (:func:`load_scenario`);
+    :attr:`path` is the file read.
 
     Raises
     ------
@@ -113,7 +120,7 @@ class ScenarioFile:
     """
 
     def __init__(self, path):
-        self.path = _file_path(path)
+        self.path = resolve_scenario(_file_path(path))
         self.source = str(self.path)
         self.text = read_text_file(self.path)
         data = read_yaml(self.text, source=self.source)
