@@ -8,6 +8,7 @@ same scenario and seed give byte-identical tables.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -15,12 +16,14 @@ import math
 import os
 import platform
 import re
+import shlex
 import tempfile
 from pathlib import Path
 
 import numpy
 import numpy as np
 import pinocchio
+import yaml
 
 from micbench import __version__
 from micbench.analysis.metrics import compute_metrics
@@ -29,7 +32,13 @@ from micbench.errors import OutputError
 from micbench.output.folders import run_folder
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "write_run", "write_run_files", "format_value", "format_rows", "default_out_dir",
-           "safe_component", "input_files_of"]
+           "safe_component", "input_files_of", "scenario_document", "scenario_yaml", "scenario_key", "is_run_scenario",
+           "RUN_SCENARIO", "RUN_SCENARIO_MARK"]
+
+#: the resolved scenario in a run folder: ``micbench run RUN_DIR/scenario.yaml`` repeats the run
+RUN_SCENARIO = "scenario.yaml"
+#: the first line of a run folder's scenario.yaml: how micbench tells a run's own scenario from a scenario file
+RUN_SCENARIO_MARK = "# micbench run scenario:"
 
 
 def atomic_write_bytes(path, data: bytes):
@@ -104,9 +113,17 @@ def format_rows(columns, precision=10):
     return buf.getvalue().encode()
 
 
-def default_out_dir(scenario_name, controller):
-    """``results/<scenario>/<controller>/``, each part one safe path component (a ``module:Class`` name is made one)."""
-    return Path("results") / safe_component(scenario_name) / safe_component(controller)
+def default_out_dir(scenario_name, controller, variant=None):
+    """``results/<scenario>/<controller>/``, each part one safe path component (a ``module:Class`` name is made one).
+
+    ``variant`` (a run of a scenario changed by ``--set``, or a run folder's
+    own scenario: :func:`scenario_key`) gives
+    ``results/<scenario>/<controller>+<variant>/`` instead, so that such a
+    run never replaces the plain run's folder. A controller's component
+    never holds ``+`` (:func:`safe_component`), so the two never meet.
+    """
+    folder = safe_component(controller) if variant is None else f"{safe_component(controller)}+{safe_component(variant)}"
+    return Path("results") / safe_component(scenario_name) / folder
 
 
 def safe_component(name):
@@ -118,21 +135,127 @@ def safe_component(name):
     return out or "_"
 
 
-def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None):
+def write_run(result, out_dir, *, metrics=None, plot=True, scenario_path=None, formats=("png",), argv=None, overrides=None):
     """Write a run's files into ``out_dir``, as one whole (:func:`micbench.folders.run_folder`).
 
     Files: ``metrics.json``, ``metrics.csv``, ``timeseries.csv``,
-    ``figure.png`` (unless ``plot`` is false) and ``manifest.json``, which
-    lists the others with their SHA-256. ``out_dir`` is new, empty, or holds
-    a previous run, which this one replaces whole.
+    ``scenario.yaml`` (the resolved scenario: :func:`scenario_yaml`),
+    ``figure.png`` (unless ``plot`` is false; ``figure.pdf``, ``figure.svg``
+    as ``formats`` asks) and ``manifest.json``, which lists the others with
+    their SHA-256 (:func:`write_run_files`). ``out_dir`` is new, empty, or
+    holds a previous run, which this one replaces whole.
 
     Returns
     -------
     list of Path
     """
     with run_folder(out_dir) as stage:
-        names = write_run_files(result, stage, metrics=metrics, plot=plot, scenario_path=scenario_path)
+        names = write_run_files(result, stage, metrics=metrics, plot=plot, scenario_path=scenario_path, formats=formats,
+                                argv=argv, overrides=overrides)
     return [Path(out_dir) / n for n in names]
+
+
+def scenario_document(scenario) -> dict:
+    """The resolved scenario as plain data (what a run's ``scenario.yaml`` holds): it loads back to the same scenario.
+
+    Every field that applies in the scenario's space is written out, the
+    defaults too (a later micbench with other defaults reads the same
+    scenario); an optional field left empty (None) is left out, as the
+    loader takes its absence; a URDF path is made absolute (symbolic links
+    followed, as the system resolves it), so the file loads from any folder.
+    A ``robot`` arm keeps its name (example-robot-data's file).
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    dict
+        ``scenario_from_dict(scenario_document(s), root=...)`` equals ``s``
+        but for ``root`` (``tests/test_rerun.py`` holds it for every shipped
+        scenario).
+    """
+    data = _spec_document(scenario, scenario.space)
+    for i, arm in enumerate(scenario.arms):
+        if arm.urdf is not None:
+            data["arms"][i]["urdf"] = os.path.realpath(scenario.urdf_path(arm))
+    return data
+
+
+def _spec_document(spec, space):
+    out = {}
+    for f in dataclasses.fields(spec):
+        if f.metadata.get("internal") or space not in f.metadata.get("spaces", (space,)):
+            continue
+        value = getattr(spec, f.name)
+        if value is not None:
+            out[f.name] = _plain_value(value, space)
+    return out
+
+
+def _plain_value(value, space):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _spec_document(value, space)
+    if isinstance(value, dict):
+        return {str(k): _plain_value(v, space) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain_value(v, space) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def scenario_yaml(scenario, *, argv=None, controller=None, engine=None) -> str:
+    """The text of a run's ``scenario.yaml``: a header, then :func:`scenario_document` as YAML.
+
+    The header's first line is :data:`RUN_SCENARIO_MARK` (so
+    :func:`is_run_scenario` knows the file); it says what the file is, the
+    micbench version, the command that ran (``argv``, the command line as a
+    list; None: written by the library) and the command that repeats the run
+    (``controller``, ``engine``: the ones that ran). Floats are written as
+    Python's ``repr`` writes them, which reads back to the same float.
+    """
+    body = yaml.safe_dump(scenario_document(scenario), sort_keys=False, allow_unicode=True, width=1000)
+    command = shlex.join(argv) if argv else "none (written by the library, not by a command)"
+    again = ["micbench", "run", f"RUN_DIR/{RUN_SCENARIO}", "--controller", controller or "mic", *(["--engine", engine] if engine else [])]
+    header = [
+        f"{RUN_SCENARIO_MARK} the scenario this run ran, after every --set override, every field written out",
+        "# (the defaults too), URDF paths absolute. The same micbench repeats the run's numbers byte for byte with",
+        f"#   {_one_line(shlex.join(again))}",
+        "# (RUN_DIR: the run's folder, where this file is, or a copy of it anywhere).",
+        f"# micbench {__version__}; command: {_one_line(command)}",
+    ]
+    return "\n".join(header) + "\n" + body
+
+
+def _one_line(text):
+    # (a line break inside an argument would end the YAML comment: the rest would be read as scenario fields)
+    return " ".join(str(text).splitlines())
+
+
+def is_run_scenario(path) -> bool:
+    """Whether ``path`` is a run folder's ``scenario.yaml`` (its first line is :data:`RUN_SCENARIO_MARK`), not a
+    scenario file of one's own; False where it cannot be read."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(RUN_SCENARIO_MARK)) == RUN_SCENARIO_MARK.encode()
+    except OSError:
+        return False
+
+
+def scenario_key(scenario) -> str:
+    """A run's folder variant (:func:`default_out_dir`): the first 8 hex digits of the SHA-256 of its resolved scenario.
+
+    Taken over :func:`scenario_document` (absolute URDF paths, every field
+    written out), so the same scenario file with the same overrides gives
+    the same folder, and so does its run folder's ``scenario.yaml``: a
+    rerun from it replaces that run's folder, never the plain run's.
+    """
+    blob = json.dumps(scenario_document(scenario), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:8]
 
 
 def input_files_of(scenario, scenario_path=None):
@@ -146,10 +269,25 @@ def input_files_of(scenario, scenario_path=None):
     return {**files, **scenario.input_files()}
 
 
-def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=None):
+def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=None, formats=("png",), argv=None, overrides=None):
     """Write a run's files into ``folder`` (a staging folder of :func:`micbench.folders.run_folder`); their names.
 
-    ``manifest.json`` is written last and names the SHA-256 of every other file.
+    ``scenario.yaml`` is the resolved scenario (:func:`scenario_yaml`):
+    ``micbench run RUN_DIR/scenario.yaml`` repeats the run. The figure is
+    written once per format of ``formats`` (``figure.png``, ``figure.pdf``,
+    ``figure.svg``: :data:`~micbench.output.figures.FIGURE_FORMATS`).
+    ``manifest.json`` is written last and names the SHA-256 of every other
+    file; it records ``argv`` (the command line as a list, None from the
+    library), ``overrides`` (the ``--set`` items in order, None where not
+    known) and the target impedance the run is measured against.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command that ran, as given (the library never reads ``sys.argv``:
+        the command line passes it).
+    overrides : list of str, optional
+        The ``key=value`` overrides applied to the scenario file, in order.
     """
     folder = Path(folder)
     metrics = metrics if metrics is not None else compute_metrics(result)
@@ -177,20 +315,25 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
 
     columns = list(result.signals)
     put("timeseries.csv", (",".join(columns) + "\n").encode() + format_rows([result.signals[c] for c in columns]))
+    put(RUN_SCENARIO, scenario_yaml(result.scenario, argv=argv, controller=result.controller,
+                                    engine=result.extras.get("engine")).encode())
 
     if plot:
-        from micbench.output.figures import plot_result  # noqa: PLC0415 (matplotlib costs 0.3 s to import: only for a figure)
+        # (matplotlib costs 0.3 s to import: only for a figure)
+        from micbench.output.figures import figure_bytes, plot_result  # noqa: PLC0415
 
         fig = plot_result(result)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-        put("figure.png", buf.getvalue())
+        for fmt in dict.fromkeys(formats):
+            put(f"figure.{fmt}", figure_bytes(fig, fmt))
 
     manifest = {
         "micbench_version": __version__,
         "kind": "run",
         "scenario": result.scenario.name,
         "scenario_file": str(scenario_path) if scenario_path else None,
+        # the command line as given and the --set overrides in order (None: written by the library, which knows neither)
+        "argv": list(argv) if argv is not None else None,
+        "overrides": list(overrides) if overrides is not None else None,
         "scenario_sha256": result.scenario.content_hash(),
         # every file the run read, by content: the scenario file as it was read and its model files (URDF), each
         # digest taken when the run started where the caller recorded them (result.extras["input_files"])
@@ -200,6 +343,9 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
         # the class that ran ("module:Class") and the built-in it derives from, if any: a subclass of mic is not mic
         "controller_class": result.extras.get("controller_class", ""),
         "controller_base": result.extras.get("controller_base", ""),
+        # what the impedance residuals and contact force error are measured against: the scenario's impedance or the one
+        # the controller declares (Controller.target_impedance), with its diagonals
+        "target_impedance": _target_record(result),
         "status": result.status,
         "message": result.message,
         "simulated_time": result.simulated_time,
@@ -223,3 +369,12 @@ def write_run_files(result, folder, *, metrics=None, plot=True, scenario_path=No
     }
     put("manifest.json", (json.dumps(_json_clean(manifest), indent=2) + "\n").encode())
     return list(files)
+
+
+def _target_record(result):
+    """The manifest's ``target_impedance``: ``source`` and the ``M_d``, ``K_d``, ``K_p`` diagonals as lists."""
+    target = result.extras.get("target_impedance")
+    if target is None:  # (a result the loop did not make: measured against the scenario's, as target_impedance_of says)
+        imp = result.scenario.impedance
+        target = {"source": "scenario", "M_d": imp.M_d, "K_d": imp.K_d, "K_p": imp.K_p}
+    return {"source": target["source"], **{k: np.asarray(target[k], float).tolist() for k in ("M_d", "K_d", "K_p")}}
