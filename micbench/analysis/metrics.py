@@ -93,7 +93,7 @@ def target_impedance_of(result):
 
 #: what the metrics that compare a run with the target impedance measure against (their definitions and the tables say it)
 TARGET_NOTE = ("Against the target impedance: the scenario's M_d, K_d, K_p, or the one the controller declares "
-               "(Controller.target_impedance; the manifest's target_impedance says which)")
+               "(Controller.target_impedance; a result's metrics.target_impedance and micbench compare's tables say which)")
 
 
 @_metric("status", "-", "ok, diverged or failed (with the time, in the manifest's message)")

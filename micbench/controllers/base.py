@@ -497,6 +497,26 @@ class Controller:
         """
         raise NotImplementedError
 
+    def target_impedance(self):
+        """The target impedance this law renders: what a run's impedance residuals are measured against.
+
+        The default is the scenario's ``impedance`` (every built-in law's
+        target). A law that renders another one declares it here; the run's
+        ``imp_res_*`` columns, its ``impedance_residual_rms_*`` and
+        ``contact_force_error_rms`` are then measured against it, the
+        result's ``extras["target_impedance"]`` and ``metrics.target_impedance``
+        say ``"controller"`` and micbench compare's tables say so
+        (:func:`micbench.sim.arguments.target_impedance` checks it).
+
+        Returns
+        -------
+        M_d, K_d, K_p : ndarray, each shape (pose_size,)
+            The diagonals, in the pose's rows (3 in the plane: x, y, theta;
+            6 in 3-D); M_d > 0, K_d and K_p >= 0.
+        """
+        imp = self.scenario.impedance
+        return np.asarray(imp.M_d, float), np.asarray(imp.K_d, float), np.asarray(imp.K_p, float)
+
     # -- the compiled engine's view ---------------------------------------
     def engine_unsupported(self):
         """Why the compiled engine has no twin of this controller ("" when it has): see :attr:`engine_kind`."""

@@ -18,7 +18,11 @@ one space only (a URDF arm, the RCC grasp), and say so when given in the
 other.
 
 Overrides (``--set object.mass=6``) are applied to the raw YAML tree before
-validation; values are parsed as YAML, never evaluated.
+validation; values are parsed as YAML, never evaluated. In Python,
+``scenario.with_overrides("object.mass=6")`` (:meth:`Scenario.with_overrides`)
+does the same to a loaded scenario and validates exactly as the loader does;
+:func:`dataclasses.replace` checks nothing, so a bad value there fails later
+and less clearly.
 """
 
 from __future__ import annotations
@@ -71,6 +75,7 @@ from micbench.scenario.fields import (
     text,
     vector,
 )
+from micbench.scenario.overrides import apply_overrides
 from micbench.scenario.robots import ROBOTS, robot_urdf, robots_missing
 from micbench.scenario.space import SPACES
 
@@ -590,7 +595,10 @@ class Scenario:
 
     Build with :func:`~micbench.scenario.load_scenario` (from YAML, strict)
     or :func:`~micbench.scenario.scenario_from_dict`; change with
-    :func:`dataclasses.replace` or overrides.
+    :meth:`with_overrides` (``scn.with_overrides("object.mass=6")``), which
+    validates as loading does. :func:`dataclasses.replace` skips every
+    check (a mass of -1 then fails only when the run does), so prefer
+    :meth:`with_overrides`.
     """
 
     name: str = _f(path_component, doc="short name: the results folder (letters, digits, . _ -)")
@@ -681,6 +689,61 @@ class Scenario:
         obj = dataclasses.replace(self.object, mass=self.object.mass * me.object_mass, inertia=inertia)
         return dataclasses.replace(self, object=obj, link_scale=(me.link_mass, me.link_inertia))
 
+    def with_overrides(self, *overrides) -> Scenario:
+        """This scenario with ``key.path=value`` overrides applied, validated exactly as the loader validates a file.
+
+        The same as ``micbench.load_scenario(path, overrides)`` (or ``--set``
+        on the command line) for the file this scenario was loaded from:
+        the overrides are applied in order to :meth:`to_document` (the
+        fields as a file writes them) and the result is built by
+        :func:`~micbench.scenario.scenario_from_dict` with this scenario's
+        ``root``, so relative URDF paths resolve as before. Prefer it to
+        :func:`dataclasses.replace`, which checks nothing.
+
+        Parameters
+        ----------
+        *overrides : str
+            ``"object.mass=6"``, ``"simulation.duration=2"``, ... (values
+            parsed as YAML); or one list of them.
+
+        Returns
+        -------
+        Scenario
+            A new scenario; this one is unchanged.
+
+        Raises
+        ------
+        ScenarioError
+            One line naming the field and what is allowed (``object.mass:
+            must be > 0, got -1``), as loading the file with the override
+            says; also for an override that is not a ``key.path=value`` string.
+
+        Examples
+        --------
+        >>> scn = load_scenario("impact").with_overrides("object.mass=6", "simulation.duration=2")  # doctest: +SKIP
+        """
+        # (the loader imports this module; imported when called: see the acyclic contract in pyproject.toml)
+        from micbench.scenario.loading import scenario_from_dict  # noqa: PLC0415
+
+        items = list(overrides[0]) if len(overrides) == 1 and isinstance(overrides[0], (list, tuple)) else list(overrides)
+        for i, item in enumerate(items):
+            if not isinstance(item, str):
+                raise ScenarioError(f"must be a 'key.path=value' string, got {type(item).__name__} {item!r:.60}",
+                                    source="Scenario.with_overrides", field=f"overrides entry {i}")
+        data = apply_overrides(self.to_document(), items)
+        return scenario_from_dict(data, source=f"scenario {self.name} (with_overrides)", root=self.root)
+
+    def to_document(self) -> dict:
+        """The scenario as a scenario file writes it: the fields of its space that are set, as plain data.
+
+        Every field that applies in ``space`` (defaults included) and is not
+        None, URDF paths as written (relative to ``root``); the internal
+        fields left out. ``scenario_from_dict(s.to_document(), root=s.root)``
+        equals ``s`` (``tests/test_notebook.py`` holds it for every shipped
+        scenario). :meth:`to_dict` writes every field, the other space's too.
+        """
+        return _document(self, self.space)
+
     def to_dict(self) -> dict:
         """Plain-data form (lists and floats), as it would be written to YAML (the internal fields left out)."""
         data = _plain(dataclasses.asdict(self))
@@ -730,6 +793,28 @@ class Scenario:
             if str(path) not in files:
                 files[str(path)] = _file_digest(path, source=self.name, field=f"arms.{i}.{'urdf' if arm.robot is None else 'robot'}")
         return files
+
+
+def _document(spec, space):
+    """The fields of a spec dataclass that the loader reads in ``space`` and that are set (not None), as plain data."""
+    out = {}
+    for f in dataclasses.fields(spec):
+        if "parse" not in f.metadata or space not in f.metadata["spaces"]:  # (no parser: internal, never read from YAML)
+            continue
+        value = getattr(spec, f.name)
+        if value is not None:
+            out[f.name] = _document_value(value, space)
+    return out
+
+
+def _document_value(value, space):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _document(value, space)
+    if isinstance(value, dict):
+        return {str(k): _document_value(v, space) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_document_value(v, space) for v in value]
+    return value
 
 
 def _file_digest(path, *, source, field):

@@ -30,17 +30,18 @@ import warnings
 
 import numpy as np
 
-from micbench.controllers import builtin_base, controller_label
+from micbench.controllers import builtin_base
 from micbench.controllers.base import Measurement
 from micbench.engine import compiled as compiled_engine
 from micbench.errors import ControllerError, EngineError, NumericalError, one_line, shown
 from micbench.plant.plant import Plant
 from micbench.scenario.schema import Scenario
+from micbench.sim.arguments import ControllerChoice, target_impedance
 from micbench.sim.memory import DEFAULT_MAX_MEMORY, check_memory
 from micbench.sim.records import make_record
 from micbench.sim.result import SimulationResult
 from micbench.sim.sensors import SensorModel
-from micbench.sim.steps import UnbuiltController, control_law, controller_for_run, divergence, guarded, guarded_sample, integrate_sample, sense
+from micbench.sim.steps import UnbuiltController, control_law, divergence, guarded, guarded_sample, integrate_sample, sense
 
 __all__ = ["simulate"]
 
@@ -51,8 +52,14 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     Parameters
     ----------
     scenario : Scenario
-    controller : str
-        A registered name or ``"module:Class"``.
+        Loaded by :func:`~micbench.scenario.load_scenario` (a file path
+        is refused, pointing there); changed with
+        :meth:`~micbench.scenario.schema.Scenario.with_overrides`.
+    controller : str, Controller subclass or Controller
+        A registered name, ``"module:Class"``, a
+        :class:`~micbench.controllers.base.Controller` subclass (built for
+        ``scenario`` as a name is) or a built controller
+        (:class:`~micbench.sim.arguments.ControllerChoice`).
     controller_obj : Controller, optional
         An already built controller (overrides ``controller``).
     progress : callable, optional
@@ -82,7 +89,9 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     MemoryBudgetError
         The run's time series would not fit (the estimate and the bound in the message).
     TypeError
-        ``scenario`` is not a :class:`~micbench.scenario.schema.Scenario`, or ``controller`` not a name.
+        ``scenario`` is not a :class:`~micbench.scenario.schema.Scenario`, or ``controller`` none of the above.
+    ControllerError
+        The controller's declared target impedance is malformed (:func:`~micbench.sim.arguments.target_impedance`).
     EngineError
         An unknown ``engine``, or ``engine="compiled"`` where the compiled
         engine cannot run the scenario or is not built (the message says why).
@@ -93,6 +102,11 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
     value, division by zero) do not reach the terminal: they are the run's
     ``extras["warnings"]`` (each message once), and the reason of a run that
     stops is followed by the first of them.
+
+    The impedance residuals (``imp_res_*``) and the metrics that compare the
+    run with the target impedance are measured against the target the
+    controller declares (``Controller.target_impedance``, the scenario's by
+    default), recorded as ``extras["target_impedance"]``.
     """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
@@ -116,28 +130,24 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine,
     if not isinstance(scenario, Scenario):
         hint = " (load a file with micbench.load_scenario(path))" if isinstance(scenario, (str, os.PathLike)) else ""
         raise TypeError(f"simulate: scenario must be a micbench Scenario, got {type(scenario).__name__} {shown(scenario)}{hint}")
-    if controller_obj is None and not isinstance(controller, str):
-        raise TypeError(f"simulate: controller must be a registered name ('mic') or a 'module:Class' string, got "
-                        f"{type(controller).__name__} {shown(controller)} (or pass a built controller as controller_obj=)")
-    if controller_obj is not None and not all(callable(getattr(controller_obj, m, None)) for m in ("initial_state", "step")):
-        raise TypeError(f"simulate: controller_obj must be a built controller (initial_state and step, as "
-                        f"micbench.controllers.base.Controller has them), got {type(controller_obj).__name__}")
+    choice = ControllerChoice(controller, controller_obj)
     if engine not in ("auto", "compiled", "python"):
         raise EngineError(f"engine must be one of auto, compiled, python, got {engine!r}")
     plant = Plant(scenario, source=source)
     plant.check_initial_grasps(source=source)
     check_memory(scenario, max_memory, plant=plant, source=source)
-    ctrl = controller_obj if controller_obj is not None else controller_for_run(scenario, controller, source=source)
-    sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     # the label of results and messages: the name asked for, or the class that runs (a subclass of a built-in is not it)
-    name = controller if controller_obj is None else controller_label(ctrl)
+    ctrl, name = choice.build(scenario, source=source)
+    target = target_impedance(ctrl, scenario)
+    sensors = SensorModel(scenario.sensors, scenario.simulation.control_rate, scenario.seed)
     cls = type(ctrl)
     identity = {} if isinstance(ctrl, UnbuiltController) else {"controller_class": f"{cls.__module__}:{cls.__qualname__}",
                                                       "controller_base": builtin_base(cls)}
+    identity["target_impedance"] = target
     sim = scenario.simulation
     N = sim.samples
     n = N + 1
-    record = make_record(scenario, plant, n)
+    record = make_record(scenario, plant, n, target=(target["M_d"], target["K_d"], target["K_p"]))
     compiled, engine_note = None, ""
     if engine != "python":
         engine_note = compiled_engine.unavailable_reason() or compiled_engine.plant_unsupported_reason(plant)

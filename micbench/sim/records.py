@@ -33,8 +33,10 @@ column                     planar                                 spatial
 
 ``imp_res_*`` is each body's impedance residual with the true contact
 wrench and the plant's acceleration just after the new command
-(:func:`impedance_residuals`, the one place it is computed): MIC with an
-exact model and the exact estimator, unsaturated, makes each zero.
+(:func:`impedance_residuals`, the one place it is computed), against the
+target impedance the controller declares (the scenario's unless it says
+otherwise: ``target`` of :func:`make_record`): MIC with an exact model and
+the exact estimator, unsaturated, makes each zero.
 """
 
 from __future__ import annotations
@@ -105,8 +107,9 @@ class PlanarRecord:
     by sample.
     """
 
-    def __init__(self, scenario, plant, n):
+    def __init__(self, scenario, plant, n, target=None):
         self.scenario, self.plant = scenario, plant
+        self.target = _target(scenario, target)
         L = plant.layout
         self.n_arms = n_arms = len(L.arms)
         self.tau_names, self.cmd_names = command_names(scenario, plant)
@@ -200,8 +203,7 @@ class PlanarRecord:
 
     def _residuals(self, rec):
         col = self.columns.index
-        imp = self.scenario.impedance
-        M_d, K_d, K_p = np.asarray(imp.M_d), np.asarray(imp.K_d), np.asarray(imp.K_p)
+        M_d, K_d, K_p = self.target
         Fc = rec[:, col("fc_x"):col("fc_x") + 3]
 
         def errors(prefix, cs):
@@ -244,7 +246,7 @@ class PlanarRecord:
 class SpatialRecord:
     """The spatial run's columns, each sample's in full (the residuals at :meth:`finish`, from what was logged)."""
 
-    def __init__(self, scenario, plant, n):
+    def __init__(self, scenario, plant, n, target=None):
         self.scenario, self.plant = scenario, plant
         L = plant.layout
         self.n_arms = n_arms = len(L.arms)
@@ -269,8 +271,7 @@ class SpatialRecord:
         self.joints = JointLog(plant, n)
         # (the row, the residual terms and the joints: memory_estimate)
         self.values_per_sample = len(self.columns) + n_bodies * 4 * 6 + len(self.joints.names)
-        imp = scenario.impedance
-        self.M_d, self.K_d, self.K_p = (np.asarray(a, float) for a in (imp.M_d, imp.K_d, imp.K_p))
+        self.M_d, self.K_d, self.K_p = _target(scenario, target)
         self.orientation = orientation_of(scenario)
         self.traj = make_trajectory(scenario.trajectory)
         self.grasp_points = np.array([scenario.object.grasp_points[g.point - 1] for g in plant.grasps], float)
@@ -381,6 +382,13 @@ class SpatialRecord:
         return {**{c: rec[:, i].copy() for i, c in enumerate(self.columns)}, **self.joints.signals(m)}
 
 
-def make_record(scenario, plant, n):
-    """The record of the scenario's space, for ``n`` samples."""
-    return (PlanarRecord if scenario.space == "planar" else SpatialRecord)(scenario, plant, n)
+def _target(scenario, target):
+    """The diagonals (M_d, K_d, K_p) the residuals are measured against: ``target``, or the scenario's impedance."""
+    imp = scenario.impedance
+    return tuple(np.asarray(a, float) for a in (target if target is not None else (imp.M_d, imp.K_d, imp.K_p)))
+
+
+def make_record(scenario, plant, n, target=None):
+    """The record of the scenario's space, for ``n`` samples; ``target``: the (M_d, K_d, K_p) its residuals are measured
+    against, each shape (pose_size,) (default the scenario's ``impedance``)."""
+    return (PlanarRecord if scenario.space == "planar" else SpatialRecord)(scenario, plant, n, target)

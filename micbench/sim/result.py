@@ -64,9 +64,11 @@ class SimulationResult:
         return len(self.signals.get("t", ()))
 
     def __repr__(self):
-        what = self.status if not self.message else f"{self.status}: {one_line(self.message, 120)}"
-        return (f"<SimulationResult {getattr(self.scenario, 'name', '?')} with {self.controller}: {what}; {self.samples} samples, "
-                f"{self.simulated_time:.3f} s simulated, {self.real_time_factor:.3g}x real time>")
+        # one line of at most about 200 characters whatever the names and the message (the time series are left out:
+        # a dataclass's own repr printed every sample); _repr_html_ and .metrics give the rest
+        what = self.status if not self.message else f"{self.status}: {one_line(self.message, 70)}"
+        return (f"<SimulationResult {one_line(getattr(self.scenario, 'name', '?'), 30)} with {one_line(self.controller, 30)}: "
+                f"{what}; {self.samples} samples, {self.simulated_time:.3f} s, {self.real_time_factor:.3g}x real time>")
 
     @functools.cached_property
     def metrics(self):
@@ -126,8 +128,13 @@ class SimulationResult:
         metrics = self.metrics
         for label, key in OVERVIEW_METRICS:
             value = metrics.get(key)
-            text = "-" if value is None else (f"{value:.4g}" if isinstance(value, float) and math.isfinite(value) else e(str(value)))
-            rows.append((f"{e(label)} <code>{e(key)}</code>", f"{text} {e(metric_unit(key))}".rstrip()))
+            if value is None:  # (the metric does not apply: no contact, say)
+                text = "-"
+            elif isinstance(value, float) and math.isnan(value):  # (no sample to measure: the status row says why)
+                text = "n/a"
+            else:
+                text = f"{value:.4g} {e(metric_unit(key))}".rstrip() if isinstance(value, (int, float)) else e(str(value))
+            rows.append((f"{e(label)} <code>{e(key)}</code>", text))
         rows.append(("target impedance", e(metrics.target_impedance)))
         body = "".join(f"<tr><th style='text-align:left'>{k}</th><td style='text-align:left'>{v}</td></tr>" for k, v in rows)
         return f"<table class='micbench-result'>{body}</table>"
