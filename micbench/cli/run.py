@@ -30,10 +30,10 @@ def run(
                                            "(--format pdf,svg) for one figure file each."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip the figure files (faster)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output folder."),
-    engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it is built (planar and 3-D "
-                               "scenarios; the built-in ic, oic and mic run in C++, any other controller's law in Python, "
-                               "called from it), else the Python loop; compiled or python to insist on one. manifest.json "
-                               "records which ran."),
+    engine: str = typer.Option("auto", "--engine", help="auto: the compiled C++ loop where it is built from these sources "
+                               "(it runs micbench's plant, planar and 3-D; the built-in ic, oic and mic in C++, any other "
+                               "controller's law in Python, called from it), else the Python loop; compiled or python to "
+                               "insist on one. manifest.json records which ran."),
     time_limit: Optional[float] = typer.Option(None, "--time-limit", min=0.001, metavar="SECONDS",
                                                help="End the run as failed (exit 4) if it has not finished after this many "
                                                     "seconds of wall time (default: no limit; Ctrl-C always ends it)."),
