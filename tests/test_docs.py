@@ -14,7 +14,7 @@ def test_readme_metric_table_is_generated():
     start = text.index("<!-- metrics-table")
     start = text.index("\n", start) + 1
     end = text.index("<!-- end metrics-table -->")
-    assert text[start:end] == metrics_markdown(), "README is stale: paste the output of `micbench metrics`"
+    assert text[start:end] == metrics_markdown(), "README is stale: paste the output of `micbench metrics --format md`"
 
 
 def test_every_metric_has_unit_and_definition():

@@ -54,7 +54,7 @@ def test_every_command_writes_in_the_streams_encoding(tmp_path, encoding, comman
         assert "+---" in text or "|---" in text or "+--" in text, text[:400]
         assert "━" not in text and "┃" not in text
     if command == "metrics":
-        assert "| metric |" in text
+        assert "| metric " in text  # (a rich table: the header's first cell)
 
 
 def test_symbols_the_encoding_lacks_become_ascii_and_the_table_stays_straight(tmp_path):

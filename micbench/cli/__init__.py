@@ -3,7 +3,8 @@
 One module per command group (:mod:`~micbench.cli.run`,
 :mod:`~micbench.cli.compare`, :mod:`~micbench.cli.stability`,
 :mod:`~micbench.cli.sweep`, :mod:`~micbench.cli.info`,
-:mod:`~micbench.cli.bench`) registers its commands on the one typer app
+:mod:`~micbench.cli.bench`, :mod:`~micbench.cli.pose`,
+:mod:`~micbench.cli.scenarios`) registers its commands on the one typer app
 (:mod:`~micbench.cli.app`). Heavy modules (numpy, Pinocchio, pandas,
 matplotlib) are imported inside the commands, so ``micbench --help``
 answers at once. :func:`main` turns micbench's errors into one line and an
@@ -26,6 +27,7 @@ from micbench.cli import sweep  # noqa: F401
 from micbench.cli import info  # noqa: F401
 from micbench.cli import bench  # noqa: F401
 from micbench.cli import pose  # noqa: F401
+from micbench.cli import scenarios  # noqa: F401
 # isort: on
 from micbench.cli.app import (
     EXIT_BAD_INPUT,

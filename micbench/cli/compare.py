@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from micbench.cli.app import EXIT_REGRESSION, UsageError, app
+from micbench.cli.app import EXIT_REGRESSION, FORMAT_HELP, UsageError, app, figure_formats_option
 from micbench.interrupts import held
 
 
@@ -17,12 +17,15 @@ def compare(
     controllers: List[str] = typer.Argument(..., metavar="CONTROLLER",
                                             help="Controllers to compare: registered names or 'package.module:Class'."),
     scenario: List[Path] = typer.Option([], "--scenario", metavar="FILE",
-                                        help="Scenario file (repeatable); default: every scenarios/*.yaml, sorted."),
+                                        help="Scenario YAML file, or the name of a shipped scenario (repeatable; `micbench "
+                                             "scenarios` lists them); default: every scenarios/*.yaml of the working folder, "
+                                             "sorted, or where it has no scenarios/ folder every planar scenario micbench ships."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE",
                                    help="Override applied to every scenario (repeatable), e.g. --set simulation.duration=2."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
     out: str = typer.Option("results/compare", "--out", "-o", help="Output folder (it may hold other comparisons)."),
     no_plot: bool = typer.Option(False, "--no-plot", help="Skip the figures (the overview heat map and the overlays)."),
+    formats: List[str] = typer.Option([], "--format", metavar="FORMAT", help=FORMAT_HELP),
     full: bool = typer.Option(False, "--full", help="Also print every scenario's table of every metric (the files always hold them)."),
     seeds: Optional[int] = typer.Option(None, "--seeds", min=1, max=1000,
                                         help="Seeds per noisy scenario (its own and ones derived from it): mean and 95% interval, "
@@ -49,7 +52,7 @@ def compare(
     table per scenario with every metric. Writes <A>_vs_<B>.csv/.md/.json
     (the Markdown and JSON headed by the overview), <A>_vs_<B>_overview.png
     (each controller's ratio to the first, log scale) and
-    <scenario>_<A>_vs_<B>.png into the output folder. Tables fit the
+    <scenario>_<A>_vs_<B>.png into the output folder (.pdf, .svg with --format). Tables fit the
     terminal: names never wrap; a table too wide is stacked. A run that diverges or fails is a row saying so; bad input exits
     with code 2 before any run starts. Each run's status and metrics are also
     saved as it finishes (OUT/runs/A_vs_B/), so Ctrl-C keeps every finished run.
@@ -62,11 +65,13 @@ def compare(
 
         from micbench.output.files import _json_clean, atomic_write_text
         from micbench.output.folders import file_group, output_path
+        from micbench.scenario.shipped import default_scenarios, resolve_scenario
         from micbench.studies.compare import compare as run_compare
-        from micbench.studies.compare import comparison_stem, safe_name, scenario_files
+        from micbench.studies.compare import comparison_stem, safe_name
 
+    fmts = figure_formats_option(formats)
     out = output_path(out)
-    paths = scenario or scenario_files()
+    paths = [resolve_scenario(p) for p in scenario] or default_scenarios()
     stem = comparison_stem(controllers)
     runs_dir = out / "runs" / stem
 
@@ -102,7 +107,7 @@ def compare(
         finally:
             if bar:
                 bar[0].stop()
-        written = [out / n for n in result.write_files(group, plot=not no_plot)]
+        written = [out / n for n in result.write_files(group, plot=not no_plot, formats=fmts)]
     notes = [f"note: {r.scenario} / {r.controller}: {r.left_running}" for r in result.runs if r.left_running]
     if quiet:
         for p in written:
@@ -132,30 +137,42 @@ def summary(
 ):
     """Regenerate results/summary.md: every scenario in scenarios/ x every controller, the key metrics.
 
-    The file is a product of this command, never edited by hand.
+    The scenarios are the working folder's scenarios/*.yaml, or where it has
+    no scenarios/ folder the planar ones micbench ships. The file is a
+    product of this command, never edited by hand.
     """
     with held():  # (an interrupt during these imports is delivered once they are done)
         from micbench.output.folders import file_group, output_file
         from micbench.output.tables import write_summary
         from micbench.studies.compare import compare as run_compare
-        from micbench.studies.compare import scenario_files
 
     out = output_file(out)
+    files = _scenario_set(False)
     with file_group(out.parent, "tables", what=str(out.parent)) as tables:  # claimed first; the two files moved in together
-        result = run_compare(controllers or ["ic", "oic", "mic"], scenario_files(), jobs=jobs, seeds=1, isolate=True)
-        written = [out.parent / p.name for p in write_summary(result, tables / out.name)]
+        result = run_compare(controllers or ["ic", "oic", "mic"], files, jobs=jobs, seeds=1, isolate=True)
+        written = [out.parent / p.name for p in write_summary(result, tables / out.name, source=_folder_of(files))]
     for p in written:
         typer.echo(str(p))
 
 
-def _scenario_set(quick, where="scenarios"):
+def _scenario_set(quick, where=None, *, spatial=False):
+    """The scenario files of ``where`` (a folder given on the command line), or by default the working folder's
+    ``scenarios/`` (its ``spatial/`` with ``spatial``) where there is one, else the shipped library's
+    (:func:`~micbench.scenario.shipped.default_scenarios`: in the repository the paths stay ``scenarios/...``, so the
+    committed tables do not change); ``quick``: the quick set only."""
+    from micbench.scenario.shipped import default_scenarios
     from micbench.studies.compare import scenario_files
     from micbench.studies.gate import QUICK_SCENARIOS
 
-    files = scenario_files(where)
+    files = default_scenarios(spatial=spatial) if where is None else scenario_files(where)
     if quick:
         files = [f for f in files if Path(f).stem in QUICK_SCENARIOS]
     return files
+
+
+def _folder_of(files):
+    """The folder the tables name as their scenarios' (``scenarios/`` in the repository), with a closing slash."""
+    return f"{Path(files[0]).parent.as_posix().rstrip('/')}/" if files else "scenarios/"
 
 
 @app.command()
@@ -165,9 +182,12 @@ def report(
     quick: bool = typer.Option(False, "--quick", help="Only the quick scenario set (impact, rigid_impact, free_motion)."),
     figures: bool = typer.Option(True, "--figures/--no-figures",
                                  help="Also the figures and per-run files (not committed): OUT/compare/ and OUT/impact/mic/."),
-    scenarios: Path = typer.Option(Path("scenarios"), "--scenarios", metavar="DIR",
-                                   help="The folder of scenarios to tabulate, e.g. scenarios/spatial (with --out results/spatial). "
-                                        "The Figure 4 reproduction is written for the default folder only."),
+    formats: List[str] = typer.Option([], "--format", metavar="FORMAT", help=FORMAT_HELP),
+    scenarios: Optional[Path] = typer.Option(None, "--scenarios", metavar="DIR",
+                                             help="The folder of scenarios to tabulate, e.g. scenarios/spatial (with --out "
+                                                  "results/spatial); default: the working folder's scenarios/, or where it has "
+                                                  "none the planar scenarios micbench ships. The Figure 4 reproduction is "
+                                                  "written for the default set only."),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a field in every scenario (repeatable)."),
 ):
     """Regenerate every committed table under results/ from the scenarios, in one command.
@@ -189,25 +209,30 @@ def report(
         from micbench.studies.compare import compare as run_compare
         from micbench.studies.compare import comparison_stem
 
+    fmts = figure_formats_option(formats)
     out = output_path(out)
+    files = _scenario_set(quick, scenarios)
+    # the paper's Figure 4 run: the default set's impact.yaml (scenarios/impact.yaml in the repository)
+    impact_file = next((f for f in files if Path(f).name == "impact.yaml"), None) if scenarios is None else None
+    with_impact = impact_file is not None
     with contextlib.ExitStack() as claimed:
         # every folder it writes is claimed (locked, checked writable) before the first run
         tables = claimed.enter_context(file_group(out, "tables", what=str(out)))  # (the tables are moved in together)
-        with_impact = scenarios == Path("scenarios")
         if figures:
             stem = comparison_stem(["ic", "oic", "mic"])
             group = claimed.enter_context(file_group(out / "compare", stem, last=f"{stem}.json", kind="comparison"))
             stage = claimed.enter_context(run_folder(out / "impact" / "mic")) if with_impact else None
-        result = run_compare(["ic", "oic", "mic"], _scenario_set(quick, scenarios), overrides=set_, jobs=jobs, seeds=1, isolate=True)
+        result = run_compare(["ic", "oic", "mic"], files, overrides=set_, jobs=jobs, seeds=1, isolate=True)
         impact = None
         if with_impact:
-            impact = simulate(load_scenario("scenarios/impact.yaml", set_), "mic", source="scenarios/impact.yaml")
-        for p in write_report(result, impact, tables.staging, source=f"{scenarios.as_posix().rstrip('/')}/"):
+            impact = simulate(load_scenario(impact_file, set_), "mic", source=str(impact_file))
+        source = _folder_of(files) if scenarios is None else f"{scenarios.as_posix().rstrip('/')}/"
+        for p in write_report(result, impact, tables.staging, source=source):
             typer.echo(str(out / p.name))
         if figures:
-            written = result.write_files(group)
+            written = result.write_files(group, formats=fmts)
             if impact is not None:
-                written += write_run_files(impact, stage, scenario_path="scenarios/impact.yaml")
+                written += write_run_files(impact, stage, scenario_path=impact_file, formats=fmts)
     if figures:
         typer.echo(f"and {len(written)} figures and run files under {out / 'compare'}" + (f" and {out / 'impact' / 'mic'}" if impact else ""))
 
@@ -241,7 +266,7 @@ def check(
     out = output_file(out) if out is not None else None
     previous = load_baseline(baseline) if baseline.exists() or not update else None
     # every planar and 3-D scenario of the library (the quick set: the baseline's quick planar ones)
-    files = _scenario_set(quick) + ([] if quick else _scenario_set(False, "scenarios/spatial"))
+    files = _scenario_set(quick) + ([] if quick else _scenario_set(False, spatial=True))
     if previous is not None and quick:
         files = [f for f in files if Path(f).stem in previous.get("quick", [])]
     controllers = (previous or {}).get("controllers") or ["ic", "oic", "mic"]

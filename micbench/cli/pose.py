@@ -7,13 +7,13 @@ from typing import List
 
 import typer
 
-from micbench.cli.app import app
+from micbench.cli.app import SCENARIO_HELP, app
 from micbench.interrupts import held
 
 
 @app.command()
 def pose(
-    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP),
     set_: List[str] = typer.Option([], "--set", "-s", metavar="KEY=VALUE", help="Override a scenario field (repeatable)."),
 ):
     """Print each arm's q0 that closes its grasp at t = 0, as YAML, and each grasp's residual.
@@ -33,7 +33,9 @@ def pose(
         from micbench.plant.closing import close_grasps
         from micbench.plant.model import build_model
         from micbench.scenario.loading import load_scenario
+        from micbench.scenario.shipped import resolve_scenario
 
+    scenario = resolve_scenario(scenario)  # (a shipped scenario's name: its file, whose folder its URDF paths are relative to)
     scn = load_scenario(scenario, set_)
     model, layout, frames = build_model(scn, source=str(scenario))
     start = time.perf_counter()

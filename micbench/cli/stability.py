@@ -7,13 +7,14 @@ from typing import List, Optional
 
 import typer
 
-from micbench.cli.app import UsageError, app
+from micbench.cli.app import FORMAT_HELP, UsageError, app, figure_formats_option, fitted
 from micbench.interrupts import held
 
 
 @app.command()
 def stability(
-    scenario: Optional[Path] = typer.Argument(None, help="Scenario YAML file (not with --model two-mass)."),
+    scenario: Optional[Path] = typer.Argument(None, help="Scenario YAML file, or the name of a shipped scenario (`micbench "
+                                                         "scenarios` lists them); not with --model two-mass."),
     model: str = typer.Option("planar", "--model", "-m",
                               help="planar: the scenario's full closed loop; two-mass: the 1-D flexible object of "
                                    "docs/control-laws.md, its parameters set with --set (m1, m2, k, b, m_e, measured, M_d, K_d, "
@@ -33,8 +34,11 @@ def stability(
                                          "controller without sampled memory, e.g. --set estimator.type=exact)."),
     poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
     sweep: List[str] = typer.Option([], "--sweep", metavar="KEY=START:STOP:COUNT",
-                                    help="Sweep one or two keys (KEY[n]=... broadcasts to an n-vector, e.g. impedance.M_d[3]=5:30:6)."),
+                                    help="Sweep one or two keys (KEY\\[n]=... broadcasts to an n-vector, e.g. impedance.M_d\\[3]=5:30:6); "
+                                         "two keys also draw the map of the verdict (map.png)."),
     out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for the sweep's files (default: results/stability/SCENARIO_CONTROLLER/)."),
+    formats: List[str] = typer.Option([], "--format", metavar="FORMAT", help="The format of a two-key sweep's map (map.png): "
+                                      + FORMAT_HELP[0].lower() + FORMAT_HELP[1:]),
 ):
     """Linearise the sampled closed loop and report its stability.
 
@@ -55,6 +59,7 @@ def stability(
         from micbench.output.folders import output_path
         from micbench.scenario.loading import load_scenario
 
+    fmts = figure_formats_option(formats)
     out = output_path(out) if out is not None else None
     if model not in ("planar", "two-mass"):
         raise UsageError(f"--model: must be planar or two-mass, got {model!r}")
@@ -71,11 +76,14 @@ def stability(
             atomic_write_text(path, text)
             typer.echo(text + f"wrote {path}")
             return
-        _two_mass(controller, set_, sweep, out, poles)
+        _two_mass(controller, set_, sweep, out, poles, fmts)
         return
     if scenario is None:
-        raise UsageError("give a scenario file (e.g. scenarios/impact.yaml), or --model two-mass")
+        raise UsageError("give a scenario file or a shipped scenario's name (e.g. impact), or --model two-mass")
+    from micbench.scenario.shipped import resolve_scenario
     from micbench.studies.isolation import run_isolated
+
+    scenario = resolve_scenario(scenario)  # (a shipped scenario's name: its file, whose folder its URDF paths are relative to)
 
     scn = load_scenario(scenario, set_)
     # the controller's code runs in a child (run_isolated), which prints and writes; this process claims and commits
@@ -90,7 +98,7 @@ def stability(
             def sweep_work(report):
                 table = stability_sweep(scenario, controller, sweep, at=at, overrides=set_, at_equilibrium=at_equilibrium)
                 typer.echo(table.to_markdown(index=False, floatfmt=".6g"))
-                return _write_sweep(table, sweep, group), list(group.remove)
+                return _write_sweep(table, sweep, group, formats=fmts), list(group.remove)
 
             written, group.remove = run_isolated(sweep_work, what=f"the stability sweep of {scn.name} with {controller}")[0]
         typer.echo("wrote " + ", ".join(str(p) for p in written))
@@ -125,44 +133,42 @@ def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles):
         _print_poles(stability_report(sys_c, T_c, loop), poles, 0.0)
 
 
-def _write_sweep(table, sweep, group, *, value="spectral_radius"):
-    """The sweep's CSV and Markdown tables, and for two keys the map, into a file group (moved in together); the paths."""
-    import io
-
-    from micbench.output.figures import plot_stability_map
+def _write_sweep(table, sweep, group, *, value="spectral_radius", formats=("png",)):
+    """The sweep's CSV and Markdown tables, and for two keys the map (map.<format> for each of ``formats``), into a file
+    group (moved in together); the paths."""
+    from micbench.output.figures import FIGURE_FORMATS, figure_bytes, plot_stability_map
     from micbench.scenario.overrides import parse_sweep
 
     (group / "sweep.csv").write_text(table.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
     (group / "sweep.md").write_text(table.to_markdown(index=False, floatfmt=".6g") + "\n")
     names = ["sweep.csv", "sweep.md"]
-    if len(sweep) == 2:
-        buf = io.BytesIO()
-        plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep], value=value).savefig(
-            buf, format="png", dpi=110, metadata={"Software": None})
-        (group / "map.png").write_bytes(buf.getvalue())
-        names.append("map.png")
-    else:
-        group.remove.append("map.png")  # (a previous two-key sweep's map does not belong to this one)
+    maps = [f"map.{f}" for f in formats] if len(sweep) == 2 else []
+    if maps:
+        fig = plot_stability_map(table, [parse_sweep(s_)[0] for s_ in sweep], value=value)
+        for fmt, name in zip(formats, maps):
+            (group / name).write_bytes(figure_bytes(fig, fmt))
+        names += maps
+    # (a previous sweep's maps in other formats, or a two-key sweep's where this one has one key, do not belong to this one)
+    group.remove.extend(f"map.{f}" for f in FIGURE_FORMATS if f"map.{f}" not in maps)
     return [group.folder / n for n in names]
 
 
 def _print_poles(rep, poles, dt):
+    """The report's text and its largest poles as a table that never breaks a number (each value's column is as wide as
+    its widest value; the headers wrap), stacked where the terminal is too narrow for it (:func:`~micbench.cli.app.fitted`)."""
     from rich.console import Console
-    from rich.table import Table
 
     console = Console()
     console.print(rep.to_text())
     title = f"largest poles of {len(rep.modes)} " + ("(continuous time)" if rep.continuous else f"(dt = {dt:g} s)")
-    table = Table(title=title)
-    for col in ("pole", "|pole|" if not rep.continuous else "|s|", "rate (1/s)", "frequency (rad/s)", "damping", "moves most"):
-        table.add_column(col, justify="right" if col != "moves most" else "left", overflow="fold")
-    for m in rep.modes[:poles]:
-        table.add_row(f"{m.pole.real:.6f}{m.pole.imag:+.6f}j", f"{m.magnitude:.6f}", f"{m.rate:.4g}", f"{m.frequency:.4g}",
-                      f"{m.damping:.3g}", m.label)
-    console.print(table)
+    columns = [("pole", True), ("|s|" if rep.continuous else "|pole|", True), ("rate\n(1/s)", True), ("frequency\n(rad/s)", True),
+               ("damping", True), ("moves most", False)]
+    rows = [(f"{m.pole.real:.6f}{m.pole.imag:+.6f}j", f"{m.magnitude:.6f}", f"{m.rate:.4g}", f"{m.frequency:.4g}", f"{m.damping:.3g}",
+             m.label) for m in rep.modes[:poles]]
+    console.print(fitted(console, title, columns, rows, lead=False, text_columns=10, justify="right"))
 
 
-def _two_mass(controller, set_, sweep, out, poles):
+def _two_mass(controller, set_, sweep, out, poles, formats=("png",)):
     from micbench.analysis.twomass import CONTROLLERS, stability_boundary, two_mass_model, two_mass_report, two_mass_sweep
 
     if controller not in CONTROLLERS:
@@ -186,5 +192,6 @@ def _two_mass(controller, set_, sweep, out, poles):
                 typer.echo(f"boundary: {before} at {key} = {lo:g}, {after} at {hi:g}")
             if not changes:
                 typer.echo(f"no change of verdict over the sweep of {key}")
-        written = _write_sweep(table, sweep, group, value="spectral_radius" if not p.continuous else "spectral_abscissa")
+        written = _write_sweep(table, sweep, group, value="spectral_radius" if not p.continuous else "spectral_abscissa",
+                               formats=formats)
     typer.echo("wrote " + ", ".join(str(p_) for p_ in written))

@@ -8,16 +8,16 @@ from typing import List, Optional
 
 import typer
 
-from micbench.cli.app import app
+from micbench.cli.app import SCENARIO_HELP, app
 from micbench.interrupts import held
 
 
 @app.command()
 def sweep(
-    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP),
     controller: str = typer.Option("mic", "--controller", "-c", help="Registered controller name, or 'package.module:Class'."),
     grid: List[str] = typer.Option([], "--grid", "-g", metavar="KEY=START:STOP:COUNT",
-                                   help="A grid key (repeatable: their product; KEY[n]=... broadcasts to an n-vector)."),
+                                   help="A grid key (repeatable: their product; KEY\\[n]=... broadcasts to an n-vector)."),
     random: List[str] = typer.Option([], "--random", "-r", metavar="KEY=DIST(...)",
                                      help="A random key: uniform(a,b), normal(mean,std), loguniform(a,b), choice(v1,...)."),
     samples: int = typer.Option(0, "--samples", "-n", min=0, help="Random draws (per grid point)."),
@@ -31,7 +31,7 @@ def sweep(
                                           "would take more memory than this (GiB; the table about 16 KiB a point)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted sweep: skip its finished points."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="Local worker processes (default: the CPU count)."),
-    executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench[dask]')."),
+    executor: str = typer.Option("local", "--executor", help="local (processes) or dask (a cluster; pip install 'micbench\\[dask]')."),
     time_limit: Optional[float] = typer.Option(None, "--time-limit", min=0.001, metavar="SECONDS",
                                                help="A point still running after this many seconds of wall time is ended and "
                                                     "fails (default: 120 s + 20 s per simulated second)."),
@@ -53,8 +53,10 @@ def sweep(
         from micbench.output.files import safe_component
         from micbench.output.folders import output_path
         from micbench.scenario.loading import load_scenario
+        from micbench.scenario.shipped import resolve_scenario
         from micbench.studies.sweep import run_sweep, sweep_points
 
+    scenario = resolve_scenario(scenario)  # (a shipped scenario's name: its file, which every point and record names)
     scn = load_scenario(scenario, set_)
     points = sweep_points(grid, random, samples=samples, seed=seed, max_points=max_points,
                           max_table_bytes=int(max_memory * 1024**3))

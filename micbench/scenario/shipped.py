@@ -61,29 +61,36 @@ def library_scenarios() -> dict:
 
 
 def default_scenarios(spatial=False, directory="scenarios"):
-    """The scenario set a command runs when it is given none: every ``*.yaml`` of ``directory`` (``scenarios/``, or
-    ``scenarios/spatial/`` with ``spatial``) in the current folder, sorted by name, where that folder exists; else the
-    shipped library's planar (or 3-D) scenarios, sorted by name.
+    """The scenario set a command runs when it is given none: the working folder's ``scenarios/`` where there is one,
+    else the shipped library; its planar scenarios (the folder's ``*.yaml``), or with ``spatial`` its 3-D ones (its
+    ``spatial/*.yaml``), sorted by name.
 
     In the repository ``scenarios/`` is the library (a symbolic link), and the
-    paths stay the relative ones the committed tables name; in a folder of
-    one's own, a ``scenarios/`` folder (e.g. made by ``micbench scenarios copy
-    --all --to scenarios``) is the set to edit and run.
+    paths stay the relative ones the committed tables name
+    (``scenarios/impact.yaml``). In a folder of one's own, a ``scenarios/``
+    folder (e.g. made by ``micbench scenarios copy --all --to scenarios``) is
+    the set to edit and run, the whole of it: its 3-D set is its own
+    ``spatial/`` (none where it has none), never the library's beside one's
+    own planar files.
 
     Returns
     -------
     list of Path
+        Relative to the working folder (``scenarios/...``), or the library's
+        absolute paths.
 
     Raises
     ------
     ScenarioError
-        The folder exists and holds no ``*.yaml`` file.
+        The working folder's ``scenarios/`` holds no planar ``*.yaml`` file
+        (asked for the planar set).
     """
-    local = Path(directory) / SPATIAL_FOLDER if spatial else Path(directory)
+    local = Path(directory)
     if local.is_dir():
-        files = sorted(local.glob("*.yaml"))
-        if not files:
-            raise ScenarioError("no *.yaml scenario files here; pass --scenario FILE", source=str(local))
+        files = sorted((local / SPATIAL_FOLDER if spatial else local).glob("*.yaml"))
+        if not files and not spatial:
+            raise ScenarioError("no *.yaml scenario files here; pass --scenario FILE (or remove the folder to use the "
+                                "scenarios micbench ships)", source=str(local))
         return files
     folder = library_folder() / SPATIAL_FOLDER if spatial else library_folder()
     return sorted(folder.glob("*.yaml"))
