@@ -288,6 +288,10 @@ class RunRecord:
     wall_time, simulated_time : float
     traceback : str
         The worker's traceback when an unexpected exception failed the run.
+    target_impedance : {"scenario", "controller"}
+        What the run's impedance residuals and contact force error are
+        measured against: the scenario's ``impedance``, or the target the
+        controller declares (:meth:`~micbench.controllers.base.Controller.target_impedance`).
     """
 
     scenario: str
@@ -306,6 +310,7 @@ class RunRecord:
     #: with several seeds (a noisy scenario): every seed's ``(seed, status, message, metrics)``, the scenario's own seed
     #: first (whose run this record is)
     seed_runs: tuple = ()
+    target_impedance: str = "scenario"
 
 
 def derived_seeds(seed, n):
@@ -361,6 +366,7 @@ def _execute(task):
     limits = {k: float(v) for k, v in zip(res.extras.get("tau_names", ()), res.extras.get("limits", ())) if k in signals}
     return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals, "limits": limits,
             "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time),
+            "target_impedance": str(res.extras.get("target_impedance", {}).get("source", "scenario")),
             "traceback": res.extras.get("traceback", "")}  # (a plug-in's own exception, which failed the run)
 
 
@@ -864,6 +870,28 @@ class ComparisonResult:
             text += f" {what}: " + ("; ".join(named) if named else "none") + "."
         return text
 
+    def declared_targets(self):
+        """``{controller: [scenario, ...]}``: where a run's impedance residuals and contact force error are measured
+        against the target impedance its controller declares (:attr:`RunRecord.target_impedance`), not the
+        scenario's; empty for the built-in laws."""
+        out = {}
+        for r in self.runs:
+            if r.target_impedance == "controller" and r.scenario not in out.setdefault(r.controller, []):
+                out[r.controller].append(r.scenario)
+        return {c: out[c] for c in self.controllers if out.get(c)}
+
+    def target_note(self):
+        """The tables' footnote on what the two target metrics are measured against, or ``""`` where every run is
+        measured against its scenario's ``impedance`` (the built-in laws)."""
+        declared = self.declared_targets()
+        if not declared:
+            return ""
+        every = len(self.scenarios)
+        named = "; ".join(f"`{c}`" + ("" if len(ss) == every else f" (on {', '.join(ss)})") for c, ss in declared.items())
+        return ("Impedance residuals (`impedance_residual_rms_*`) and the contact force error (`contact_force_error_rms`) "
+                f"are measured against the controller's declared target impedance (Controller.target_impedance) for {named}, "
+                "and against the scenario's `impedance` for the other runs (the `target_impedance` rows say which).")
+
     def _overview_cell(self, entry, metric, c):
         """A controller's overview cell: the value, and after the first controller its ratio to the first's."""
         cell = entry["metrics"][metric]
@@ -895,7 +923,8 @@ class ComparisonResult:
                 f"ratios (in parentheses) are to `{first}`; \"better\" is the per-scenario tables' (ok runs only, ties within "
                 f"{TIE_TOLERANCE:.1%}; with several seeds, the mean and its 95 % Student's t interval in brackets, and a "
                 f"controller is better only where its interval clears every other's). Metrics: {units}.\n\n"
-                f"**Verdict.** {self.overview_text()}\n")
+                + (f"{self.target_note()}\n\n" if self.target_note() else "")
+                + f"**Verdict.** {self.overview_text()}\n")
 
     def rich_overview(self, width=None):
         """The overview for a terminal of ``width`` columns: one wide table where it fits, else a table of status and
@@ -916,8 +945,9 @@ class ComparisonResult:
                     won = c in entry["metrics"][m]["winners"]
                     cells.append(Text(self._overview_cell(entry, m, c) + (" *" if won else ""), style="bold green" if won else ""))
             wide.add_row(*cells)
+        note = [Text(self.target_note().replace("`", ""))] if self.target_note() else []
         if width is None or _min_width(wide) <= width:
-            return [wide, Text(self.overview_text(), style="bold")]
+            return [wide, *note, Text(self.overview_text(), style="bold")]
         def fitted(title, caption, rows):
             """``rows`` ((scenario, [(text, style) per controller])) as a table, or as lines where it would not fit."""
             t = Table(title=escape(title), caption=escape(caption) if caption else None)
@@ -958,7 +988,7 @@ class ComparisonResult:
                     cells.append((self._overview_cell(entry, m, c) + (" *" if won else ""), "bold green" if won else ""))
                 rows.append((entry["scenario"], cells))
             out.append(fitted(f"{label}: {m}" + (f" ({unit})" if unit and unit != "-" else ""), f"* better; (ratio to {first})", rows))
-        out.append(Text(self.overview_text(), style="bold"))
+        out += [*note, Text(self.overview_text(), style="bold")]
         return out
 
     def overview_figure(self):
@@ -1014,8 +1044,11 @@ class ComparisonResult:
 
     # -- tables -------------------------------------------------------------
     def _rows(self):
-        """``(scenario, metric, unit, {controller: value}, winners)`` for every table row."""
+        """``(scenario, metric, unit, {controller: value}, winners)`` for every table row (a ``target_impedance`` row,
+        ``scenario`` or ``controller``, after the status where any run is measured against its controller's declared
+        target: :meth:`target_note`)."""
         rows = []
+        declared = bool(self.declared_targets())
         for s in self.scenarios:
             runs = self._runs_of(s)
             names = self.metric_names(s)
@@ -1027,6 +1060,8 @@ class ComparisonResult:
                 rows.append((s, "message", "", {r.controller: r.message for r in runs}, ()))
             if n > 1:
                 rows.append((s, "seeds", "", {r.controller: n for r in runs}, ()))
+            if declared:  # (only where a controller declares its own: the built-ins' tables are unchanged)
+                rows.append((s, "target_impedance", "", {r.controller: r.target_impedance for r in runs}, ()))
             for m in names:
                 better = self.better(s, m)
                 rows.append((s, m, metric_unit(m), {r.controller: self.value(s, r.controller, m) for r in runs},
@@ -1077,7 +1112,8 @@ class ComparisonResult:
         out += ["## Overview", "", self.overview_markdown(), "## Per scenario", ""]
         out.append("**Bold**: the better value (lower; for signed final errors, closer to zero), among runs whose "
                    f"status is ok; values within {TIE_TOLERANCE:.1%} of the best tie with it, and a row where all tie "
-                   "has no bold. Values of a diverged or failed run cover the samples before it stopped.")
+                   "has no bold. Values of a diverged or failed run cover the samples before it stopped."
+                   + (f" {self.target_note()}" if self.target_note() else ""))
         out.append("")
         rows = self._rows()
         for s in self.scenarios:
@@ -1085,7 +1121,7 @@ class ComparisonResult:
             for rs, m, unit, cells, winners in rows:
                 if rs != s or m.startswith("verdict: "):
                     continue
-                rec = {"metric": f"`{m}`" if m not in ("status", "message") else m, "unit": unit}
+                rec = {"metric": f"`{m}`" if m not in ("status", "message", "target_impedance") else m, "unit": unit}
                 undecided = [w for w in winners if w.startswith("no difference at ")]  # (several seeds, overlapping intervals)
                 if undecided:
                     rec["metric"] += f" ({undecided[0]})"
@@ -1113,6 +1149,7 @@ class ComparisonResult:
                       "status": r.status, "message": r.message, "simulated_time": r.simulated_time,
                       "wall_time": r.wall_time, "metrics": r.metrics,
                       **({"traceback": r.traceback} if r.traceback else {}),
+                      **({"target_impedance": r.target_impedance} if r.target_impedance != "scenario" else {}),
                       **({"left_running": r.left_running} if r.left_running else {})} for r in self.runs],
             "better": {s: {m: list(self.better(s, m)) for m in self.metric_names(s) if better_direction(m)}
                        for s in self.scenarios},
@@ -1157,6 +1194,8 @@ class ComparisonResult:
                 table = self._stacked(s, rows)
             out.append(table)
             out.append(Text(f"verdict ({s}): {self.verdict_text(s)}", style="bold"))
+        if self.target_note():
+            out.append(Text(self.target_note().replace("`", "")))
         return out
 
     def _stacked(self, scenario, rows):
