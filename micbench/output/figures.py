@@ -111,7 +111,8 @@ def contact_zoom_window(result):
 
     The first contact is the first sample at which a wall pushes on the
     object (the ``first_contact_time`` metric). The window covers the
-    impact's transient as the target impedance shapes it: after the contact,
+    impact's transient as the target impedance shapes it (the one the run
+    is measured against: :func:`~micbench.analysis.metrics.target_impedance_of`): after the contact,
     ten time constants of its fastest decaying mode, ``1 / max Re(-s)`` over
     the roots of ``M_d s^2 + K_d s + K_p`` of every axis (the slowest such
     mode over the axes; for the paper's impact, M_d = 10 kg, K_d = 300 N s/m,
@@ -122,7 +123,8 @@ def contact_zoom_window(result):
     -------
     tuple of float, or None
     """
-    from micbench.analysis.metrics import _first_contact_index  # noqa: PLC0415 (the metric's own definition of contact)
+    # (the metric's own definition of contact, and the target the run is measured against)
+    from micbench.analysis.metrics import _first_contact_index, target_impedance_of  # noqa: PLC0415
 
     s = result.signals
     if "fc_x" not in s or not len(s["t"]):
@@ -131,14 +133,12 @@ def contact_zoom_window(result):
     if i is None:
         return None
     t = s["t"]
-    imp = result.scenario.impedance
-    M, D, K = (np.atleast_1d(np.asarray(v, float)) for v in (imp.M_d, imp.K_d, imp.K_p))
-    M, D, K = np.broadcast_arrays(M, D, K)
+    M, D, K = np.broadcast_arrays(*(np.atleast_1d(v) for v in target_impedance_of(result)[1:]))
     rates = []
     for m, d, k in zip(M, D, K):
         disc = d * d - 4 * m * k
         rate = (d + np.sqrt(disc)) / (2 * m) if disc >= 0 else d / (2 * m)  # (the fastest decay of the axis)
-        if not rate > 0:  # undamped: one period of its oscillation (or the run, without stiffness)
+        if not rate > 0:  # undamped: its oscillation's frequency, so ten periods (or the run, without stiffness)
             rate = np.sqrt(k / m) / (2 * np.pi) if k > 0 else 1.0 / max(float(t[-1] - t[0]), 1e-9)
         rates.append(rate)
     after = max(10.0 / min(rates), 20 * result.scenario.simulation.control_period)
@@ -147,23 +147,22 @@ def contact_zoom_window(result):
 
 
 def _limit_lines(ax, lines, limits, unit):
-    """Dashed lines at +- each limit (in its line's colour), labelled once per value; the view kept on the signals where
-    the limits are far beyond them (more than 3 times their peak), the label then saying so."""
+    """Dashed lines at +- each finite limit of ``lines`` (``(handle, signal)`` pairs, one limit each), one pair per
+    value, labelled once: in the colour of its line where one line has that limit, grey where several share it. Where
+    every limit is more than 3 times the signals' peak the view stays on the signals, the label saying "off scale"."""
+    finite = [(handle, float(lim)) for (handle, _), lim in zip(lines, limits) if np.isfinite(lim)]
+    if not finite:
+        return
     peak = max((float(np.nanmax(np.abs(y))) for _, y in lines if len(y) and np.isfinite(y).any()), default=0.0)
-    far = peak > 0 and min(limits) > 3 * peak
-    if far:
-        view = ax.get_ylim()
-    seen = set()
-    for (handle, _), lim in zip(lines, limits):
-        if not np.isfinite(lim):
-            continue
-        label = None
-        if lim not in seen:
-            seen.add(lim)
-            label = f"$\\pm${lim:g} {unit} limit" + (" (off scale)" if far else "")
+    values = sorted({lim for _, lim in finite})
+    far = peak > 0 and values[0] > 3 * peak
+    view = ax.get_ylim()
+    for lim in values:
+        owners = [handle for handle, value in finite if value == lim]
+        color = owners[0].get_color() if len(owners) == 1 else "0.35"
+        label = f"$\\pm${lim:g} {unit} limit" + (" (off scale)" if far else "")
         for sign in (1, -1):
-            ax.axhline(sign * lim, ls="--", lw=0.9, color=handle.get_color(), alpha=0.8, gid="limit",
-                       label=label if sign == 1 else None)
+            ax.axhline(sign * lim, ls="--", lw=0.9, color=color, alpha=0.8, gid="limit", label=label if sign == 1 else None)
     if far:
         ax.set_ylim(*view)
 
@@ -272,7 +271,7 @@ def plot_result(result):
         if ax.lines:
             ax.legend(loc="best", fontsize=8)
     status = "" if result.status == "ok" else f" -- {result.message}"
-    fig.suptitle(f"{result.scenario.name}: {result.controller}{status}")
+    fig.suptitle(f"{result.scenario.name}: {result.controller}{status}", y=1 - 0.15 / height)  # (its inches from the top)
     if zoom is None:
         fig.text(0.5, 0.15 / height, "no wall contact in this run: no zoom on a first contact", ha="center", fontsize=9,
                  style="italic", gid="no-contact-note")
