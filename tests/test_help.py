@@ -8,6 +8,7 @@ without a change here.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 import typer
@@ -17,6 +18,7 @@ from micbench.cli import app, main
 
 pytestmark = pytest.mark.unit
 
+REPO = Path(__file__).resolve().parents[1]
 #: the width the help is rendered at (a fixed one: the wrapping, and so the checks, do not depend on the terminal)
 WIDTH = 100
 #: claims that are no longer true: the compiled engine runs planar and 3-D scenarios
@@ -107,3 +109,53 @@ def test_every_option_a_help_text_mentions_exists(path, command):
                         break
             for option in re.findall(r"(?<![\w-])--[a-z][a-z-]*[a-z]", sentence):
                 assert option in own | elsewhere, f"{' '.join(path) or 'micbench'}: its help names {option}, which is not there"
+
+
+# --------------------------------------------------------------------------
+# terminal output that respects names and numbers
+# --------------------------------------------------------------------------
+def _output(args, capsys, monkeypatch, columns):
+    monkeypatch.setenv("COLUMNS", str(columns))
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    out = capsys.readouterr()
+    assert exc.value.code in (0, None), out.err
+    return out.out
+
+
+@pytest.mark.parametrize("where", ["repository", "elsewhere"])
+@pytest.mark.parametrize("columns", [80, 60])
+def test_list_never_cuts_a_name(where, columns, capsys, monkeypatch, tmp_path):
+    from micbench.controllers import describe_controllers
+    from micbench.scenario.shipped import default_scenarios, library_scenarios
+
+    monkeypatch.chdir(REPO if where == "repository" else tmp_path)
+    text = _output(["list"], capsys, monkeypatch, columns)
+    assert "…" not in text and max(len(line) for line in text.splitlines()) <= columns
+    words = {w for line in text.splitlines() for w in re.split(r"[\s│┃]+", line)}
+    names = [n for row in describe_controllers() for n in (row[0], row[2].split()[0])]
+    names += [str(p) for p in default_scenarios() + default_scenarios(spatial=True)] if where == "repository" else list(library_scenarios())
+    assert not [n for n in names if n not in words], text  # (at 60 columns a 52-character module:Class still fits a line)
+
+
+@pytest.mark.parametrize("columns", [80, 60])
+def test_stability_never_breaks_a_pole(columns, capsys, monkeypatch):
+    from micbench.analysis.twomass import two_mass_model, two_mass_report
+
+    text = _output(["stability", "--model", "two-mass", "--poles", "6"], capsys, monkeypatch, columns)
+    assert max(len(line) for line in text.splitlines()) <= columns
+    words = {w for line in text.splitlines() for w in re.split(r"[\s│┃:]+", line)}
+    report = two_mass_report(two_mass_model(["controller=mic"]))
+    values = [v for m in report.modes[:6] for v in (f"{m.pole.real:.6f}{m.pole.imag:+.6f}j", f"{m.magnitude:.6f}", f"{m.rate:.4g}",
+                                                   f"{m.frequency:.4g}", f"{m.damping:.3g}")]
+    assert values and not [v for v in values if v not in words], text
+
+
+def test_metrics_is_a_terminal_table_and_markdown_on_request(capsys, monkeypatch):
+    from micbench.analysis.metrics import METRICS, metrics_markdown
+
+    text = _output(["metrics"], capsys, monkeypatch, 80)
+    assert "|---|" not in text and "┃ metric" in text and "…" not in text
+    words = {w for line in text.splitlines() for w in re.split(r"[\s│┃/]+", line)}
+    assert not [part for m in METRICS for part in m.name.split(" / ") if part not in words]
+    assert _output(["metrics", "--format", "md"], capsys, monkeypatch, 80) == metrics_markdown()

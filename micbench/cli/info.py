@@ -41,7 +41,7 @@ def list_():
         console.print(fitted(console, "scenarios (scenarios/)", [("file", True), ("description", False)], rows))
     else:
         rows = [(e.name, e.space, e.description) for e in library_entries()]
-        console.print(fitted(console, "scenarios (shipped with micbench: run one by name; micbench scenarios copy NAME to edit it)",
+        console.print(fitted(console, "scenarios (shipped: run one by name; micbench scenarios copy NAME)",
                              [("name", True), ("space", True), ("description", False)], rows))
     from micbench.engine import compiled as fastloop
 
