@@ -124,6 +124,28 @@ def test_a_declared_target_is_what_the_residuals_are_measured_against(pairs, cas
     assert m["contact_force_error_rms"] != pytest.approx(plain.metrics["contact_force_error_rms"], rel=1e-3)
 
 
+@pytest.mark.parametrize("case", ["impact", "spatial_impact"])
+def test_the_compiled_loop_measures_against_the_declared_target_too(pairs, case):
+    # (the compiled loop with the plug-in's law in Python: its record's residuals are formed at finish, as the
+    # Python loop's are, from the declared diagonals)
+    own = _run(case, DeclaresItsOwn, engine="auto")
+    assert own.extras["engine"] == "compiled" and own.metrics.target_impedance == "controller"
+    s, imp = own.signals, own.scenario.impedance
+    M_d, K_d, K_p = (k * np.asarray(v, float) for k, v in zip(SCALE, (imp.M_d, imp.K_d, imp.K_p)))
+    axes = ("x", "y", "z") if own.scenario.space == "spatial" else ("x", "y")
+    i = int(np.searchsorted(s["t"], own.metrics["first_contact_time"]))
+    tail = {c: v[i:] for c, v in s.items()}
+    by_hand = _by_hand(M_d, K_d, K_p, tail, "", axes, _columns(tail, "fc_", axes))
+    assert own.metrics["contact_force_error_rms"] == pytest.approx(math.sqrt(np.mean(by_hand**2)), rel=1e-12)
+    if own.scenario.space == "planar":
+        fc = _columns(s, "fc_", ("x", "y", "n"))
+        assert np.allclose(s["imp_res_object"], _by_hand(M_d, K_d, K_p, s, "", ("x", "y", "theta"), fc), rtol=1e-12, atol=1e-9)
+    python = pairs[case][1]  # (the same declared target on the Python loop: the two engines agree)
+    for b in (c for c in s if c.startswith("imp_res_")):
+        key = f"impedance_residual_rms_{b[len('imp_res_'):]}"
+        assert own.metrics[key] == pytest.approx(python.metrics[key], rel=1e-6), key
+
+
 def test_declaring_the_scenarios_target_changes_no_number():
     plain, same = _run("impact", "mic"), _run("impact", DeclaresTheScenarios)
     assert same.extras["target_impedance"]["source"] == "scenario"
