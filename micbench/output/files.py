@@ -8,7 +8,6 @@ same scenario and seed give byte-identical tables.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import hashlib
 import io
 import json
@@ -176,36 +175,11 @@ def scenario_document(scenario) -> dict:
         but for ``root`` (``tests/test_rerun.py`` holds it for every shipped
         scenario).
     """
-    data = _spec_document(scenario, scenario.space)
+    data = scenario.to_document()  # (the one writer of a scenario as a file: Scenario.to_document)
     for i, arm in enumerate(scenario.arms):
         if arm.urdf is not None:
             data["arms"][i]["urdf"] = os.path.realpath(scenario.urdf_path(arm))
     return data
-
-
-def _spec_document(spec, space):
-    out = {}
-    for f in dataclasses.fields(spec):
-        if f.metadata.get("internal") or space not in f.metadata.get("spaces", (space,)):
-            continue
-        value = getattr(spec, f.name)
-        if value is not None:
-            out[f.name] = _plain_value(value, space)
-    return out
-
-
-def _plain_value(value, space):
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return _spec_document(value, space)
-    if isinstance(value, dict):
-        return {str(k): _plain_value(v, space) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain_value(v, space) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def scenario_yaml(scenario, *, argv=None, controller=None, engine=None) -> str:

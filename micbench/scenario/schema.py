@@ -814,6 +814,8 @@ def _document_value(value, space):
         return {str(k): _document_value(v, space) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_document_value(v, space) for v in value]
+    if hasattr(value, "tolist") and hasattr(value, "dtype"):  # (a numpy array or scalar: plain numbers for YAML)
+        return value.tolist()
     return value
 
 
