@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -163,13 +164,20 @@ def resolve_scenario(arg) -> Path:
         with the closest names and how to list them.
     """
     path = Path(os.fspath(arg))
-    if os.path.lexists(path) and not path.is_dir():
+    try:
+        info = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        info = None
+    except (OSError, ValueError):  # (a name too long, a loop of links, a NUL: the reader says which, as for any path)
+        return path
+    if info is not None and not stat.S_ISDIR(os.stat(path).st_mode if stat.S_ISLNK(info.st_mode) and os.path.exists(path)
+                                              else info.st_mode):
         return path
     names = library_scenarios()
     name = library_name(os.fspath(arg), names)
     if name is not None:
         return names[name]
-    if os.path.lexists(path):
+    if info is not None:
         return path
     stem = path.name[:-5] if path.name.endswith(".yaml") else path.name
     hint = did_you_mean(stem, names)
