@@ -199,3 +199,13 @@ def test_an_override_with_a_typo_is_suggested_too():
         load_scenario("impact", ["impedance.Kp=[1, 1, 1]"])
     with pytest.raises(ScenarioError, match=r"did you mean 'stiffness'\?"):
         load_scenario("impact", ["walls.0.stifness=1e5"])
+
+
+def test_a_mistyped_controller_gain_is_suggested():
+    # the gains of a controller's own section (controllers.mic: W, F_int, ...) are parsed by the controller layer's
+    # parse_gains, not the schema: the same "did you mean" serves them
+    from micbench.sim.loop import simulate
+
+    scn = load_scenario("impact", ["controllers.mic.f_int=[0.0, 0.0, 0.0, 0.0]", "simulation.duration=0.01"])
+    with pytest.raises(ScenarioError, match=r"controllers\.mic\.f_int: unknown gain \(did you mean 'F_int'\?\)"):
+        simulate(scn, "mic")

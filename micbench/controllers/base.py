@@ -44,7 +44,7 @@ from micbench.controllers.task import (
     rigid_point_motion,
     trajectory_table,
 )
-from micbench.errors import ControllerError, NumericalError, ScenarioError
+from micbench.errors import ControllerError, NumericalError, ScenarioError, did_you_mean
 from micbench.linalg import solve, solve_with_abs_det
 from micbench.plant.closing import close_grasps
 from micbench.plant.model import ObjectModel, RobotModel, build_model, model_spec, wrap_angle
@@ -147,7 +147,8 @@ def parse_gains(cls, values, *, source, prefix):
     values = dict(values or {})
     for key in values:
         if key not in fields:
-            raise ScenarioError(f"unknown gain; allowed: {', '.join(fields) or '(none)'}", source=source, field=f"{prefix}.{key}")
+            raise ScenarioError(f"unknown gain{did_you_mean(key, fields)}; allowed: {', '.join(fields) or '(none)'}", source=source,
+                                field=f"{prefix}.{key}")
     kwargs = {}
     for key, raw in values.items():
         try:

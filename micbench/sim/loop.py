@@ -66,7 +66,7 @@ def simulate(scenario, controller="mic", *, controller_obj=None, progress=None, 
         Called as ``progress(k, n_samples)`` every 100 samples.
     engine : {"auto", "compiled", "python"}
         Which loop runs it. ``"compiled"`` is the C++ loop of
-        :mod:`micbench.engine.compiled` (planar scenarios): the plant, the
+        :mod:`micbench.engine.compiled` (planar and 3-D scenarios): the plant, the
         integrator and, for the built-in controllers and estimators, the
         law in C++; any other controller's ``step`` is called from it once
         per control sample. ``"python"`` is the loop below, which runs
