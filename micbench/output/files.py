@@ -192,7 +192,8 @@ def scenario_yaml(scenario, *, argv=None, controller=None, engine=None) -> str:
     (``controller``, ``engine``: the ones that ran). Floats are written as
     Python's ``repr`` writes them, which reads back to the same float.
     """
-    body = yaml.safe_dump(scenario_document(scenario), sort_keys=False, allow_unicode=True, width=1000)
+    # (default_flow_style=None: a list of numbers on one line, as the shipped files write a pose)
+    body = yaml.safe_dump(scenario_document(scenario), sort_keys=False, allow_unicode=True, width=1000, default_flow_style=None)
     command = shlex.join(argv) if argv else "none (written by the library, not by a command)"
     again = ["micbench", "run", f"RUN_DIR/{RUN_SCENARIO}", "--controller", controller or "mic", *(["--engine", engine] if engine else [])]
     header = [
