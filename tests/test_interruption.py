@@ -319,9 +319,18 @@ def test_workers_start_ignoring_ctrl_c_and_the_parent_still_gets_it():
     finally:
         pool.shutdown()
     assert signal.getsignal(signal.SIGINT) is before
-    with pytest.raises(KeyboardInterrupt):
-        with _spawning():
-            # held while the workers start, delivered just after; sent to this thread, which holds it (a process-directed
-            # signal may go to a thread an earlier test left, which ignores it meanwhile: the command line has none)
-            signal.pthread_kill(threading.get_ident(), signal.SIGINT)
-        time.sleep(0.1)
+    # the command line starts with Python's own SIGINT handler and the signal unblocked; in the test process an earlier
+    # test may have left either changed (seen once in a full run: DID NOT RAISE), so the starting state is set here
+    handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with _spawning():
+                # held while the workers start, delivered just after; sent to this thread, which holds it (a
+                # process-directed signal may go to a thread an earlier test left, which ignores it meanwhile)
+                signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+            time.sleep(0.1)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        signal.signal(signal.SIGINT, handler)
