@@ -32,9 +32,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
-import pandas as pd
 from scipy.linalg import block_diag, null_space
 
 from micbench.errors import ControllerError, MicbenchError, ScenarioError
@@ -47,7 +45,7 @@ from micbench.sim.steps import build_controller, control_sample, integrate_sampl
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
            "stability_sweep", "modes_report", "CONTINUOUS_TOLERANCE", "Mode", "equilibrium", "saturated_actuators",
-           "linearize_continuous"]
+           "linearize_continuous", "state_matrix", "loop_stability"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -226,6 +224,24 @@ def linearize(loop, *, delta=1e-6, reduce=True):
     T : ndarray, shape (n, r)
         The basis: full perturbation = T @ reduced state.
     """
+    import control  # noqa: PLC0415 (python-control costs seconds to import: a comparison's workers need only A)
+
+    A, T = state_matrix(loop, delta=delta, reduce=reduce)
+    r = T.shape[1]
+    sys = control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1)), dt=loop.period)
+    return sys, T
+
+
+def state_matrix(loop, *, delta=1e-6, reduce=True):
+    """The linearised sample-to-sample map's matrix A and the basis it is written in (as :func:`linearize`).
+
+    Returns
+    -------
+    A : ndarray, shape (r, r)
+        ``x[k+1] = A x[k]`` in the reduced coordinates.
+    T : ndarray, shape (n, r)
+        The basis: full perturbation = T @ reduced state.
+    """
     T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
     scale = np.abs(T.T) @ loop.scales  # each direction's scale
     r = T.shape[1]
@@ -235,8 +251,7 @@ def linearize(loop, *, delta=1e-6, reduce=True):
         plus = loop.step(loop.z0 + h * T[:, j])
         minus = loop.step(loop.z0 - h * T[:, j])
         A[:, j] = T.T @ (plus - minus) / (2 * h)
-    sys = control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1)), dt=loop.period)
-    return sys, T
+    return A, T
 
 
 def linearize_continuous(loop, *, delta=1e-6, reduce=True, iterations=3):
@@ -300,6 +315,8 @@ def linearize_continuous(loop, *, delta=1e-6, reduce=True, iterations=3):
     for j in range(r):
         h = delta * max(float(np.abs(T[:, j]).sum()), 1e-12)
         A[:, j] = T.T @ (rates(x0 + h * T[:, j]) - rates(x0 - h * T[:, j])) / (2 * h)
+    import control  # noqa: PLC0415 (as in linearize)
+
     return control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1))), T
 
 
@@ -472,6 +489,14 @@ def stability_report(sys, T, loop, *, tolerance=DEFAULT_TOLERANCE):
                         name=loop.scenario.name, controller=loop.controller_name, at=loop.t0, tolerance=tolerance)
 
 
+def loop_stability(loop, *, delta=1e-6, tolerance=DEFAULT_TOLERANCE):
+    """:func:`stability_report` of the sampled loop linearised where it is (:func:`state_matrix`), without building a
+    python-control model: what a comparison's worker computes for every run."""
+    A, T = state_matrix(loop, delta=delta)
+    return modes_report(A, loop.period, T, loop.scales, loop.labels, 2 * loop.nq, name=loop.scenario.name,
+                        controller=loop.controller_name, at=loop.t0, tolerance=tolerance)
+
+
 def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(), progress=None, at_equilibrium=False):
     """Spectral radius and verdict over a grid of one or two swept keys.
 
@@ -515,7 +540,7 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
                 equilibrium(loop)
             else:
                 loop = closed_loop(scn, controller, at=at, source=str(scenario_path))
-            rep = stability_report(*linearize(loop), loop)
+            rep = loop_stability(loop)
             row.update(spectral_radius=rep.spectral_radius, verdict=rep.verdict)
         except MicbenchError as exc:
             if isinstance(exc, ScenarioError) and getattr(exc, "field", None) == "--equilibrium":
@@ -530,4 +555,6 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
         rows.append(row)
         if progress is not None:
             progress(i + 1, len(grid))
+    import pandas as pd  # noqa: PLC0415 (the table only)
+
     return pd.DataFrame(rows)

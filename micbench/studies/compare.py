@@ -53,7 +53,6 @@ import json
 import math
 import os
 import time
-import traceback
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -70,8 +69,7 @@ from scipy import stats
 from micbench import __version__
 from micbench.analysis.metrics import OVERVIEW_METRICS, TIMING_METRICS, _unit_table, compute_metrics, metric_unit  # noqa: F401 (_unit_table: tests read it here)
 from micbench.analysis.metrics import lookup_expanded as _lookup
-from micbench.analysis.stability import ClosedLoop, linearize, stability_report
-from micbench.controllers import controller_names, get_controller, make_controller, register
+from micbench.controllers import get_controller, make_controller
 from micbench.controllers.registry import ENTRY_POINT_GROUP
 from micbench.errors import RegistrationError, ScenarioError
 from micbench.output.figures import Figure, FigureCanvasAgg, figure_bytes, figure_formats, matplotlib  # (matplotlib as figures imports it: any MPLBACKEND)
@@ -80,9 +78,9 @@ from micbench.output.folders import file_group
 from micbench.plant import make_plant
 from micbench.scenario.loading import load_scenario
 from micbench.scenario.schema import MAX_SEEDS
-from micbench.sim.loop import simulate
 from micbench.sim.memory import DEFAULT_MAX_MEMORY, check_memory
 from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
+from micbench.studies.tasks import PLOT_SIGNALS, comparison_run
 
 __all__ = [
     "comparison_stem",
@@ -140,11 +138,6 @@ BETTER = {
 
 #: values within this relative distance of the best tie with it (about the 4 significant digits the tables show)
 TIE_TOLERANCE = 1e-3
-
-#: the time series a worker sends back, for the overlay figures (those a run has: a moving base's pose error, a
-#: free-flying base's thruster wrench)
-PLOT_SIGNALS = ("t", "err_x", "err_y", "err_theta", "fc_x", "fc_y", "base_err_x", "base_err_y", "base_err_z", "base_err_theta",
-                "base_err_angle", "f_base_x", "f_base_y", "f_base_z", "n_base", "n_base_x", "n_base_y", "n_base_z")
 
 #: the overview's headline metrics, (label, metric), in column order; status and stability are columns of their own
 HEADLINE = OVERVIEW_METRICS  # (micbench.analysis.metrics: a result's HTML view shows the same)
@@ -328,58 +321,6 @@ def seed_interval(values):
         return mean, mean, mean
     half = float(stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x)))
     return mean, mean - half, mean + half
-
-
-def _failed(exc, where):
-    text = str(exc).strip().splitlines()
-    text = text[0] if text else ""
-    msg = f"failed: {where} raised {type(exc).__name__}" + (f": {text}" if text else "")
-    return {"status": "failed", "message": msg, "metrics": {"status": "failed"}, "signals": {},
-            "wall_time": 0.0, "simulated_time": 0.0, "traceback": traceback.format_exc()}
-
-
-def _execute(task):
-    """Run one (scenario, controller) task; never raises an ``Exception``.
-
-    ``task`` is ``(scenario_path, overrides, controller_spec, register_as, max_memory)``:
-    a name registered only in the parent process arrives as ``module:Class``
-    with the name to register it under here. Returns the fields of a
-    :class:`RunRecord` after ``scenario``, ``scenario_file`` and ``controller``.
-    """
-    path, overrides, spec, register_as, max_memory = task
-    try:
-        if register_as:
-            if register_as not in controller_names():
-                register(register_as)(get_controller(spec))
-            spec = register_as
-        scn = load_scenario(path, overrides)
-        res = simulate(scn, spec, source=str(path), max_memory=max_memory)
-    except Exception as exc:  # noqa: BLE001 -- one bad run must not end the comparison
-        return _failed(exc, "the run")
-    try:
-        metrics = compute_metrics(res)
-    except Exception as exc:  # noqa: BLE001
-        return _failed(exc, "the metrics")
-    metrics.update(_stability_metrics(res, spec))
-
-    signals = {k: np.asarray(res.signals[k]) for k in PLOT_SIGNALS if k in res.signals}
-    limits = {k: float(v) for k, v in zip(res.extras.get("tau_names", ()), res.extras.get("limits", ())) if k in signals}
-    return {"status": res.status, "message": res.message, "metrics": metrics, "signals": signals, "limits": limits,
-            "wall_time": float(res.wall_time), "simulated_time": float(res.simulated_time),
-            "target_impedance": str(res.extras.get("target_impedance", {}).get("source", "scenario")),
-            "traceback": res.extras.get("traceback", "")}  # (a plug-in's own exception, which failed the run)
-
-
-def _stability_metrics(res, spec):
-    """``stable`` (the verdict) and ``spectral_radius`` of the loop linearised at the run's last sample."""
-    if res.status != "ok":
-        return {"stable": res.status, "spectral_radius": None}
-    try:
-        loop = ClosedLoop.from_result(res, spec)
-        rep = stability_report(*linearize(loop), loop)
-        return {"stable": rep.verdict, "spectral_radius": rep.spectral_radius}
-    except Exception as exc:  # noqa: BLE001 -- an analysis that cannot run is reported, not fatal
-        return {"stable": f"not analysed: {str(exc).splitlines()[0][:60]}", "spectral_radius": None}
 
 
 # --------------------------------------------------------------------------
@@ -572,12 +513,12 @@ def compare(controllers, scenario_paths=None, *, overrides=(), jobs=None, progre
 
     if workers <= 1 and not isolate:
         for key in tasks:
-            finish(key, _execute((str(paths[key[0]]), seeded(key[0], key[2]), controllers[key[1]], None, max_memory)))
+            finish(key, comparison_run((str(paths[key[0]]), seeded(key[0], key[2]), controllers[key[1]], None, max_memory)))
     else:
         # longest runs first, so the pool finishes sooner; the results' order does not depend on it
         order = sorted(tasks, key=lambda key: -samples[key[0]])
         limit = (lambda key: default_time_limit(durations[key[0]])) if time_limit == "default" else (lambda key: time_limit)
-        WorkerPool(_execute, workers, time_limit=limit).run(order, payload, finish)
+        WorkerPool(comparison_run, workers, time_limit=limit).run(order, payload, finish)
     runs = []
     for i in range(len(paths)):
         for j in range(len(controllers)):

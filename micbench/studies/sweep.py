@@ -38,16 +38,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from micbench.analysis.metrics import TIMING_METRICS, compute_metrics
 from micbench.controllers import get_controller, make_controller
 from micbench.errors import ControllerError, ScenarioError, one_line, shown
 from micbench.output.files import atomic_write_bytes, atomic_write_text
 from micbench.output.folders import claim_folder
-from micbench.scenario.loading import ScenarioFile, load_scenario
+from micbench.scenario.loading import ScenarioFile
 from micbench.scenario.overrides import grid_points, override_template, parse_sweep_count
-from micbench.sim.loop import simulate
 from micbench.sim.memory import DEFAULT_MAX_MEMORY, check_memory
 from micbench.studies.isolation import WorkerPool, default_time_limit, run_isolated
+from micbench.studies.tasks import sweep_point
 
 __all__ = ["parse_random", "sweep_points", "run_sweep", "SweepResult", "EXECUTORS", "DASK_CONNECT_TIMEOUT"]
 
@@ -197,24 +196,6 @@ def _inputs_digest(input_files):
     if not input_files:
         return None
     return hashlib.sha256(json.dumps(sorted(input_files.values())).encode()).hexdigest()[:16]
-
-
-def _run_point(task):
-    """One point: ``(index, scenario_path, overrides, controller, max_memory)`` -> its row (never raises an ``Exception``)."""
-    index, path, overrides, controller, max_memory = task
-    row = {"point": index}
-    try:
-        res = simulate(load_scenario(path, overrides), controller, source=str(path), max_memory=max_memory)
-        metrics = compute_metrics(res)
-    except Exception as exc:  # noqa: BLE001 -- one bad point must not end the sweep
-        text = str(exc).strip().splitlines()
-        return row | {"status": "failed", "message": f"{type(exc).__name__}: {text[0] if text else ''}"}
-    row.update(status=res.status, message=res.message)
-    for key, value in metrics.items():
-        if key in TIMING_METRICS or key == "status" or isinstance(value, (list, dict)):
-            continue
-        row[key] = value
-    return row
 
 
 @dataclass
@@ -382,10 +363,10 @@ def _run_sweep(scenario_path, controller, points, folder, *, overrides, resume, 
             _run_dask(tasks, finish, scheduler)
         elif jobs <= 1 and not isolate:
             for i, task in tasks.items():
-                finish(i, _run_point(task))
+                finish(i, sweep_point(task))
         else:
             limit = (lambda i: default_time_limit(durations[i])) if time_limit == "default" else (lambda i: time_limit)
-            WorkerPool(_run_point, jobs, time_limit=limit).run(list(tasks), tasks.__getitem__, finish)
+            WorkerPool(sweep_point, jobs, time_limit=limit).run(list(tasks), tasks.__getitem__, finish)
     except KeyboardInterrupt:
         _write_table(folder, [finished[i] for i in sorted(finished)])
         raise
@@ -472,7 +453,7 @@ def _run_dask(tasks, finish, scheduler):
         raise ScenarioError(f"the Dask scheduler at {shown(scheduler, 80)} answered but refused a client ({one_line(exc, 160)})",
                             source="--scheduler") from None
     try:
-        futures = {client.submit(_run_point, task, pure=False): i for i, task in tasks.items()}
+        futures = {client.submit(sweep_point, task, pure=False): i for i, task in tasks.items()}
         try:
             for fut in as_completed(futures, loop=client.loop):
                 finish(futures[fut], fut.result())
