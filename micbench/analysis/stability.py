@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import block_diag, null_space
 
 from micbench.errors import ControllerError, MicbenchError, ScenarioError
@@ -40,12 +41,13 @@ from micbench.plant import make_plant
 from micbench.scenario.loading import load_scenario
 from micbench.scenario.overrides import grid_points
 from micbench.sim.loop import simulate
+from micbench.sim.records import command_names
 from micbench.sim.sensors import SensorModel
 from micbench.sim.steps import build_controller, control_sample, integrate_sample
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
            "stability_sweep", "modes_report", "CONTINUOUS_TOLERANCE", "Mode", "equilibrium", "saturated_actuators",
-           "linearize_continuous", "state_matrix", "loop_stability"]
+           "linearize_continuous", "state_matrix", "loop_stability", "port_matrices", "WRENCH_SCALE"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -63,13 +65,14 @@ class ClosedLoop:
         (default: the end of the scenario's run).
     """
 
-    def __init__(self, scenario, controller="mic", *, loop_state=None, source=None):
+    def __init__(self, scenario, controller="mic", *, loop_state=None, source=None, plant=None):
         # noise-free sensors (their biases and delay kept): the linearisation is of the deterministic loop
         spec = scenario.sensors
         quiet = dataclasses.replace(scenario, sensors=dataclasses.replace(
             spec, pose_noise=(0.0,) * len(spec.pose_noise), rate_noise=(0.0,) * len(spec.rate_noise), wrench_noise=0.0))
         self.scenario = quiet
-        self.plant = make_plant(quiet, source=source)
+        # any plant the loop can run (PlantInterface); by default the scenario's own
+        self.plant = make_plant(quiet, source=source) if plant is None else plant
         self.controller_name = controller
         self.ctrl = build_controller(quiet, controller, source=source)
         self.sensors = SensorModel(quiet.sensors, quiet.simulation.control_rate, quiet.seed)
@@ -113,18 +116,70 @@ class ClosedLoop:
     def delay_line(self, z):
         return z[len(z) - self.nd:]
 
-    def sample(self, z):
+    def sample(self, z, wrench=None):
         """:func:`~micbench.sim.control_sample` at ``z`` (the sensors' delay line set from it first)."""
         q, v, s, u_held = self.split(z)
         self.sensors.set_state(self.delay_line(z))
-        return control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held)
+        return control_sample(self.plant, self.ctrl, self.sensors, self.t0, q, v, s, u_held, wrench)
 
     def step(self, z):
         """z_(k+1) = F(z_k) at the frozen sample time, shape (n,)."""
+        return self.evaluate(z)[0]
+
+    @property
+    def ports(self):
+        """The plant's ports (:meth:`micbench.plant.Plant.ports`): where :func:`linearize` can push and read."""
+        return self.plant.ports()
+
+    def port_reference(self, port, z=None):
+        """The port frame's placement at ``z`` (default the operating point): ``(position, rotation)``, what
+        :meth:`evaluate`'s displacement output is measured from."""
+        q, v, _, _ = self.split(self.z0 if z is None else z)
+        p, R, _ = self.plant.port_motion(q, v, port)
+        return p, R
+
+    def evaluate(self, z, port=None, wrench=None, reference=None):
+        """One sample with an external wrench held at ``port``: ``(z_(k+1), y_k)``.
+
+        ``y_k`` (only with a ``port``; else None) is :meth:`output_labels`' signals at sample k: the port's displacement
+        from ``reference`` (:meth:`port_reference`; position, then the angle in the plane or the rotation vector of
+        R R_ref^T in space), its twist (world axes), the command applied over the sample and the contact force the
+        sensors read (which counts a wrench at the object port: the environment touching the object).
+        """
         q, v, _, _ = self.split(z)
-        cs = self.sample(z)
-        q1, v1 = integrate_sample(self.plant, self.scenario.simulation, q, v, cs.u, cs.after.qdd)
-        return np.concatenate([q1, v1, cs.state, cs.u, self.sensors.get_state()])
+        pw = None if port is None else self.plant.port_wrench(port, np.zeros(self.plant.geometry.pose_size) if wrench is None else wrench)
+        cs = self.sample(z, pw)
+        y = None
+        if port is not None:
+            p0, R0 = self.port_reference(port) if reference is None else reference
+            p, R, twist = self.plant.port_motion(q, v, port)
+            if self.plant.geometry.name == "planar":
+                turn = [math.remainder(math.atan2(R[1, 0], R[0, 0]) - math.atan2(R0[1, 0], R0[0, 0]), 2 * math.pi)]
+            else:
+                turn = pin.log3(R @ R0.T)
+            y = np.concatenate([p - p0, turn, twist, cs.u, cs.sensed.contact_force])
+        q1, v1 = integrate_sample(self.plant, self.scenario.simulation, q, v, cs.u, cs.after.qdd, pw)
+        return np.concatenate([q1, v1, cs.state, cs.u, self.sensors.get_state()]), y
+
+    def input_labels(self, port):
+        """The names of a port's wrench inputs: ``<port>_f_x``, ``<port>_f_y`` and ``<port>_n`` in the plane (in space
+        ``<port>_f_x`` .. ``<port>_f_z``, ``<port>_n_x`` .. ``<port>_n_z``)."""
+        if self.plant.geometry.name == "planar":
+            return [f"{port}_f_x", f"{port}_f_y", f"{port}_n"]
+        return [f"{port}_{c}" for c in ("f_x", "f_y", "f_z", "n_x", "n_y", "n_z")]
+
+    def output_labels(self, port):
+        """The names of :meth:`evaluate`'s outputs: the port's displacement (``<port>_x``, ``<port>_y``,
+        ``<port>_theta``; in space ``<port>_x`` .. ``<port>_z``, ``<port>_rot_x`` .. ``<port>_rot_z``), its twist
+        (``<port>_v_x`` .., ``<port>_omega``), the commands (``tau_<arm>_<joint>``, a free-flying base's wrench
+        first) and the contact force (``f_c_x``, ``f_c_y``, ``f_c_n``; in space to ``f_c_nz``)."""
+        if self.plant.geometry.name == "planar":
+            motion = ["x", "y", "theta", "v_x", "v_y", "omega"]
+        else:
+            motion = ["x", "y", "z", "rot_x", "rot_y", "rot_z", "v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z"]
+        commands, _ = command_names(self.scenario, self.plant)
+        return ([f"{port}_{m}" for m in motion] + list(commands)
+                + [f"f_c_{c}" for c in self.plant.geometry.wrench_labels])
 
     def project(self, z):
         """``z`` moved back onto the grasp constraints: c(q) = 0, then J_c v = 0 (least-norm changes).
@@ -205,31 +260,84 @@ def closed_loop(scenario, controller="mic", *, at=None, source=None):
     return ClosedLoop(scenario, controller, loop_state=result.extras["loop_state"], source=source)
 
 
-def linearize(loop, *, delta=1e-6, reduce=True):
-    """The linearised sample-to-sample map, as a discrete ``control.StateSpace``.
+def linearize(loop, *, port="object", delta=1e-6, reduce=True):
+    """The linearised sample-to-sample map with a port's wrench as input, as a discrete ``control.StateSpace``.
+
+    ``x[k+1] = A x[k] + B w[k]``, ``y[k] = C x[k] + D w[k]``: ``w`` the external wrench held over sample k at ``port``
+    (unknown to the controller: an estimator sees a wrench on the object as contact), ``y`` the port's displacement
+    and twist, the applied commands and the contact force (:meth:`ClosedLoop.output_labels`), all named, so
+    python-control's functions take the model as it is (``sys[["object_x"], ["object_f_x"]]``, ``frequency_response``,
+    ``bode_plot``, ``stability_margins``).
 
     Parameters
     ----------
     loop : ClosedLoop
+    port : str or None
+        One of ``loop.ports`` (``"object"``, ``"ee<i>"``, ``"base"`` on a moving base); None: no input and the states as
+        outputs (the model :func:`stability_report` needs, one dummy input column).
     delta : float
-        Relative finite-difference step (times each direction's scale).
+        Relative finite-difference step (times each direction's scale; a wrench's scale is 100 N or N m).
     reduce : bool
         Work in the constraint manifold's tangent space (see the module notes).
 
     Returns
     -------
     sys : control.StateSpace
-        ``x[k+1] = A x[k]`` (a zero input column, outputs the states),
-        ``dt`` = the control period.
+        ``dt`` = the control period; states ``z0`` .. in the basis ``T``.
     T : ndarray, shape (n, r)
         The basis: full perturbation = T @ reduced state.
     """
     import control  # noqa: PLC0415 (python-control costs seconds to import: a comparison's workers need only A)
 
-    A, T = state_matrix(loop, delta=delta, reduce=reduce)
-    r = T.shape[1]
-    sys = control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1)), dt=loop.period)
+    if port is None:
+        A, T = state_matrix(loop, delta=delta, reduce=reduce)
+        r = T.shape[1]
+        return control.ss(A, np.zeros((r, 1)), np.eye(r), np.zeros((r, 1)), dt=loop.period), T
+    A, B, C, D, T = port_matrices(loop, port, delta=delta, reduce=reduce)
+    sys = control.ss(A, B, C, D, dt=loop.period, inputs=loop.input_labels(port), outputs=loop.output_labels(port),
+                     states=[f"z{i}" for i in range(A.shape[0])], name=f"{loop.scenario.name} {loop.controller_name} {port}")
     return sys, T
+
+
+#: the scale of a port wrench's finite-difference step (N, N m): the step is ``delta`` times it
+WRENCH_SCALE = 100.0
+
+
+def port_matrices(loop, port, *, delta=1e-6, reduce=True):
+    """A, B, C, D of :func:`linearize` as arrays, and the basis T (no python-control model).
+
+    Returns
+    -------
+    A : ndarray, shape (r, r)
+    B : ndarray, shape (r, m)
+        m = the wrench's size (3 in the plane, 6 in space).
+    C : ndarray, shape (p, r)
+    D : ndarray, shape (p, m)
+    T : ndarray, shape (n, r)
+    """
+    if port not in loop.ports:
+        raise ScenarioError(f"no port {port!r}: this loop has {', '.join(loop.ports)}", source=loop.scenario.name, field="--port")
+    T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
+    scale = np.abs(T.T) @ loop.scales
+    reference = loop.port_reference(port)
+    r, m = T.shape[1], loop.plant.geometry.pose_size
+    A, B = np.empty((r, r)), np.empty((r, m))
+    C, D = None, None
+    for j in range(r):
+        h = delta * max(scale[j], 1e-12)
+        (zp, yp), (zm, ym) = (loop.evaluate(loop.z0 + sign * h * T[:, j], port, None, reference) for sign in (1, -1))
+        if C is None:
+            C, D = np.empty((len(yp), r)), np.empty((len(yp), m))
+        A[:, j] = T.T @ (zp - zm) / (2 * h)
+        C[:, j] = (yp - ym) / (2 * h)
+    h = delta * WRENCH_SCALE
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = h
+        (zp, yp), (zm, ym) = (loop.evaluate(loop.z0, port, sign * e, reference) for sign in (1, -1))
+        B[:, j] = T.T @ (zp - zm) / (2 * h)
+        D[:, j] = (yp - ym) / (2 * h)
+    return A, B, C, D, T
 
 
 def state_matrix(loop, *, delta=1e-6, reduce=True):
@@ -356,8 +464,7 @@ def equilibrium(loop, *, tol=1e-9, max_iter=12, delta=1e-6):
         residual = float(np.max(np.abs(r) / loop.scales))
         if residual < tol:
             return residual
-        sys, T = linearize(loop, delta=delta)
-        A = np.asarray(sys.A)
+        A, T = state_matrix(loop, delta=delta)
         dz = np.linalg.lstsq(np.eye(A.shape[0]) - A, T.T @ r, rcond=None)[0]
         loop.z0 = loop.project(loop.z0 + T @ dz)
     raise ScenarioError(f"no equilibrium found near the state at t = {loop.t0:g} s (scaled residual {residual:.3g} after "

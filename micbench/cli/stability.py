@@ -122,7 +122,7 @@ def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles):
     if clipped:
         typer.echo(f"note: {len(clipped)} of {loop.nu} commands are at their actuator limits at the operating point "
                    f"(entries {', '.join(str(i + 1) for i in clipped)}); their loops are open in the linearisation")
-    sys_d, T = linearize(loop)
+    sys_d, T = linearize(loop, port=None)  # (the modes need A only)
     rep = stability_report(sys_d, T, loop)
     _print_poles(rep, poles, loop.period)
     if continuous:

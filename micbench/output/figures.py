@@ -30,7 +30,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["plot_result", "plot_stability_map", "decimate", "contact_zoom_window", "figure_bytes", "figure_formats",
+__all__ = ["plot_result", "plot_stability_map", "plot_rendered_impedance", "decimate", "contact_zoom_window", "figure_bytes", "figure_formats",
            "FIGURE_FORMATS", "Figure", "FigureCanvasAgg", "matplotlib"]
 
 #: the file formats a figure is written in (``--format``): a raster for the screen, vectors for a paper
@@ -331,4 +331,37 @@ def plot_stability_map(table, keys, *, value="spectral_radius"):
     ax.set_xlabel(x)
     ax.set_ylabel(y)
     ax.set_title(f"stability map (red: {value.replace('_', ' ')} {level:g})")
+    return fig
+
+
+def plot_rendered_impedance(rendered):
+    """Bode plot of a :class:`~micbench.analysis.impedance.RenderedImpedance`: per coordinate, the magnitude and the phase
+    of the rendered compliance (solid) and the target's (dashed), the summary band shaded. Returns a Figure."""
+    coordinates = rendered.coordinates
+    columns = min(3, len(coordinates))
+    blocks = -(-len(coordinates) // columns)
+    fig = Figure(figsize=(4.2 * columns, 5.2 * blocks), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2 * blocks, columns, sharex=True, squeeze=False)
+    f = rendered.frequency
+    for c, name in enumerate(coordinates):
+        mag_ax, phase_ax = axes[2 * (c // columns), c % columns], axes[2 * (c // columns) + 1, c % columns]
+        unit = "rad/(N m)" if name in ("theta",) or name.startswith("rot") else "m/N"
+        for values, style, label in ((rendered.achieved[c], "-", f"rendered ({rendered.controller})"),
+                                     (rendered.target[c], "--", "target (ZOH)")):
+            mag_ax.loglog(f, np.abs(values), style, label=label)
+            phase_ax.semilogx(f, np.degrees(np.unwrap(np.angle(values))), style)
+        for ax in (mag_ax, phase_ax):
+            ax.axvspan(*rendered.band, color="0.92", zorder=0)
+            ax.grid(True, which="both", alpha=0.3)
+        mag_ax.set_title(f"{rendered.port} {name}")
+        mag_ax.set_ylabel(f"|compliance| ({unit})")
+        phase_ax.set_ylabel("phase (deg)")
+        phase_ax.set_xlabel("frequency (Hz)")
+        if c == 0:
+            mag_ax.legend(fontsize="small")
+    for c in range(len(coordinates), blocks * columns):  # (an empty cell of the last block)
+        axes[2 * (c // columns), c % columns].set_visible(False)
+        axes[2 * (c // columns) + 1, c % columns].set_visible(False)
+    fig.suptitle(f"{rendered.scenario}: compliance at the {rendered.port} port, t = {rendered.at:g} s (shaded: the table's band)")
     return fig

@@ -9,9 +9,9 @@ arms, exact grasps).
 """
 
 from micbench.plant.model import Layout, ObjectModel, RobotModel, build_model
-from micbench.plant.plant import Plant, PlantEvaluation, PlantInterface
+from micbench.plant.plant import Plant, PlantEvaluation, PlantInterface, PortWrench
 
-__all__ = ["Plant", "PlantEvaluation", "PlantInterface", "Layout", "build_model", "RobotModel", "ObjectModel", "make_plant"]
+__all__ = ["Plant", "PlantEvaluation", "PlantInterface", "PortWrench", "Layout", "build_model", "RobotModel", "ObjectModel", "make_plant"]
 
 
 def make_plant(scenario, *, source=None):

@@ -45,7 +45,7 @@ from micbench.plant.model import (
 )
 from micbench.rotations import cross
 
-__all__ = ["Plant", "PlantEvaluation", "PlantInterface", "COORDINATE_MARGIN"]
+__all__ = ["PortWrench", "Plant", "PlantEvaluation", "PlantInterface", "COORDINATE_MARGIN"]
 
 #: a free body whose |cos(pitch)| falls below this (pitch beyond about 89.4 deg) stops the run
 COORDINATE_MARGIN = 0.01
@@ -83,6 +83,29 @@ class PlantEvaluation:
     constraint_error: float
 
 
+@dataclass(frozen=True)
+class PortWrench:
+    """An external wrench held at a port of the plant (:meth:`Plant.port_wrench`): an input of the analysis, unknown
+    to every controller's model.
+
+    Attributes
+    ----------
+    port : str
+        ``"object"`` (the measured segment's centre of mass), ``"ee<i>"`` (arm i's end-effector frame) or ``"base"``.
+    frame : int
+        The Pinocchio frame it acts at.
+    wrench : ndarray, shape (pose_size,)
+        (f, n): force and moment about the frame's origin, world axes (the plane: f_x, f_y, n).
+    on_object : bool
+        It acts on the object, so the contact force the sensors read counts it (an environment touching the object).
+    """
+
+    port: str
+    frame: int
+    wrench: np.ndarray
+    on_object: bool
+
+
 class PlantInterface(Protocol):
     """What the simulator (:mod:`micbench.sim`), the linearisation (:mod:`micbench.analysis.stability`) and the
     compiled engine may use of a plant. :class:`Plant` is the one implementation."""
@@ -113,6 +136,9 @@ class PlantInterface(Protocol):
     def kinetic_energy(self, q, v): ...
     def potential_energy(self, q): ...
     def momentum(self, q, v): ...
+    def ports(self): ...
+    def port_wrench(self, port, wrench): ...
+    def port_motion(self, q, v, port): ...
     def engine_spec(self): ...
 
 
@@ -369,15 +395,16 @@ class Plant:
         # np.clip's own definition, without its wrapper's overhead
         return np.minimum(np.maximum(u, self._command_floor), self.command_limit)
 
-    def prepare(self, q, v):
+    def prepare(self, q, v, wrench=None):
         """Compute every torque-independent term at ``(q, v)``.
 
         Returns an opaque tuple for :meth:`solve` (its [1] is J_c); two
         solves at the same state (the held and the new command) share one call.
+        ``wrench`` (a :class:`PortWrench`, or None) adds an external wrench at a port.
         """
-        return self._terms(q, v, True)
+        return self._terms(q, v, True, wrench)
 
-    def _terms(self, q, v, full):
+    def _terms(self, q, v, full, wrench=None):
         # ``full`` False (the integrator's stages): only (tau_ext, Jc, gamma, base Jacobian) are needed; the sensors'
         # extras (grasp forces, the contact wrench and points, the constraint error) are skipped. Every number that is
         # computed is computed by the same operations in both cases.
@@ -389,6 +416,8 @@ class Plant:
         tau_ext = self._tau_external.copy()
         if self._F_o6 is not None:  # F_o about the CM, world frame: generalised force J^T F_o
             tau_ext += frame_jacobian(model, data, self._load_frame, _LWA).T @ self._F_o6
+        if wrench is not None:  # an analysis's port input: J^T (f, n) at the port's frame
+            tau_ext += frame_jacobian(model, data, wrench.frame, _LWA)[self._task].T @ wrench.wrench
         if self._has_rotor:  # Eq. 7's F_omega of the rotor (the plane: its z row, zero for omega along z)
             i_theta = self._i_theta
             tau_ext[i_theta] -= gyroscopic_moment(q[i_theta], v[i_theta], self._rotor)[2]
@@ -484,6 +513,15 @@ class Plant:
                             contact[d:] += (r[0] * f[1] - r[1] * f[0]) if self._planar else cross(r, f)
                             fns[c] = fn
                 c += 1
+        if full and wrench is not None and wrench.on_object:
+            # the contact force is the environment's wrench on the object about its CM: the port's counts (at the
+            # measured segment's CM: the same point for a rigid object)
+            if x_G is None:
+                x_G = self._composite_cm(q)
+            r = oMf[wrench.frame].translation[:d] - x_G
+            f = wrench.wrench[:d]
+            contact[:d] += f
+            contact[d:] += wrench.wrench[d:] + ((r[0] * f[1] - r[1] * f[0]) if self._planar else cross(r, f))
         if self._planar:
             for (fa, fb, K, _), (ia, ib) in zip(self._bushing_terms, self._bushing_angles):
                 tau_ext -= self._bushing_force_planar(fa, fb, K, v, q, ia, ib)
@@ -590,13 +628,44 @@ class Plant:
                 forces[i] = -lam[a:b]  # (a new array)
         return PlantEvaluation(qdd, forces, contact, cps, fns, err)
 
-    def evaluate(self, q, v, u):
+    def evaluate(self, q, v, u, wrench=None):
         """One-shot :meth:`prepare` + :meth:`solve` at ``(q, v)`` under ``u``."""
-        return self.solve(self.prepare(q, v), u)
+        return self.solve(self.prepare(q, v, wrench), u)
 
-    def acceleration(self, q, v, u):
-        """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,) (the integrator's path)."""
-        tau_ext, Jc, gamma, Jbb = self._terms(q, v, False)
+    # -- ports: where an analysis pushes on the plant and what it reads there ---------------------
+    def ports(self):
+        """The ports an external wrench can act at: ``"object"``, ``"ee1"`` .. ``"ee<n>"``, and ``"base"`` when the base
+        moves (free-flying or free-floating)."""
+        names = ["object"] + [f"ee{i + 1}" for i in range(len(self.frames["ee"]))]
+        return tuple(names + (["base"] if len(self.layout.base) else []))
+
+    def _port_frame(self, port):
+        if port == "object":
+            return self.frames["segments"][self._measured_segment]
+        if port == "base" and len(self.layout.base):
+            return self.frames["base"]
+        if port.startswith("ee") and port[2:].isdigit() and 1 <= int(port[2:]) <= len(self.frames["ee"]):
+            return self.frames["ee"][int(port[2:]) - 1]
+        raise ScenarioError(f"no port {port!r}: this plant has {', '.join(self.ports())}", field="--port")
+
+    def port_wrench(self, port, wrench):
+        """A :class:`PortWrench` of ``wrench`` (shape (pose_size,): (f, n), world axes) at ``port`` (see :meth:`ports`)."""
+        w = np.asarray(wrench, float).reshape(self.geometry.pose_size)
+        return PortWrench(port, self._port_frame(port), w, port == "object")
+
+    def port_motion(self, q, v, port):
+        """The port frame's placement and twist at ``(q, v)``: ``(position (dim,), rotation (3, 3), twist (pose_size,))``,
+        the twist (v, omega) world axes (the plane: v_x, v_y, omega_z), conjugate to :meth:`port_wrench`'s wrench."""
+        fid = self._port_frame(port)
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v)
+        M = pin.updateFramePlacement(model, data, fid)
+        twist = pin.getFrameVelocity(model, data, fid, _LWA).vector[self._task]
+        return M.translation[:self._dim].copy(), M.rotation.copy(), twist
+
+    def acceleration(self, q, v, u, wrench=None):
+        """``qdd`` at ``(q, v)`` under command ``u``, shape (nq,) (the integrator's path); ``wrench`` as :meth:`prepare`."""
+        tau_ext, Jc, gamma, Jbb = self._terms(q, v, False, wrench)
         return self._qdd(tau_ext, Jc, gamma, u, Jbb)
 
     # -- the object as the controllers' sensors see it -------------------------

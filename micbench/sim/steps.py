@@ -25,9 +25,13 @@ __all__ = ["sense", "control_sample", "control_law", "guarded", "guarded_sample"
            "controller_for_run", "UnbuiltController"]
 
 
-def _rk_step(plant, q, v, u, h, k1, method):
+def _rk_step(plant, q, v, u, h, k1, method, wrench=None):
     """One fixed step of the plant ODE (qdot = v, vdot = qdd(q, v, u))."""
-    acc = plant.acceleration
+    if wrench is None:
+        acc = plant.acceleration
+    else:  # (an analysis's port input, held over the step as the command is)
+        def acc(q, v, u):
+            return plant.acceleration(q, v, u, wrench)
     if method == "euler":  # semi-implicit (symplectic) Euler
         v1 = v + h * k1
         return q + h * v1, v1
@@ -72,14 +76,16 @@ def build_controller(scenario, controller, *, source=None):
     return make_controller(controller, scenario, source=source, **models)
 
 
-def sense(plant, sensors, t, q, v, u_held):
+def sense(plant, sensors, t, q, v, u_held, wrench=None):
     """The sensors' reading at sample ``t`` (assumption A3: taken with the held command acting).
 
     Returns ``(prepared, sensed, x_obj, xd_obj, measurement)``: the plant's
     prepared terms at ``(q, v)``, its evaluation under ``u_held``, the
     object's true pose and rate, and the controller's :class:`Measurement`.
+    ``wrench``: an analysis's external wrench at a port
+    (:class:`~micbench.plant.PortWrench`), acting from this sample on.
     """
-    prepared = plant.prepare(q, v)
+    prepared = plant.prepare(q, v, wrench)
     sensed = plant.solve(prepared, u_held)
     x_obj, xd_obj = plant.object_pose(q, v)
     robot = plant._robot_index  # (a slice: copied, as fancy indexing would)
@@ -88,7 +94,7 @@ def sense(plant, sensors, t, q, v, u_held):
     return prepared, sensed, x_obj, xd_obj, meas
 
 
-def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
+def control_sample(plant, ctrl, sensors, t, q, v, state, u_held, wrench=None):
     """One sample of the loop (assumption A3): sense under the held command, compute, clip.
 
     ``state`` None asks the controller for its initial state first.
@@ -99,7 +105,7 @@ def control_sample(plant, ctrl, sensors, t, q, v, state, u_held):
         When the command is not of the plant's shape or not finite (or the
         controller raises it).
     """
-    prepared, sensed, x_obj, xd_obj, meas = sense(plant, sensors, t, q, v, u_held)
+    prepared, sensed, x_obj, xd_obj, meas = sense(plant, sensors, t, q, v, u_held, wrench)
     u_cmd, state, info = control_law(ctrl, t, meas, state, plant.nu, plant.geometry.pose_size)
     u = plant.clip(u_cmd)
     after = plant.solve(prepared, u)  # acceleration just after the new command (RK's first stage)
@@ -229,14 +235,14 @@ def divergence(sim, k, q, v, constraint_error):
     return ""
 
 
-def integrate_sample(plant, sim, q, v, u, qdd0):
-    """Integrate the plant over one control period under the held command ``u``.
+def integrate_sample(plant, sim, q, v, u, qdd0, wrench=None):
+    """Integrate the plant over one control period under the held command ``u`` (and ``wrench``, as :func:`sense`).
 
     ``qdd0`` is the acceleration at ``(q, v, u)`` (the first stage).
     """
     k1 = qdd0
     for s in range(sim.substeps):
         if s:
-            k1 = plant.acceleration(q, v, u)
-        q, v = _rk_step(plant, q, v, u, sim.step, k1, sim.integrator)
+            k1 = plant.acceleration(q, v, u, wrench)
+        q, v = _rk_step(plant, q, v, u, sim.step, k1, sim.integrator, wrench)
     return q, v
