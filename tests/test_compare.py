@@ -154,7 +154,7 @@ def _check_marks(df, controllers):
             continue
         direction = better_direction(m)
         vals = {c: float(row[c]) for c in controllers if row[c] not in ("", None) and row[c] == row[c]}
-        if direction is None:
+        if direction is None or not vals:  # (no direction, or a metric no run of the scenario has: base motion on a fixed base)
             assert better == "", m
             continue
         key = {"lower": lambda x: x, "higher": lambda x: -x, "closer_to_zero": abs}[direction]

@@ -187,16 +187,14 @@ def _figure_formats(values):
 
 def _target_metrics():
     """``name -> bool``: whether a metric of the run's table compares the run with the target impedance (its
-    definition in :data:`~micbench.analysis.metrics.METRICS` cites ``TARGET_NOTE``)."""
-    from micbench.analysis.metrics import METRICS, TARGET_NOTE, lookup_expanded
+    declaration's definition cites ``TARGET_NOTE``: :attr:`~micbench.analysis.metrics.MetricName.against_target`)."""
+    from micbench.analysis.metrics import declaration
 
-    table = {}
-    for m in METRICS:
-        parts = [p.strip() for p in m.name.split(" / ")]
-        stem = parts[0].rsplit("_", 1)[0]  # (``final_contact_force_x / _y``: the later parts complete the first's stem)
-        for part in parts:
-            table[stem + part if part.startswith("_") else part] = TARGET_NOTE in m.definition
-    return lambda name: bool(lookup_expanded(table, name)[0])
+    def against_target(name):
+        d = declaration(name)
+        return d is not None and d.against_target
+
+    return against_target
 
 
 def _target_words(target, controller):

@@ -12,23 +12,15 @@ from pathlib import Path
 
 import pandas as pd
 
+from micbench.analysis.metrics import SUMMARY_METRICS as DECLARED_SUMMARY_METRICS
 from micbench.analysis.reproduction import reproduction_markdown
 from micbench.analysis.twomass import two_mass_study
 from micbench.output.files import atomic_write_text, format_value
 
 __all__ = ["SUMMARY_METRICS", "summary_table", "write_summary", "stability_markdown", "write_report"]
 
-#: the key metrics of the summary, with the short header each gets
-SUMMARY_METRICS = (
-    ("rms_error_position", "RMS e_pos (m)"),
-    ("rms_error_theta", "RMS e_θ (rad)"),
-    ("final_contact_force_x", "f_cx end (N)"),
-    ("impedance_residual_rms_object", "residual vs target (N)"),
-    ("torque_variation_after_impact", "Στ var. impact (N m)"),
-    ("control_effort", "effort (N² m² s)"),
-    ("stable", "linearised"),
-    ("spectral_radius", "spectral radius"),
-)
+#: the key metrics of the summary, (metric, header) in column order: each declares its column (micbench.analysis.metrics)
+SUMMARY_METRICS = DECLARED_SUMMARY_METRICS
 
 
 def _fmt(v):
@@ -65,7 +57,9 @@ def write_summary(result, out=Path("results/summary.md"), *, source="scenarios/"
     text.write("Metric definitions: `micbench metrics`. `residual vs target` is the RMS impedance residual at the object "
                "(Eq. 8/22) against the target impedance, `Στ var. impact` the total variation of the joint torques in the 0.5 s "
                "after first contact, `linearised` the verdict of the sampled loop linearised at the run's last sample "
-               "(`micbench stability`).")
+               "(`micbench stability`), `squeeze RMS` the RMS internal force of the grasps (their forces' part in the grasp matrix's "
+               "null space), `contact losses` how often contact was lost after first contact, `base moved` how far a moving "
+               "base's origin went from where it started.")
     # (the target is the scenario's impedance for every built-in law; a plug-in that declares its own is named)
     text.write(f" {result.target_note()}\n\n" if result.target_note() else "\n\n")
     text.write(df.to_markdown(index=False))

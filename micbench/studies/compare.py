@@ -2,8 +2,8 @@
 
 :func:`compare` runs every controller on every scenario (in parallel worker
 processes), and returns a :class:`ComparisonResult`: the documented metrics
-of every run, which controller is better on each metric (:data:`BETTER`,
-the one place that says which direction is better), and a verdict per
+of every run, which controller is better on each metric (:data:`BETTER`:
+the direction each metric declares in :mod:`micbench.analysis.metrics`), and a verdict per
 scenario computed from the metrics. :meth:`ComparisonResult.write` writes
 the tables and one overlay figure per scenario.
 
@@ -67,8 +67,8 @@ from rich.text import Text
 from scipy import stats
 
 from micbench import __version__
-from micbench.analysis.metrics import OVERVIEW_METRICS, TIMING_METRICS, _unit_table, compute_metrics, metric_unit  # noqa: F401 (_unit_table: tests read it here)
-from micbench.analysis.metrics import lookup_expanded as _lookup
+from micbench.analysis.metrics import BETTER, OVERVIEW_METRICS, TIMING_METRICS, _unit_table, better_direction, compute_metrics, is_gated, metric_unit  # noqa: F401 (_unit_table: tests read it here)
+from micbench.analysis.metrics import lookup_expanded as _lookup  # noqa: F401 (tests read it here)
 from micbench.controllers import get_controller, make_controller
 from micbench.controllers.registry import ENTRY_POINT_GROUP
 from micbench.errors import RegistrationError, ScenarioError
@@ -96,45 +96,6 @@ __all__ = [
     "safe_name",
     "scenario_files",
 ]
-
-#: Which value of a metric is better: ``"lower"``, ``"higher"``,
-#: ``"closer_to_zero"`` (signed errors) or ``None`` (no better: not marked).
-#: Keys follow :data:`micbench.metrics.METRICS`' names; ``<arm>`` and
-#: ``<joint>`` stand for any suffix. A metric missing here is not marked.
-BETTER = {
-    "status": None,
-    "stable": None,
-    "first_contact_time": None,
-    "final_contact_force_x": None,
-    "final_contact_force_y": None,
-    "peak_contact_force": "lower",
-    "final_error_x": "closer_to_zero",
-    "final_error_y": "closer_to_zero",
-    "final_error_z": "closer_to_zero",
-    "final_error_theta": "closer_to_zero",
-    "final_error_position": "lower",
-    "rms_error_position": "lower",
-    "rms_error_theta": "lower",
-    "peak_error_theta": "lower",
-    "rms_ee_error_<arm>": "lower",
-    "saturation_fraction_<joint>": "lower",
-    "torque_settling_after_contact_<arm>": "lower",
-    "settling_time_position": "lower",
-    "control_effort": "lower",
-    "spectral_radius": "lower",
-    "torque_variation_after_impact": "lower",
-    "estimate_error_rms": "lower",
-    "estimate_error_max_after_impact": "lower",
-    "estimate_error_relative_after_impact": "lower",
-    "impedance_residual_rms_object": "lower",
-    "impedance_residual_rms_ee<arm>": "lower",
-    "impedance_residual_rms_base": "lower",
-    "contact_force_error_rms": "lower",
-    "constraint_drift_max": "lower",
-    "joint_excursion_max": None,
-    "wall_time": "lower",
-    "real_time_factor": "higher",
-}
 
 #: values within this relative distance of the best tie with it (about the 4 significant digits the tables show)
 TIE_TOLERANCE = 1e-3
@@ -169,11 +130,6 @@ def safe_name(name):
     (:func:`micbench.report.safe_component`).
     """
     return safe_component(name)
-
-
-def better_direction(metric):
-    """The better direction of a metric from :data:`BETTER`: "lower", "higher", "closer_to_zero" or None."""
-    return _lookup(BETTER, metric)[0]
 
 
 def scenario_files(directory="scenarios"):
@@ -617,7 +573,7 @@ class ComparisonResult:
         names = []
         for r in self._runs_of(scenario):
             for k, v in r.metrics.items():
-                if k not in names and k not in TIMING_METRICS and not isinstance(v, (list, dict)):
+                if k not in names and is_gated(k) and not isinstance(v, (list, dict)):
                     names.append(k)
         return names
 

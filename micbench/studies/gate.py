@@ -2,7 +2,7 @@
 
 A baseline (``results/baseline.json``) holds, for every (scenario,
 controller) run, its status and every scalar metric (wall-time metrics
-excluded: speed is the benchmark's business), plus the tolerances::
+and the other metrics declared ``gated=False`` excluded: speed is the benchmark's business), plus the tolerances::
 
     {"tolerances": {"default": {"rel": 1e-6, "abs": 1e-9},
                     "per_metric": {"spectral_radius": {"rel": 1e-6, "abs": 1e-9}, ...}},
@@ -11,7 +11,7 @@ excluded: speed is the benchmark's business), plus the tolerances::
      "runs": {"impact/mic": {"status": "ok", "first_contact_time": 1.091, ...}, ...}}
 
 A metric moved when |new - old| > abs + rel |old|. A move counts as a
-regression unless the metric has a better direction (``compare.BETTER``) and
+regression unless the metric declares a better direction (:mod:`micbench.analysis.metrics`) and
 moved that way, which is reported as an improvement to take into the baseline
 with ``--update``. A changed status or verdict, or a metric that disappeared,
 is a regression, and so is a run of the baseline that the fresh comparison no
@@ -29,11 +29,10 @@ from pathlib import Path
 import pandas as pd
 
 from micbench import __version__
-from micbench.analysis.metrics import TIMING_METRICS
+from micbench.analysis.metrics import better_direction, is_gated
 from micbench.errors import ScenarioError
 from micbench.output.files import atomic_write_text
 from micbench.scenario.reading import read_text_file
-from micbench.studies.compare import better_direction
 
 __all__ = ["DEFAULT_TOLERANCE", "QUICK_SCENARIOS", "baseline_from", "load_baseline", "write_baseline", "check_against",
            "GateResult"]
@@ -47,7 +46,7 @@ QUICK_SCENARIOS = ("impact", "rigid_impact", "free_motion")
 def _gated(metrics):
     out = {}
     for key, value in metrics.items():
-        if key in TIMING_METRICS or isinstance(value, (list, dict)):
+        if not is_gated(key) or isinstance(value, (list, dict)):
             continue
         if isinstance(value, float):
             value = float(f"{value:.12g}") if math.isfinite(value) else None

@@ -13,7 +13,7 @@ import traceback
 
 import numpy as np
 
-from micbench.analysis.metrics import TIMING_METRICS, compute_metrics
+from micbench.analysis.metrics import compute_metrics, is_gated
 from micbench.analysis.stability import ClosedLoop, loop_stability
 from micbench.controllers import controller_names, get_controller, register
 from micbench.scenario.loading import load_scenario
@@ -92,7 +92,7 @@ def sweep_point(task):
         return row | {"status": "failed", "message": f"{type(exc).__name__}: {text[0] if text else ''}"}
     row.update(status=res.status, message=res.message)
     for key, value in metrics.items():
-        if key in TIMING_METRICS or key == "status" or isinstance(value, (list, dict)):
+        if not is_gated(key) or key == "status" or isinstance(value, (list, dict)):
             continue
         row[key] = value
     return row
