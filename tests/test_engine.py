@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from micbench.analysis.metrics import compute_metrics
+from micbench.analysis.metrics import TIMING_METRICS, compute_metrics
 from micbench.engine import compiled as fastloop
 from micbench.engine.fingerprint import bytes_digest, code_fingerprint
 from micbench.errors import EngineError
@@ -176,9 +176,9 @@ def test_engines_agree_over_the_whole_impact_run():
     mp, mc = compute_metrics(python), compute_metrics(compiled)
     assert mc.keys() == mp.keys()
     for key in mp:
-        if key in ("wall_time", "real_time_factor"):
+        if key in TIMING_METRICS:  # (the machine's: wall time, the controller's compute time)
             continue
-        if isinstance(mp[key], (str, list)):  # the status; saturation intervals (sample times, to the ms)
+        if mp[key] is None or isinstance(mp[key], (str, list)):  # not applicable; the status; saturation intervals (to the ms)
             assert mc[key] == mp[key], key
             continue
         assert mc[key] == pytest.approx(mp[key], rel=1e-9, abs=1e-12), key
@@ -508,3 +508,21 @@ def test_engines_agree_on_redundant_arms(case, controller):
     compiled, python = simulate(scn, controller), simulate(scn, controller, engine="python")
     assert compiled.extras["control_law"] == "compiled", compiled.extras.get("engine_note")
     assert_same_run(python, compiled)
+
+
+@needs_engine
+@pytest.mark.parametrize("controller", ["mic", "examples.jt_pd_example:JacobianTransposePD"])
+def test_both_engines_time_the_controllers_step_at_every_sample(controller):
+    """One compute time per sample, from the C++ loop (the built-in law, or the call of a plug-in's Python step) and from
+    the Python loop (which shadows the controller's step for the run and leaves it as it was), as the metrics read."""
+    from micbench.sim.steps import build_controller
+
+    scn = load_scenario(ROOT / "scenarios/impact.yaml", ["simulation.duration=0.2"])
+    ctrl = build_controller(scn, controller)
+    for engine in ("python", "compiled"):
+        result = simulate(scn, controller_obj=ctrl, engine=engine)
+        times = result.extras["controller_times"]
+        assert result.extras["engine"] == engine and times.shape == (201,) and np.all(times > 0) and np.all(times < 1.0)
+        m = compute_metrics(result)
+        assert 0 < m["controller_time_median"] <= m["controller_time_p99"] <= times.max()
+        assert "step" not in vars(ctrl)  # (the Python loop's timer is gone)

@@ -778,6 +778,7 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
       rec_rows(spatial_rows, spatial_log ? spatial_log_columns(*spatial_log) : 0),
       rec_terms(spatial_rows, spatial_log ? 24 * spatial_log_bodies(*spatial_log) : 0),
       rec_fe(n, dim * n_arms), rec_cp(n, dim * plant.n_contacts), rec_obj(n, 3 * P);
+  VectorXd controller_times(n);  // the controller's part of each sample, s (the metrics' controller_time_*)
   std::vector<Motion> ee_motions(n_arms);
   VectorXd u_held = VectorXd::Zero(nu), state_in = state;
   std::string status = "ok", message;
@@ -835,7 +836,8 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
           break;
         }
       }
-      time_controller += seconds_since(tick);
+      controller_times(k) = seconds_since(tick);
+      time_controller += controller_times(k);
       tick = std::chrono::steady_clock::now();
       VectorXd u = plant.clip(u_cmd);
       VectorXd qdd = plant.qdd(prepared, u);  // just after the new command (RK's first stage)
@@ -958,6 +960,7 @@ py::dict run(const py::dict & plant_spec, const py::dict & ctrl_spec, const py::
       {"ee_velocity", &rec_eev}, {"ee_acceleration", &rec_eea}, {"rows", &rec_rows}, {"residual_terms", &rec_terms},
       {"grasp_force", &rec_fe}, {"contact_points", &rec_cp}, {"object", &rec_obj}};
   for (const auto & rec : records) out[rec.first] = RowMatrixXd(rec.second->topRows(std::min<Eigen::Index>(m, rec.second->rows())));
+  out["controller_times"] = VectorXd(controller_times.head(m));
   out["final_q"] = q;
   out["final_v"] = v;
   out["controller_state"] = state_in;

@@ -37,6 +37,10 @@ _RULES = [(re.compile(p), u) for p, u in (
     (r"imp_res_(object|ee\d+|base)", "N (N m in rotational rows)"),
     (r"contact\d+_\d+_[xyz]", "m"),
     (r"q_\d+_\d+", "rad"),
+    # a moving base's angular speed, and the total momentum where it is conserved (FreeBaseLog)
+    (r"base_angular_speed", "rad/s"),
+    (r"momentum_[xyz]|momentum_scale_linear", "N s"),
+    (r"momentum_n[xyz]?|momentum_scale_angular", "N m s"),
 )]
 
 

@@ -169,13 +169,34 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine,
                        np.array(compiled["final_q"]), np.array(compiled["final_v"]), None if state is None else np.array(state),
                        np.array(compiled["sensor_state"]) if "sensor_state" in compiled else None, np.array(compiled["u_held"]),
                        record, engine="compiled", control_law=compiled["control_law"], engine_note=engine_note,
-                       engine_timing=timing, **identity, **({"traceback": compiled["traceback"]} if compiled.get("traceback") else {}))
+                       engine_timing=timing, controller_times=np.asarray(compiled["controller_times"], float), **identity,
+                       **({"traceback": compiled["traceback"]} if compiled.get("traceback") else {}))
 
     q, v = plant.initial_state()
     u_held = np.zeros(plant.nu)  # before t = 0 nothing is commanded
+    wall_start = time.perf_counter()
+    clock = _StepClock(ctrl)
+    try:
+        status, message, failure_trace, k_done, q, v, state, state_in, sensor_in, u_held = _python_loop(
+            plant, ctrl, sensors, sim, record, progress, q, v, u_held)
+    finally:
+        clock.stop()
+    signals = record.finish(k_done + 1)
+    wall_time = time.perf_counter() - wall_start
+    return _result(scenario, plant, name, status, message, signals, wall_time, k_done, q, v,
+                   None if state_in is None else np.array(state_in),
+                   sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None, u_held, record,
+                   engine="python", control_law="python", engine_note=engine_note, controller_times=clock.times(k_done + 1),
+                   **identity, **({"traceback": failure_trace} if failure_trace else {}))
+
+
+def _python_loop(plant, ctrl, sensors, sim, record, progress, q, v, u_held):
+    """The Python engine's samples: returns (status, message, failure traceback, last sample done, q, v, the
+    controller's state after and before the last sample, the sensors' delay line before it, the held command)."""
+    N = sim.samples
+    n = N + 1
     state = state_in = sensor_in = None
     status, message, failure_trace = "ok", "", ""
-    wall_start = time.perf_counter()
     k_done = -1
     for k in range(n):
         t = k / sim.control_rate  # exact decimal sample times (k * T accumulates 1e-16 noise)
@@ -202,13 +223,39 @@ def _simulate(scenario, controller, *, controller_obj, progress, source, engine,
             status = "diverged"
             break
         u_held = u
-    signals = record.finish(k_done + 1)
-    wall_time = time.perf_counter() - wall_start
-    return _result(scenario, plant, name, status, message, signals, wall_time, k_done, q, v,
-                   None if state_in is None else np.array(state_in),
-                   sensors.get_state(sensor_in) if sensors.delay and k_done > 0 else None, u_held, record,
-                   engine="python", control_law="python", engine_note=engine_note, **identity,
-                   **({"traceback": failure_trace} if failure_trace else {}))
+    return status, message, failure_trace, k_done, q, v, state, state_in, sensor_in, u_held
+
+
+class _StepClock:
+    """The wall-clock time of each call of the controller's ``step`` in the Python loop (the metrics'
+    ``controller_time_*``; the compiled engine times its law itself): the instance's ``step`` is shadowed by a timed
+    call of it for the run and restored after. A controller that refuses the attribute (``__slots__``, a frozen
+    ``__setattr__``) runs untimed."""
+
+    def __init__(self, ctrl):
+        self.ctrl, self.elapsed = ctrl, []
+        step, elapsed, clock = ctrl.step, self.elapsed, time.perf_counter
+
+        def timed(t, measurement, state):
+            start = clock()
+            try:
+                return step(t, measurement, state)
+            finally:
+                elapsed.append(clock() - start)
+
+        try:
+            ctrl.step = timed
+            self.installed = True
+        except (AttributeError, TypeError):
+            self.installed = False
+
+    def stop(self):
+        if self.installed:
+            del self.ctrl.step
+
+    def times(self, m):
+        """The first ``m`` samples' times, s (None where the controller ran untimed)."""
+        return np.asarray(self.elapsed[:m], float) if self.installed else None
 
 
 def _result(scenario, plant, name, status, message, signals, wall_time, k_done, q, v, controller_state, sensor_state, u_held,

@@ -29,6 +29,11 @@ column                     planar                                 spatial
 ``imp_res_<body>``         |M_d edd + K_d ed + K_p e + U_fc F_c|  the same in the representation of
                            of each body (Eq. 8, 18, 22)           ``impedance.orientation``
 ``contact<w>_<k>_*``       wall contact points                    same
+``base_angular_speed``     a moving base's |omega|, rad/s          same
+``momentum_*``             where momentum is conserved, the       (momentum_x, _y, _z, _nx, _ny, _nz), and
+                           total (p_x, p_y, L_z): momentum_x,     the same two scales
+                           _y, _n; momentum_scale_linear,
+                           _angular (:class:`FreeBaseLog`)
 =========================  =====================================  =============================================
 
 ``imp_res_*`` is each body's impedance residual with the true contact
@@ -49,9 +54,11 @@ from micbench.controllers.task import desired_ee_motion_table, grasp_offsets, ma
 from micbench.plant.model import _LWA, TASK_ROWS, wrap_angle
 from micbench.rotations import euler_rate_matrix, euler_rate_matrix_dot, log3, rpy_matrix, rpy_of
 
-__all__ = ["JointLog", "PlanarRecord", "SpatialRecord", "make_record", "impedance_residuals", "command_names"]
+__all__ = ["JointLog", "FreeBaseLog", "momentum_conserved", "PlanarRecord", "SpatialRecord", "make_record", "impedance_residuals", "command_names"]
 
 _POSE = ("x", "y", "z", "roll", "pitch", "yaw")
+#: the rows of a 6-D vector a spatial quantity uses (the plane's: TASK_ROWS)
+SPATIAL_ROWS = np.arange(6)
 
 
 def impedance_residuals(M_d, K_d, K_p, e, ed, edd, F):
@@ -97,6 +104,94 @@ class JointLog:
         return {c: self.q[:m, i].copy() for i, c in enumerate(self.names)}
 
 
+def momentum_conserved(scenario):
+    """Whether the plant's total momentum is conserved until the first contact with a wall: a free-floating base, no
+    external wrench, no gravity, no inertial-frame RCC (its force pair has a net moment: micbench.plant.model). The
+    scenario's half of :meth:`micbench.analysis.stability.ClosedLoop.conserved_momentum` (whose other half, no contact
+    force, is the metrics' window)."""
+    return (scenario.base.mode == "free_floating" and not any(scenario.external_wrench) and not any(scenario.gravity)
+            and not any(getattr(g, "compliance_frame", None) == "inertial" for g in scenario.grasps))
+
+
+class FreeBaseLog:
+    """A moving base's angular speed at each sample and, where the momentum is conserved (:func:`momentum_conserved`),
+    the plant's total momentum, the columns after a record's own (none for a fixed base), in both spaces and engines.
+
+    ``base_angular_speed`` is |omega| of the base (rad/s). ``momentum_x``, ``momentum_y`` (``_z``) and ``momentum_n``
+    (``_nx``, ``_ny``, ``_nz``) are :meth:`~micbench.plant.plant.Plant.momentum` (world frame, about the origin);
+    ``momentum_scale_linear`` and ``momentum_scale_angular`` are the sums over the bodies of the magnitudes of their
+    own momentum, linear and angular about the system's centre of mass (in the space's rows): what the drift
+    metrics divide by, nonzero as soon as anything moves, when the total starts at zero. Kept from the loop's state
+    (``q``, ``v``) and computed at the end, so the compiled engine's records give the same columns.
+    """
+
+    def __init__(self, scenario, plant, n):
+        self.plant = plant
+        self.base = np.asarray(plant.layout.base, int)
+        self.spatial = scenario.space != "planar"
+        self.conserved = len(self.base) > 0 and momentum_conserved(scenario)
+        axes = ("x", "y", "z", "nx", "ny", "nz") if self.spatial else ("x", "y", "n")
+        self.names = ((["base_angular_speed"] if len(self.base) else [])
+                      + ([f"momentum_{c}" for c in axes] + ["momentum_scale_linear", "momentum_scale_angular"] if self.conserved else []))
+        # (the whole state where the momentum is computed from it, else the base's coordinates and rates: a moving base's
+        # joints are the model's first, so its coordinates have the same indices in q and v)
+        model = plant.model
+        self.q_index, self.v_index = (np.arange(model.nq), np.arange(model.nv)) if self.conserved else (self.base, self.base)
+        rows = n if self.names else 0
+        self.q, self.v = np.full((rows, len(self.q_index)), np.nan), np.full((rows, len(self.v_index)), np.nan)
+        self.values_per_sample = len(self.q_index) + len(self.v_index) + len(self.names) if self.names else 0
+
+    def sample(self, k, q, v):
+        if self.names:
+            self.q[k] = q.take(self.q_index)
+            self.v[k] = v.take(self.v_index)
+
+    def from_engine(self, q, v, m):
+        if self.names:
+            self.q = q[:m].take(self.q_index, 1)
+            self.v = v[:m].take(self.v_index, 1)
+
+    def _angular_speed(self, q, v):
+        """|omega| of the base at each sample: |theta dot| in the plane; in 3-D from the ZYX rates of its spherical joint
+        (q = (yaw, pitch, roll) after the position): omega = yaw' e_z + pitch' Rz e_y + roll' Rz Ry e_x, so
+        |omega|^2 = yaw'^2 + pitch'^2 + roll'^2 - 2 yaw' roll' sin(pitch)."""
+        b = self.base if self.conserved else np.arange(len(self.base))  # (the base's columns of what was kept)
+        qb, vb = q[:, b], v[:, b]
+        if not self.spatial:
+            return np.abs(vb[:, 2])
+        dyaw, dpitch, droll = vb[:, 3], vb[:, 4], vb[:, 5]
+        return np.sqrt(np.maximum(dyaw**2 + dpitch**2 + droll**2 - 2.0 * dyaw * droll * np.sin(qb[:, 4]), 0.0))
+
+    def _momentum(self, q, v):
+        """Each sample's total momentum (Plant.momentum) and the two scales (see the class)."""
+        plant = self.plant
+        model = plant.model
+        data = model.createData()  # (its own: the plant's data is the loop's)
+        rows = list(SPATIAL_ROWS if self.spatial else TASK_ROWS)
+        lin, ang = [r for r in rows if r < 3], [r - 3 for r in rows if r >= 3]
+        bodies = [j for j in range(1, model.njoints) if model.inertias[j].mass != 0.0]
+        masses = np.array([model.inertias[j].mass for j in bodies])
+        out = np.empty((len(q), len(rows) + 2))
+        for k, (qk, vk) in enumerate(zip(q, v)):
+            out[k, :len(rows)] = plant.momentum(qk, vk)
+            pin.forwardKinematics(model, data, qk, vk)
+            h = np.array([data.oMi[j].act(model.inertias[j] * data.v[j]).vector for j in bodies])  # world, about the origin
+            c_j = np.array([data.oMi[j].act(model.inertias[j].lever) for j in bodies])
+            c = masses @ c_j / masses.sum()
+            L_c = h[:, 3:] - np.cross(c, h[:, :3])  # each body's angular momentum about the system's CM
+            out[k, -2] = np.linalg.norm(h[:, lin], axis=1).sum()
+            out[k, -1] = np.linalg.norm(L_c[:, ang], axis=1).sum()
+        return out
+
+    def signals(self, m):
+        if not self.names:
+            return {}
+        q, v = self.q[:m], self.v[:m]
+        columns = [self._angular_speed(q, v)[:, None]] + ([self._momentum(q, v)] if self.conserved else [])
+        table = np.hstack(columns) if m else np.zeros((0, len(self.names)))
+        return {c: table[:, i].copy() for i, c in enumerate(self.names)}
+
+
 class PlanarRecord:
     """The planar run's columns; the desired motion, the errors and the residuals are filled in at :meth:`finish`.
 
@@ -131,7 +226,9 @@ class PlanarRecord:
                     for kk in range(len(wall.contact_points)) for c in ("x", "y")]
         self.columns = columns
         self.joints = JointLog(plant, n)
-        self.values_per_sample = len(columns) + len(self.joints.names)  # (what a sample holds in memory: memory_estimate)
+        self.base_log = FreeBaseLog(scenario, plant, n)
+        # (what a sample holds in memory: memory_estimate)
+        self.values_per_sample = len(columns) + len(self.joints.names) + self.base_log.values_per_sample
         self._n = n
         self.rows = None  # (allocated at the first sample: the compiled engine's records arrive whole, see from_engine)
         self._res = slice(len(self.logged), len(self.logged) + 1 + n_arms + int(self.base_moves))
@@ -155,6 +252,7 @@ class PlanarRecord:
         if k == 0:
             self.rows = np.full((self._n, len(self.columns)), np.nan)
         self.joints.sample(k, q)
+        self.base_log.sample(k, q, v)
         frame_jacobian, frame_acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
         for a, fid in enumerate(plant.frames["ee"]):
             M = oMf[fid]
@@ -179,11 +277,11 @@ class PlanarRecord:
     def finish(self, m):
         """The first ``m`` rows as signals: desired - measured in the error columns, then each body's residual."""
         if not m:
-            return {c: np.zeros(0) for c in self.columns + self.joints.names}
+            return {c: np.zeros(0) for c in self.columns + self.joints.names + self.base_log.names}
         rec = np.asfortranarray(self.rows[:m])  # (column-major: each signal below is one contiguous column of it)
         self._log_desired(rec)
         self._residuals(rec)
-        return {**{c: rec[:, i] for i, c in enumerate(self.columns)}, **self.joints.signals(m)}
+        return {**{c: rec[:, i] for i, c in enumerate(self.columns)}, **self.joints.signals(m), **self.base_log.signals(m)}
 
     def _log_desired(self, rec):
         n, n_arms, col = len(rec), self.n_arms, self.columns.index
@@ -238,6 +336,7 @@ class PlanarRecord:
         assert self.rows.shape[1] == len(self.columns)
         self.joints.q = np.empty((m, len(self.joints.index)))
         self.joints.from_engine(q, m)
+        self.base_log.from_engine(q, v, m)
         if m:
             self.offsets = grasp_offsets(self.scenario, ee_p[0].reshape(self.n_arms, 3), obj[0, :3])
         return m
@@ -269,8 +368,9 @@ class SpatialRecord:
         # each body's (e, ed, edd, F) in the representation's coordinates, per sample, for impedance_residuals
         self._res_terms = np.full((n, n_bodies, 4, 6), np.nan)
         self.joints = JointLog(plant, n)
-        # (the row, the residual terms and the joints: memory_estimate)
-        self.values_per_sample = len(self.columns) + n_bodies * 4 * 6 + len(self.joints.names)
+        self.base_log = FreeBaseLog(scenario, plant, n)
+        # (the row, the residual terms, the joints and the base's log: memory_estimate)
+        self.values_per_sample = len(self.columns) + n_bodies * 4 * 6 + len(self.joints.names) + self.base_log.values_per_sample
         self.M_d, self.K_d, self.K_p = _target(scenario, target)
         self.orientation = orientation_of(scenario)
         self.traj = make_trajectory(scenario.trajectory)
@@ -311,6 +411,7 @@ class SpatialRecord:
         self._log(k, t, x, xd, xdd, sensed.contact_force, step.info["contact_force_estimate"], sensed.constraint_error, step.u,
                   step.u_cmd, ee, [F[:3] for F in sensed.grasp_forces], base, sensed.contact_points.ravel())
         self.joints.sample(k, q)
+        self.base_log.sample(k, q, v)
 
     def engine_spec(self, n):
         """What the compiled engine needs to log this record's rows itself (its twin of :meth:`_log`): the orientation
@@ -330,6 +431,7 @@ class SpatialRecord:
         if m:  # (none where the first sample stopped the run)
             self.rows[:m] = out["rows"]
             self.joints.from_engine(out["q"], m)
+            self.base_log.from_engine(out["q"], out["v"], m)
             self._res_terms[:m] = out["residual_terms"].reshape(m, -1, 4, 6)
         return m
 
@@ -379,7 +481,7 @@ class SpatialRecord:
         if m:
             rec[:, self._res] = np.column_stack([impedance_residuals(self.M_d, self.K_d, self.K_p, *terms[:, b].transpose(1, 0, 2))
                                                  for b in range(terms.shape[1])])
-        return {**{c: rec[:, i].copy() for i, c in enumerate(self.columns)}, **self.joints.signals(m)}
+        return {**{c: rec[:, i].copy() for i, c in enumerate(self.columns)}, **self.joints.signals(m), **self.base_log.signals(m)}
 
 
 def _target(scenario, target):
