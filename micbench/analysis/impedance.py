@@ -224,8 +224,7 @@ def rendered_impedance(loop, sys=None, *, port="object", band=None, points=DEFAU
     -------
     RenderedImpedance
     """
-    import control  # noqa: PLC0415 (python-control costs seconds to import: only for an analysis)
-
+    from micbench.analysis.passivity import frequency_response_array  # noqa: PLC0415
     from micbench.analysis.stability import linearize  # noqa: PLC0415 (stability imports the loop's layers)
     from micbench.errors import ScenarioError  # noqa: PLC0415
 
@@ -241,14 +240,14 @@ def rendered_impedance(loop, sys=None, *, port="object", band=None, points=DEFAU
     frequency = np.unique(np.concatenate([np.geomspace(lo, nyquist, points), [hi]]))
     omega = 2 * np.pi * frequency
     compliance = port_compliance(sys, port)
-    response = control.frequency_response(compliance, omega).complex  # (outputs, inputs, n)
-    achieved = np.array([response[c, c] for c in range(compliance.ninputs)])
+    response = frequency_response_array(compliance, omega)  # (n, outputs, inputs)
+    achieved = np.array([response[:, c, c] for c in range(compliance.ninputs)])
     ctrl = loop.ctrl
     declared = getattr(ctrl, "target_impedance", None)
     imp = loop.scenario.impedance
     M_d, K_d, K_p = (np.asarray(a, float) for a in (declared() if callable(declared) else (imp.M_d, imp.K_d, imp.K_p)))
     default = all(np.array_equal(np.asarray(a, float), b) for a, b in zip((imp.M_d, imp.K_d, imp.K_p), (M_d, K_d, K_p)))
-    target = np.array([control.frequency_response(tf, omega).complex.ravel() for tf in target_compliance(M_d, K_d, K_p, dt)])
+    target = np.array([frequency_response_array(tf, omega)[:, 0, 0] for tf in target_compliance(M_d, K_d, K_p, dt)])
     coordinates = tuple(name[len(port) + 1:] for name in compliance.output_labels)
     return RenderedImpedance(loop.scenario.name, loop.controller_name, port, float(loop.t0), coordinates, frequency, achieved,
                              target, (lo, hi), "scenario" if default else "controller", tuple(M_d), tuple(K_d), tuple(K_p))

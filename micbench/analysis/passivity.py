@@ -27,12 +27,11 @@ models and any model of one's own.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PassivityResult", "port_passivity", "passivity_grid"]
+__all__ = ["PassivityResult", "port_passivity", "passivity_grid", "frequency_response_array"]
 
 #: the grid's default number of frequencies (logarithmically spaced, plus 0 and, for a sampled system, Nyquist)
 DEFAULT_POINTS = 2000
@@ -76,7 +75,8 @@ def passivity_grid(sys, points=DEFAULT_POINTS, omega_limits=None):
     """The frequencies (rad/s) :func:`port_passivity` checks ``sys`` at: 0, ``points`` log-spaced ones, and Nyquist.
 
     For a sampled system (``sys.dt`` a number) the grid ends at the Nyquist
-    frequency pi / dt and starts three decades below it; for a continuous
+    frequency pi / dt and starts five decades below it (a closed loop's slow
+    impedance modes lie three or four decades below a 1 kHz loop's Nyquist); for a continuous
     one it spans the decade below the slowest pole or zero to the decade
     above the fastest (``omega_limits`` overrides either).
 
@@ -90,7 +90,7 @@ def passivity_grid(sys, points=DEFAULT_POINTS, omega_limits=None):
         low, high = (float(w) for w in omega_limits)
     elif sampled:
         high = np.pi / float(dt)
-        low = high * 1e-3
+        low = high * 1e-5
     else:
         roots = np.abs(np.concatenate([np.atleast_1d(sys.poles()), np.atleast_1d(sys.zeros())]))
         roots = roots[roots > 0]
@@ -101,6 +101,41 @@ def passivity_grid(sys, points=DEFAULT_POINTS, omega_limits=None):
     if sampled:
         grid = np.append(grid[grid < np.pi / float(dt)], np.pi / float(dt))
     return np.concatenate([[0.0], grid])
+
+
+def frequency_response_array(sys, omega):
+    """The frequency response of a state-space (or transfer-function) model at ``omega`` (rad/s), shape
+    (n_points, outputs, inputs), complex; infinite where a pole lies on the grid.
+
+    The same numbers as ``control.frequency_response``, computed from one complex Schur form A = Q U Q^H, so each
+    frequency costs a triangular solve (all of them at once) instead of a dense one: a closed loop with a sensor delay line has hundreds of
+    states, where python-control's dense solve per frequency (without slycot) takes minutes over a fine grid.
+    """
+    import control  # noqa: PLC0415 (python-control costs a second to import: only for an analysis)
+    from scipy.linalg import schur  # noqa: PLC0415
+
+    ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
+    omega = np.asarray(omega, float)
+    dt = ss.dt
+    sampled = dt not in (None, 0) and dt is not True
+    points = np.exp(1j * omega * float(dt)) if sampled else 1j * omega
+    out = np.empty((len(omega), C.shape[0], B.shape[1]), complex)
+    if A.shape[0] == 0:
+        out[:] = D
+        return out
+    U, Q = schur(A, output="complex")
+    QhB, CQ = Q.conj().T @ B, C @ Q
+    n = A.shape[0]
+    # (z I - U) X = Q^H B by back substitution, every frequency at once: X[k, i] = (Q^H B[i] + U[i, i+1:] X[k, i+1:]) /
+    # (z_k - U[i, i])
+    X = np.zeros((len(points), n, B.shape[1]), complex)
+    with np.errstate(divide="ignore", invalid="ignore"):  # (a pole on the grid: an infinite response, refused by the caller)
+        for i in range(n - 1, -1, -1):
+            X[:, i] = (QhB[i] + np.einsum("j,kjm->km", U[i, i + 1:], X[:, i + 1:])) / (points - U[i, i])[:, None]
+    out = np.einsum("pi,kim->kpm", CQ, X) + D
+    out[~np.isfinite(out)] = np.inf
+    return out
 
 
 def port_passivity(sys, *, points=DEFAULT_POINTS, omega_limits=None, rtol=1e-9):
@@ -131,16 +166,11 @@ def port_passivity(sys, *, points=DEFAULT_POINTS, omega_limits=None, rtol=1e-9):
         grid frequency (its response is infinite there: passivity is then
         decided by the residue, which this grid check cannot see).
     """
-    import control  # noqa: PLC0415 (python-control costs a second to import: only for an analysis)
-
     if sys.ninputs != sys.noutputs:
         raise ValueError(f"a port admittance is square (a velocity row per wrench row), got {sys.noutputs} outputs and "
                          f"{sys.ninputs} inputs")
     omega = passivity_grid(sys, points, omega_limits)
-    with warnings.catch_warnings():  # (a pole on the grid: python-control warns of the division; refused just below)
-        warnings.simplefilter("ignore", RuntimeWarning)
-        response = control.frequency_response(sys, omega, squeeze=False)
-    Y = np.asarray(response.complex).transpose(2, 0, 1)  # (n_points, outputs, inputs)
+    Y = frequency_response_array(sys, omega)
     if not np.isfinite(Y).all():
         raise ValueError("the admittance's response is infinite at a grid frequency (a pole on the stability boundary); "
                          "check passivity there from the pole's residue")

@@ -53,8 +53,10 @@ def impedance(
     unit wrench with the target 1/(M_d s^2 + K_d s + K_p), discretised by a
     zero-order hold at the control rate: the largest magnitude and phase
     errors over the band, where they first pass 10 % and 10 degrees, and the
-    band where the two agree within 1 %. The port's admittance (velocity per
-    wrench) is checked for passivity up to the Nyquist frequency.
+    band where the two agree within 1 %. The port's sampled admittance (its
+    displacement over each sample, per period, per unit wrench held over it:
+    the work a held wrench does, exactly) is checked for passivity up to the
+    Nyquist frequency.
 
     Writes impedance.md (the table and the verdict), impedance.csv (the
     responses on the grid) and bode.png (or --format's) into the folder.
@@ -70,6 +72,11 @@ def impedance(
     out = output_path(out) if out is not None else None
     scenario = resolve_scenario(scenario)
     scn = load_scenario(scenario, set_)
+    from micbench.plant import make_plant
+
+    ports = make_plant(scn, source=str(scenario)).ports()  # (checked before the run to the operating point)
+    if port not in ports:
+        raise UsageError(f"--port: this scenario has the ports {', '.join(ports)}; got {port!r}")
     from micbench.output.files import safe_component
     from micbench.output.folders import file_group
 
@@ -96,8 +103,6 @@ def _analyse(scn, scenario, controller, port, at, at_equilibrium, band, group, f
     from micbench.output.figures import figure_bytes, plot_rendered_impedance
 
     loop = closed_loop(scn, controller, at=at, source=str(scenario))
-    if port not in loop.ports:
-        raise UsageError(f"--port: this scenario has the ports {', '.join(loop.ports)}; got {port!r}")
     notes = []
     if at_equilibrium:
         residual = equilibrium(loop)
