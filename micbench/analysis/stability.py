@@ -47,7 +47,7 @@ from micbench.sim.steps import build_controller, control_sample, integrate_sampl
 
 __all__ = ["ClosedLoop", "closed_loop", "linearize", "StabilityReport", "stability_report", "DEFAULT_TOLERANCE",
            "stability_sweep", "modes_report", "CONTINUOUS_TOLERANCE", "Mode", "equilibrium", "saturated_actuators",
-           "linearize_continuous", "state_matrix", "loop_stability", "port_matrices", "WRENCH_SCALE"]
+           "linearize_continuous", "state_matrix", "loop_stability", "port_matrices", "WRENCH_SCALE", "input_output_matrices"]
 
 #: |spectral radius - 1| below this is "marginal"
 DEFAULT_TOLERANCE = 1e-4
@@ -138,18 +138,29 @@ class ClosedLoop:
         p, R, _ = self.plant.port_motion(q, v, port)
         return p, R
 
-    def evaluate(self, z, port=None, wrench=None, reference=None):
+    def evaluate(self, z, port=None, wrench=None, reference=None, *, open_at=None, applied=None):
         """One sample with an external wrench held at ``port``: ``(z_(k+1), y_k)``.
 
-        ``y_k`` (only with a ``port``; else None) is :meth:`output_labels`' signals at sample k: the port's displacement
+        ``y_k`` (with a ``port``) is :meth:`output_labels`' signals at sample k: the port's displacement
         from ``reference`` (:meth:`port_reference`; position, then the angle in the plane or the rotation vector of
         R R_ref^T in space), its twist (world axes), the command applied over the sample and the contact force the
         sensors read (which counts a wrench at the object port: the environment touching the object).
+
+        ``open_at`` (an actuator's index) breaks the loop there: the plant receives ``applied`` in that entry instead
+        of the controller's command, and ``y_k`` (without a port) is the controller's command in it, clipped to the
+        limit as the plant would: the loop a margin is measured on (:func:`micbench.analysis.margins.actuator_loop`).
         """
         q, v, _, _ = self.split(z)
         pw = None if port is None else self.plant.port_wrench(port, np.zeros(self.plant.geometry.pose_size) if wrench is None else wrench)
         cs = self.sample(z, pw)
         y = None
+        if open_at is not None:
+            commanded = cs.u[open_at]
+            u = cs.u.copy()
+            u[open_at] = applied
+            cs = dataclasses.replace(cs, u=u, after=self.plant.evaluate(q, v, u, pw))
+            if port is None:
+                y = np.array([commanded])
         if port is not None:
             p0, R0 = self.port_reference(port) if reference is None else reference
             p, R, twist = self.plant.port_motion(q, v, port)
@@ -317,26 +328,39 @@ def port_matrices(loop, port, *, delta=1e-6, reduce=True):
     """
     if port not in loop.ports:
         raise ScenarioError(f"no port {port!r}: this loop has {', '.join(loop.ports)}", source=loop.scenario.name, field="--port")
+    reference = loop.port_reference(port)
+    m = loop.plant.geometry.pose_size
+
+    def evaluate(z, w):
+        return loop.evaluate(z, port, np.zeros(m) if w is None else w, reference)
+
+    return input_output_matrices(loop, evaluate, m, delta * WRENCH_SCALE, delta=delta, reduce=reduce)
+
+
+def input_output_matrices(loop, evaluate, m, input_step, *, delta=1e-6, reduce=True):
+    """A, B, C, D and T of the sampled loop around ``loop.z0`` by central differences, for inputs and outputs of one's
+    own: ``evaluate(z, w)`` returns ``(z_(k+1), y_k)`` with ``w`` (shape (m,), or None for no input) held over the
+    sample; each input is stepped by ``input_step`` (a number or shape (m,)), each state direction as in
+    :func:`state_matrix`."""
     T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
     scale = np.abs(T.T) @ loop.scales
-    reference = loop.port_reference(port)
-    r, m = T.shape[1], loop.plant.geometry.pose_size
+    r = T.shape[1]
     A, B = np.empty((r, r)), np.empty((r, m))
     C, D = None, None
     for j in range(r):
         h = delta * max(scale[j], 1e-12)
-        (zp, yp), (zm, ym) = (loop.evaluate(loop.z0 + sign * h * T[:, j], port, None, reference) for sign in (1, -1))
+        (zp, yp), (zm, ym) = (evaluate(loop.z0 + sign * h * T[:, j], None) for sign in (1, -1))
         if C is None:
             C, D = np.empty((len(yp), r)), np.empty((len(yp), m))
         A[:, j] = T.T @ (zp - zm) / (2 * h)
         C[:, j] = (yp - ym) / (2 * h)
-    h = delta * WRENCH_SCALE
+    steps = np.broadcast_to(np.asarray(input_step, float), (m,))
     for j in range(m):
         e = np.zeros(m)
-        e[j] = h
-        (zp, yp), (zm, ym) = (loop.evaluate(loop.z0, port, sign * e, reference) for sign in (1, -1))
-        B[:, j] = T.T @ (zp - zm) / (2 * h)
-        D[:, j] = (yp - ym) / (2 * h)
+        e[j] = steps[j]
+        (zp, yp), (zm, ym) = (evaluate(loop.z0, sign * e) for sign in (1, -1))
+        B[:, j] = T.T @ (zp - zm) / (2 * steps[j])
+        D[:, j] = (yp - ym) / (2 * steps[j])
     return A, B, C, D, T
 
 

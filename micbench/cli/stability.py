@@ -33,6 +33,9 @@ def stability(
                                     help="Also the continuous-time model (controller evaluated continuously; needs a "
                                          "controller without sampled memory, e.g. --set estimator.type=exact)."),
     poles: int = typer.Option(8, "--poles", help="How many poles to list (largest first)."),
+    margins: bool = typer.Option(False, "--margins",
+                                 help="Also the gain, phase, delay and disk margins of the loop broken at each actuator "
+                                      "in turn (the others closed), with the worst."),
     sweep: List[str] = typer.Option([], "--sweep", metavar="KEY=START:STOP:COUNT",
                                     help="Sweep one or two keys (KEY\\[n]=... broadcasts to an n-vector, e.g. impedance.M_d\\[3]=5:30:6); "
                                          "two keys also draw the map of the verdict (map.png)."),
@@ -105,12 +108,12 @@ def stability(
         return
 
     def work(report):
-        _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles)
+        _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles, margins)
 
     run_isolated(work, what=f"the stability analysis of {scn.name} with {controller}")
 
 
-def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles):
+def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles, margins=False):
     """The linearised loop at one operating point, printed (in the child :func:`run_isolated` makes)."""
     from micbench.analysis.stability import closed_loop, equilibrium, linearize, saturated_actuators, stability_report
 
@@ -125,6 +128,8 @@ def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles):
     sys_d, T = linearize(loop, port=None)  # (the modes need A only)
     rep = stability_report(sys_d, T, loop)
     _print_poles(rep, poles, loop.period)
+    if margins:
+        _print_margins(loop)
     if continuous:
         from micbench.analysis.stability import linearize_continuous
 
@@ -195,3 +200,24 @@ def _two_mass(controller, set_, sweep, out, poles, formats=("png",)):
         written = _write_sweep(table, sweep, group, value="spectral_radius" if not p.continuous else "spectral_abscissa",
                                formats=formats)
     typer.echo("wrote " + ", ".join(str(p_) for p_ in written))
+
+
+def _print_margins(loop):
+    """The margins of the loop broken at each actuator (:func:`micbench.analysis.margins.actuator_margins`), a table."""
+    from rich.console import Console
+
+    from micbench.analysis.margins import actuator_margins
+    from micbench.cli.app import fitted
+
+    report = actuator_margins(loop)
+    console = Console()
+    columns = [("actuator", True), ("gain\nmargin\nup", True), ("gain\nmargin\ndown", True), ("phase\nmargin\n(deg)", True),
+               ("delay\nmargin\n(s)", True), ("disk\nmargin", True), ("disk\ngain\n(dB)", True), ("disk\nphase\n(deg)", True)]
+    rows = [(m.actuator, f"{m.gain_margin_up:.4g}", f"{m.gain_margin_down:.4g}", f"{m.phase_margin:.4g}", f"{m.delay_margin:.4g}",
+             f"{m.disk_margin:.4g}", f"{m.disk_gain_margin:.4g}", f"{m.disk_phase_margin:.4g}") for m in report.margins]
+    console.print("")
+    console.print(fitted(console, "margins of the loop broken at each actuator (inf, 0: none within the search)", columns, rows,
+                         lead=False, justify="right"))
+    for field, words in (("disk_margin", "disk margin"), ("delay_margin", "delay margin")):
+        name, value = report.worst(field)
+        console.print(f"worst {words}: {value:.4g}{' s' if field == 'delay_margin' else ''} at {name}")
