@@ -110,6 +110,10 @@ def test_a_signalled_run_leaves_one_whole_run_or_none(tmp_path, sig, occupied, m
     found = whole_run(out)
     if code == 0:
         assert found["simulated_time"] == pytest.approx(60.0)
+    elif code == -sig and sig != signal.SIGKILL:
+        # the signal came while Python was still starting, before micbench had its handlers (a loaded machine takes
+        # longer than the earliest moments drawn): its default action ended the process, which had written nothing
+        assert found == old and err == "", err
     else:
         assert code == exit_code(sig), err
         if sig in ENDING:
