@@ -24,6 +24,7 @@ from micbench.cli import run  # noqa: F401
 from micbench.cli import compare  # noqa: F401
 from micbench.cli import stability  # noqa: F401
 from micbench.cli import impedance  # noqa: F401
+from micbench.cli import walls  # noqa: F401
 from micbench.cli import sweep  # noqa: F401
 from micbench.cli import info  # noqa: F401
 from micbench.cli import bench  # noqa: F401

@@ -30,7 +30,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["plot_result", "plot_stability_map", "plot_rendered_impedance", "decimate", "contact_zoom_window", "figure_bytes", "figure_formats",
+__all__ = ["plot_result", "plot_stability_map", "plot_rendered_impedance", "plot_wall_range", "decimate", "contact_zoom_window", "figure_bytes", "figure_formats",
            "FIGURE_FORMATS", "Figure", "FigureCanvasAgg", "matplotlib"]
 
 #: the file formats a figure is written in (``--format``): a raster for the screen, vectors for a paper
@@ -364,4 +364,30 @@ def plot_rendered_impedance(rendered):
         axes[2 * (c // columns), c % columns].set_visible(False)
         axes[2 * (c // columns) + 1, c % columns].set_visible(False)
     fig.suptitle(f"{rendered.scenario}: compliance at the {rendered.port} port, t = {rendered.at:g} s (shaded: the table's band)")
+    return fig
+
+
+def plot_wall_range(wall_range):
+    """The stable range of walls of a :class:`~micbench.analysis.zwidth.WallRange`: every point computed (stiffness on
+    a log axis, damping), marked by its verdict, the largest stable stiffness per damping joined, and the scenario's own
+    wall. Returns a Figure."""
+    grid = wall_range.grid
+    fig = Figure(figsize=(7, 4.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for verdict, style in (("stable", dict(marker="o", color="tab:green")), ("marginal", dict(marker="s", color="tab:orange")),
+                           ("unstable", dict(marker="x", color="tab:red")), ("no equilibrium", dict(marker="+", color="0.5"))):
+        rows = grid[grid["verdict"] == verdict]
+        if len(rows):
+            ax.scatter(rows["stiffness"], rows["damping"], label=verdict, linestyle="none", **style)
+    limits = [(b, k) for b, k in wall_range.limits if np.isfinite(k)]
+    if limits:
+        ax.plot([k for _, k in limits], [b for b, _ in limits], "k-", lw=1.5, label="largest stable stiffness")
+    ax.scatter([wall_range.nominal_stiffness], [wall_range.nominal_damping], marker="*", s=180, color="tab:blue", zorder=5,
+               label="the scenario's wall")
+    ax.set_xscale("log")
+    ax.set_xlabel("wall stiffness k_w (N/m)")
+    ax.set_ylabel("wall damping b_w (N s/m)")
+    ax.set_title(f"{wall_range.scenario}, {wall_range.controller}: in-contact equilibrium's stability")
+    ax.legend(fontsize="small")
     return fig
