@@ -41,7 +41,7 @@ from micbench.plant import make_plant
 from micbench.scenario.loading import load_scenario
 from micbench.scenario.overrides import grid_points
 from micbench.sim.loop import simulate
-from micbench.sim.records import command_names
+from micbench.sim.records import command_names, momentum_conserved
 from micbench.sim.sensors import SensorModel
 from micbench.sim.steps import build_controller, control_sample, integrate_sample
 
@@ -244,11 +244,8 @@ class ClosedLoop:
         """Whether the plant's total momentum is conserved at ``z``: a free-floating base, no external or contact force, no gravity."""
         z = self.z0 if z is None else z
         q, v, _, _ = self.split(z)
-        scn = self.scenario
-        if scn.base.mode != "free_floating" or any(scn.external_wrench) or any(scn.gravity):
+        if not momentum_conserved(self.scenario):  # (the scenario's half: the record's test, one place)
             return False
-        if any(getattr(g, "compliance_frame", None) == "inertial" for g in scn.grasps):
-            return False  # the inertial-frame RCC's force pair has a net moment (micbench.plant.model)
         prepared = self.plant.prepare(q, v)
         return not np.any(self.plant.solve(prepared, np.zeros(self.nu)).contact_force)
 
