@@ -2,7 +2,7 @@
 
 Run with::
 
-    .venv/bin/python -m pytest benchmarks --benchmark-only -s
+    .venv/bin/python -m pytest benchmarks --benchmark-only -n 0 -s
 
 (not part of the test suite: timing is a measurement, not a pass/fail test).
 The command runs in-process on one core (CPU affinity and one BLAS thread);

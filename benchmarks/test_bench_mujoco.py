@@ -2,7 +2,7 @@
 
 Run with::
 
-    .venv/bin/python -m pytest benchmarks/test_bench_mujoco.py --benchmark-only -s
+    .venv/bin/python -m pytest benchmarks/test_bench_mujoco.py --benchmark-only -n 0 -s
 
 (not part of the test suite: timing is a measurement). The model is the plant's, as MJCF
 (:func:`benchmarks.bench.mujoco_mjcf`; ``tests/test_independent_dynamics.py`` holds the two to 1e-8), at the

@@ -8,6 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from micbench.analysis.metrics import TIMING_METRICS
 from micbench.cli import main
 
 pytestmark = pytest.mark.cli
@@ -46,9 +47,10 @@ def test_same_run_same_files(tmp_path):
     for name in ("timeseries.csv", "metrics.csv"):
         a = (tmp_path / "a" / name).read_text().splitlines()
         b = (tmp_path / "b" / name).read_text().splitlines()
-        if name == "metrics.csv":  # wall time differs by nature
-            a = [x for x in a if not x.startswith(("wall_time", "real_time_factor"))]
-            b = [x for x in b if not x.startswith(("wall_time", "real_time_factor"))]
+        if name == "metrics.csv":  # timing differs by nature
+            timing = tuple(f"{m}," for m in TIMING_METRICS)  # (wall time, the controller's compute time)
+            a = [x for x in a if not x.startswith(timing)]
+            b = [x for x in b if not x.startswith(timing)]
         assert a == b
 
 
