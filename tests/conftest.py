@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import atexit
 import copy
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -12,6 +16,14 @@ REPO = Path(__file__).resolve().parents[1]
 IMPACT_PATH = REPO / "scenarios" / "impact.yaml"
 
 _IMPACT_RAW = yaml.safe_load(IMPACT_PATH.read_text())
+
+# matplotlib's font list built once per test process and shared by the commands the tests start, as a user who sets
+# MPLCONFIGDIR has it (each micbench process would otherwise build it in a folder of its own: a few tenths of a second
+# each, hundreds of times); tests/test_environment.py unsets it where micbench's own folder is what it checks
+if not os.environ.get("MPLCONFIGDIR"):
+    _MPL_FOLDER = tempfile.mkdtemp(prefix="micbench-tests-matplotlib-")
+    os.environ["MPLCONFIGDIR"] = _MPL_FOLDER
+    atexit.register(shutil.rmtree, _MPL_FOLDER, True)
 
 
 @pytest.fixture

@@ -161,7 +161,8 @@ def test_the_matplotlib_folder_of_a_killed_micbench_is_removed_by_the_next(tmp_p
     for folder in (stale, alive, other):
         folder.mkdir()
         (folder / "fontlist-v390.json").write_text("{}")
-    p = _micbench(["list"], env={"TMPDIR": str(tmp_path)})
+    env = {k: v for k, v in os.environ.items() if k != "MPLCONFIGDIR"}  # (micbench's own folder is what is checked)
+    p = subprocess.run(CLI + ["list"], capture_output=True, env={**env, "TMPDIR": str(tmp_path)}, cwd=REPO, timeout=300)
     assert p.returncode == 0, p.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([alive.name, other.name])
 

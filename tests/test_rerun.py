@@ -194,7 +194,7 @@ def test_format_writes_one_figure_file_each_and_the_manifest_lists_them(tmp_path
     assert not list(out.glob("figure.*"))  # (--no-plot still skips the figures)
     p = _micbench("run", "impact", "--format", "gif", "--out", tmp_path / "bad", cwd=tmp_path)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
-    assert "--format" in p.stderr and "png, pdf, svg" in p.stderr and "'gif'" in p.stderr
+    assert "--format: must be png, pdf or svg" in p.stderr and "'gif'" in p.stderr
     assert not (tmp_path / "bad").exists()
 
 

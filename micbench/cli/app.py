@@ -39,7 +39,7 @@ def figure_formats_option(values):
     UsageError
         A format that is not png, pdf or svg (exit 2, before any run).
     """
-    from micbench.output.figures import FIGURE_FORMATS  # (only when a command runs: figures imports matplotlib)
+    from micbench.output.formats import FIGURE_FORMATS  # (no matplotlib: a command that draws nothing never imports it)
 
     names = [n.strip().lower() for v in values or () for n in str(v).split(",") if n.strip()]
     bad = [n for n in names if n not in FIGURE_FORMATS]

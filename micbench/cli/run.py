@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from micbench.cli.app import EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, app
+from micbench.cli.app import EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, app, figure_formats_option
 from micbench.interrupts import held
 
 
@@ -74,7 +74,7 @@ def run(
         from micbench.sim.loop import simulate
         from micbench.studies.isolation import RunAborted, describe_leftovers, leftovers, run_isolated
 
-    formats = _figure_formats(format_) if format_ or not no_plot else ()
+    formats = figure_formats_option(format_) if format_ or not no_plot else ()
     argv = OPTIONS.get("argv")  # (the command line as main() was given it; None where the app was called otherwise)
     overrides = list(set_)
     # a shipped scenario's name becomes its file before anything reads the path (the manifest digests the file read)
@@ -171,18 +171,6 @@ def run(
     console.print(f"wrote {out_dir}/  ({summary['real_time_factor']:.1f}x real time)")
     if code:
         raise typer.Exit(code)
-
-
-def _figure_formats(values):
-    """The figure formats of ``--format`` (repeatable, each a comma list), in order, once each; png when none is given."""
-    from micbench.cli.app import UsageError
-    from micbench.output.figures import figure_formats
-
-    names = [part.strip() for value in values for part in value.split(",") if part.strip()]
-    try:
-        return figure_formats(names or ["png"])
-    except ValueError as exc:
-        raise UsageError(f"--format: {exc}") from None
 
 
 def _target_metrics():

@@ -30,30 +30,14 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from micbench.output.formats import FIGURE_FORMATS, figure_formats  # noqa: F401 (re-exported: named here before)
+
 __all__ = ["plot_result", "plot_stability_map", "plot_rendered_impedance", "plot_wall_range", "decimate", "contact_zoom_window", "figure_bytes", "figure_formats",
            "FIGURE_FORMATS", "Figure", "FigureCanvasAgg", "matplotlib"]
 
-#: the file formats a figure is written in (``--format``): a raster for the screen, vectors for a paper
-FIGURE_FORMATS = ("png", "pdf", "svg")
 #: what each format's writer would stamp that changes from run to run (the time, matplotlib's version): left out
 _STAMPS = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None, "CreationDate": None},
            "svg": {"Creator": None, "Date": None}}
-
-
-def figure_formats(formats):
-    """``formats`` (a format name or an iterable of them) as a tuple in the order given, each once.
-
-    Raises
-    ------
-    ValueError
-        A format not in :data:`FIGURE_FORMATS`, or none at all (naming the allowed ones).
-    """
-    names = (formats,) if isinstance(formats, str) else tuple(formats)
-    bad = [f for f in names if f not in FIGURE_FORMATS]
-    if bad or not names:
-        raise ValueError(f"figure format must be one of {', '.join(FIGURE_FORMATS)}, got "
-                         + (", ".join(repr(f) for f in bad) if bad else "none"))
-    return tuple(dict.fromkeys(names))
 
 
 def figure_bytes(fig, fmt="png", *, dpi=110):
