@@ -157,7 +157,9 @@ def _passivity_text(result, period):
         return f"{w / (2 * math.pi):.4g}"
 
     if result.passive:
-        return f"passive up to Nyquist ({0.5 / period:g} Hz): index {result.index:.3g} (m/s per N)"
+        index = (f"index {result.index:.3g} (m/s per N)" if result.index > 0 else
+                 f"index 0 within the tolerance ({result.index:.2g} m/s per N, |tolerance| {result.tolerance:.2g})")
+        return f"passive up to Nyquist ({0.5 / period:g} Hz): {index}"
     bands = ", ".join(f"at {hz(lo)} Hz" if lo == hi else f"{hz(lo)}-{hz(hi)} Hz" for lo, hi in result.failing_bands)
     return (f"not passive: the admittance's Hermitian part is negative {bands}; worst {result.index:.3g} (m/s per N) at "
             f"{hz(result.worst_frequency)} Hz")
