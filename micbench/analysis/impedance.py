@@ -227,6 +227,7 @@ def rendered_impedance(loop, sys=None, *, port="object", band=None, points=DEFAU
     from micbench.analysis.passivity import frequency_response_array  # noqa: PLC0415
     from micbench.analysis.stability import linearize  # noqa: PLC0415 (stability imports the loop's layers)
     from micbench.errors import ScenarioError  # noqa: PLC0415
+    from micbench.sim.arguments import target_impedance  # noqa: PLC0415
 
     if sys is None:
         sys = linearize(loop, port=port)[0]
@@ -242,12 +243,9 @@ def rendered_impedance(loop, sys=None, *, port="object", band=None, points=DEFAU
     compliance = port_compliance(sys, port)
     response = frequency_response_array(compliance, omega)  # (n, outputs, inputs)
     achieved = np.array([response[:, c, c] for c in range(compliance.ninputs)])
-    ctrl = loop.ctrl
-    declared = getattr(ctrl, "target_impedance", None)
-    imp = loop.scenario.impedance
-    M_d, K_d, K_p = (np.asarray(a, float) for a in (declared() if callable(declared) else (imp.M_d, imp.K_d, imp.K_p)))
-    default = all(np.array_equal(np.asarray(a, float), b) for a, b in zip((imp.M_d, imp.K_d, imp.K_p), (M_d, K_d, K_p)))
+    declared = target_impedance(loop.ctrl, loop.scenario)  # (checked, with its source: what a run is measured against)
+    M_d, K_d, K_p = declared["M_d"], declared["K_d"], declared["K_p"]
     target = np.array([frequency_response_array(tf, omega)[:, 0, 0] for tf in target_compliance(M_d, K_d, K_p, dt)])
     coordinates = tuple(name[len(port) + 1:] for name in compliance.output_labels)
     return RenderedImpedance(loop.scenario.name, loop.controller_name, port, float(loop.t0), coordinates, frequency, achieved,
-                             target, (lo, hi), "scenario" if default else "controller", tuple(M_d), tuple(K_d), tuple(K_p))
+                             target, (lo, hi), declared["source"], tuple(M_d), tuple(K_d), tuple(K_p))

@@ -116,6 +116,14 @@ class ClosedLoop:
     def delay_line(self, z):
         return z[len(z) - self.nd:]
 
+    def loop_state(self, z=None):
+        """The loop state at ``z`` (default the operating point) as a dict another :class:`ClosedLoop` starts from
+        (``loop_state=``): the time, q, v, the controller's state, the held command and the sensors' delay line."""
+        z = self.z0 if z is None else z
+        q, v, s, u = self.split(z)
+        return {"t": self.t0, "q": q, "v": v, "controller_state": s, "u_held": u,
+                "sensor_state": self.delay_line(z) if self.nd else None}
+
     def sample(self, z, wrench=None):
         """:func:`~micbench.sim.control_sample` at ``z`` (the sensors' delay line set from it first)."""
         q, v, s, u_held = self.split(z)
@@ -323,9 +331,7 @@ def port_matrices(loop, port, *, delta=1e-6, reduce=True):
     D : ndarray, shape (p, m)
     T : ndarray, shape (n, r)
     """
-    if port not in loop.ports:
-        raise ScenarioError(f"no port {port!r}: this loop has {', '.join(loop.ports)}", source=loop.scenario.name, field="--port")
-    reference = loop.port_reference(port)
+    reference = loop.port_reference(port)  # (an unknown port: the plant's ScenarioError, naming the ports it has)
     m = loop.plant.geometry.pose_size
 
     def evaluate(z, w):
@@ -337,8 +343,10 @@ def port_matrices(loop, port, *, delta=1e-6, reduce=True):
 def input_output_matrices(loop, evaluate, m, input_step, *, delta=1e-6, reduce=True):
     """A, B, C, D and T of the sampled loop around ``loop.z0`` by central differences, for inputs and outputs of one's
     own: ``evaluate(z, w)`` returns ``(z_(k+1), y_k)`` with ``w`` (shape (m,), or None for no input) held over the
-    sample; each input is stepped by ``input_step`` (a number or shape (m,)), each state direction as in
-    :func:`state_matrix`."""
+    sample; each input is stepped by ``input_step`` (a number or shape (m,)), each basis direction by ``delta`` times
+    its scale (1 for q, v and the controller's state, the actuator limit for the held command). The one
+    finite-difference linearisation: :func:`state_matrix` (no input, no output), :func:`port_matrices` and the margins'
+    broken loops use it."""
     T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
     scale = np.abs(T.T) @ loop.scales
     r = T.shape[1]
@@ -371,15 +379,12 @@ def state_matrix(loop, *, delta=1e-6, reduce=True):
     T : ndarray, shape (n, r)
         The basis: full perturbation = T @ reduced state.
     """
-    T = loop.tangent_basis() if reduce else np.eye(len(loop.z0))
-    scale = np.abs(T.T) @ loop.scales  # each direction's scale
-    r = T.shape[1]
-    A = np.empty((r, r))
-    for j in range(r):
-        h = delta * max(scale[j], 1e-12)
-        plus = loop.step(loop.z0 + h * T[:, j])
-        minus = loop.step(loop.z0 - h * T[:, j])
-        A[:, j] = T.T @ (plus - minus) / (2 * h)
+    no_output = np.empty(0)
+
+    def evaluate(z, w):
+        return loop.step(z), no_output
+
+    A, _, _, _, T = input_output_matrices(loop, evaluate, 0, 1.0, delta=delta, reduce=reduce)
     return A, T
 
 
@@ -652,10 +657,7 @@ def stability_sweep(scenario_path, controller, sweeps, *, at=None, overrides=(),
     grid = grid_points(sweeps)
     start = None
     if at_equilibrium:
-        nominal = closed_loop(load_scenario(scenario_path, overrides), controller, at=at, source=str(scenario_path))
-        q, v, s, u = nominal.split(nominal.z0)
-        start = {"t": nominal.t0, "q": q, "v": v, "controller_state": s, "u_held": u,
-                 "sensor_state": nominal.delay_line(nominal.z0) if nominal.nd else None}
+        start = closed_loop(load_scenario(scenario_path, overrides), controller, at=at, source=str(scenario_path)).loop_state()
     rows = []
     for i, (values, sets) in enumerate(grid):
         row = dict(values)

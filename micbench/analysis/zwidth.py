@@ -20,18 +20,11 @@ import numpy as np
 __all__ = ["WallRange", "wall_point", "stable_wall_range"]
 
 
-def _state(loop):
-    """``loop``'s operating point as the loop state a :class:`~micbench.analysis.stability.ClosedLoop` starts from."""
-    q, v, s, u = loop.split(loop.z0)
-    return {"t": loop.t0, "q": q, "v": v, "controller_state": s, "u_held": u,
-            "sensor_state": loop.delay_line(loop.z0) if loop.nd else None}
-
-
 def _start(scenario_path, controller, overrides, at):
     from micbench.analysis.stability import closed_loop  # noqa: PLC0415
     from micbench.scenario.loading import load_scenario  # noqa: PLC0415
 
-    return _state(closed_loop(load_scenario(scenario_path, list(overrides)), controller, at=at, source=str(scenario_path)))
+    return closed_loop(load_scenario(scenario_path, list(overrides)), controller, at=at, source=str(scenario_path)).loop_state()
 
 
 def wall_point(scenario_path, controller, stiffness, damping, start, *, wall=0, overrides=()):
@@ -51,7 +44,7 @@ def wall_point(scenario_path, controller, stiffness, damping, start, *, wall=0, 
             return "no equilibrium", math.nan, None
         raise
     rep = loop_stability(loop)
-    return rep.verdict, rep.spectral_radius, _state(loop)
+    return rep.verdict, rep.spectral_radius, loop.loop_state()
 
 
 @dataclass(frozen=True)

@@ -98,19 +98,13 @@ def _analyse(scn, scenario, controller, port, at, at_equilibrium, band, group, f
 
     from micbench.analysis.impedance import port_admittance, rendered_impedance
     from micbench.analysis.passivity import port_passivity
-    from micbench.analysis.stability import closed_loop, equilibrium, linearize, saturated_actuators
+    from micbench.analysis.stability import linearize
     from micbench.cli.app import fitted
+    from micbench.cli.stability import operating_point
     from micbench.output.figures import figure_bytes, plot_rendered_impedance
 
-    loop = closed_loop(scn, controller, at=at, source=str(scenario))
-    notes = []
-    if at_equilibrium:
-        residual = equilibrium(loop)
-        notes.append(f"equilibrium at the desired motion of t = {loop.t0:g} s (scaled residual {residual:.2g})")
-    clipped = saturated_actuators(loop)
-    if clipped:
-        notes.append(f"{len(clipped)} of {loop.nu} commands are at their actuator limits at the operating point (entries "
-                     f"{', '.join(str(i + 1) for i in clipped)}): their loops are open in the linearisation")
+    loop, *said = operating_point(scn, scenario, controller, at, at_equilibrium)
+    notes = [n for n in said if n]
     sys_d, _ = linearize(loop, port=port)
     rendered = rendered_impedance(loop, sys_d, port=port, band=band)
     # (a finite-difference model is accurate to about 1e-7 of its scale: rounding of a lossless direction is no failure)

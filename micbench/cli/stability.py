@@ -115,16 +115,13 @@ def stability(
 
 def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles, margins=False):
     """The linearised loop at one operating point, printed (in the child :func:`run_isolated` makes)."""
-    from micbench.analysis.stability import closed_loop, equilibrium, linearize, saturated_actuators, stability_report
+    from micbench.analysis.stability import linearize, stability_report
 
-    loop = closed_loop(scn, controller, at=at, source=str(scenario))
-    if at_equilibrium:
-        residual = equilibrium(loop)
-        typer.echo(f"equilibrium at the desired motion of t = {loop.t0:g} s (scaled residual |F(z) - z| = {residual:.2g})")
-    clipped = saturated_actuators(loop)
+    loop, moved, clipped = operating_point(scn, scenario, controller, at, at_equilibrium)
+    if moved:
+        typer.echo(moved)
     if clipped:
-        typer.echo(f"note: {len(clipped)} of {loop.nu} commands are at their actuator limits at the operating point "
-                   f"(entries {', '.join(str(i + 1) for i in clipped)}); their loops are open in the linearisation")
+        typer.echo(f"note: {clipped}")
     sys_d, T = linearize(loop, port=None)  # (the modes need A only)
     rep = stability_report(sys_d, T, loop)
     _print_poles(rep, poles, loop.period)
@@ -136,6 +133,24 @@ def _analyse(scn, scenario, controller, at, at_equilibrium, continuous, poles, m
         sys_c, T_c = linearize_continuous(loop)
         typer.echo("")
         _print_poles(stability_report(sys_c, T_c, loop), poles, 0.0)
+
+
+def operating_point(scn, scenario, controller, at, at_equilibrium):
+    """The closed loop at ``--at`` (moved to its equilibrium with ``--equilibrium``) and what to say about it:
+    ``(loop, equilibrium sentence or None, saturated-commands sentence or None)`` (micbench stability and impedance)."""
+    from micbench.analysis.stability import closed_loop, equilibrium, saturated_actuators
+
+    loop = closed_loop(scn, controller, at=at, source=str(scenario))
+    moved = None
+    if at_equilibrium:
+        residual = equilibrium(loop)
+        moved = f"equilibrium at the desired motion of t = {loop.t0:g} s (scaled residual |F(z) - z| = {residual:.2g})"
+    clipped = saturated_actuators(loop)
+    said = None
+    if clipped:
+        said = (f"{len(clipped)} of {loop.nu} commands are at their actuator limits at the operating point "
+                f"(entries {', '.join(str(i + 1) for i in clipped)}); their loops are open in the linearisation")
+    return loop, moved, said
 
 
 def _write_sweep(table, sweep, group, *, value="spectral_radius", formats=("png",)):
